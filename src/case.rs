@@ -1,0 +1,714 @@
+//! The case: the whole model in one TOML document, built-in presets, and `--set key=value`
+//! overrides. SI units throughout (metres, pascals, kelvin differences in degrees C, volts).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PanelError, Result};
+
+/// A material of the library. Angles and orientations are applied per ply, not here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Material {
+    /// A unidirectional ply: moduli in Pa, density in kg/m^3, expansion in 1/C.
+    Orthotropic {
+        e1: f64,
+        e2: f64,
+        g12: f64,
+        nu12: f64,
+        rho: f64,
+        alpha1: f64,
+        alpha2: f64,
+    },
+    Isotropic {
+        e: f64,
+        nu: f64,
+        rho: f64,
+        alpha: f64,
+    },
+    /// A poled piezoceramic, isotropic in its plane: d31, d32 in m/V, eps33 in F/m.
+    Piezo {
+        e: f64,
+        nu: f64,
+        rho: f64,
+        alpha: f64,
+        d31: f64,
+        d32: f64,
+        eps33: f64,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plate {
+    /// Length along the flow, m.
+    pub a: f64,
+    /// Span, m.
+    pub b: f64,
+    /// Total laminate thickness, m. The plies' thicknesses are scaled to it.
+    pub h: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ply {
+    pub material: String,
+    /// Fibre angle from the flow direction x, degrees.
+    pub angle_deg: f64,
+    /// Nominal ply thickness, m (scaled so that the plies add up to `plate.h`).
+    pub thickness: f64,
+}
+
+/// A rectangle on the plate, m. The PZT covers every element whose centre lies inside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Patch {
+    pub x0: f64,
+    pub x1: f64,
+    pub y0: f64,
+    pub y1: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pzt {
+    /// false leaves the bare laminate (no PZT mass, stiffness or actuation).
+    pub enabled: bool,
+    pub material: String,
+    /// Thickness of each of the two layers (top and bottom face), m.
+    pub thickness: f64,
+    pub patches: Vec<Patch>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeSupport {
+    /// w = 0 on every edge, rotations free, in-plane displacements u = v = 0.
+    SimplySupported,
+    /// w and both slopes zero on every edge, u = v = 0.
+    Clamped,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Boundary {
+    pub condition: EdgeSupport,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Aero {
+    /// Nondimensional dynamic pressure lambda = rho_a V^2 a^3 / (beta D110).
+    pub lambda: f64,
+    /// Aerodynamic damping coefficient c_a; g_a = sqrt(lambda c_a).
+    pub ca: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TemperatureShape {
+    /// dT = T0 sin(pi x / a) sin(pi y / b).
+    Sine,
+    /// dT = T0 everywhere.
+    Uniform,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thermal {
+    /// Amplitude of the temperature rise, C.
+    pub t0: f64,
+    pub distribution: TemperatureShape,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mesh {
+    /// Elements along the flow (x).
+    pub nx: usize,
+    /// Elements along the span (y).
+    pub ny: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModeSelection {
+    /// The lowest modes with one spanwise half-wave, picked by shape.
+    Streamwise,
+    /// The lowest modes, whatever their shape.
+    Lowest,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Modes {
+    pub count: usize,
+    pub selection: ModeSelection,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    /// Largest allowed electric field in the PZT, V/m; V_max = e_max * pzt.thickness.
+    pub e_max: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Observation {
+    pub x_over_a: f64,
+    pub y_over_b: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntegratorKind {
+    /// Newmark-beta, average acceleration, Newton iterations on the exact tangent.
+    Newmark,
+    /// Classical fourth-order Runge-Kutta.
+    Rk4,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSettings {
+    pub integrator: IntegratorKind,
+    /// Time step in tau; 0 derives it from the highest modal frequency.
+    pub dt_tau: f64,
+    /// Initial deflection at the observation point, w/h, put into the first mode.
+    pub initial_w_over_h: f64,
+    /// A run whose |w|/h at the observation point exceeds this is stopped as diverged.
+    pub divergence_w_over_h: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    None,
+    Lqr,
+    Fl,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Control {
+    pub controller: ControllerKind,
+    /// LQR weight on V^2 (V in volts, tau units).
+    pub r: f64,
+    /// Damping ratio of the feedback-linearisation target dynamics.
+    pub zeta: f64,
+    /// Target frequencies w_ni in units of omega0, one per mode; empty uses the open-loop
+    /// modal frequencies Omega_i / omega0.
+    pub omega_n: Vec<f64>,
+    /// Open-loop time (tau) before the controller is switched on.
+    pub switch_on_tau: f64,
+}
+
+/// The whole model: everything an analysis or a simulation needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    pub name: String,
+    pub plate: Plate,
+    /// Plies from the bottom face (z = -h/2) to the top face.
+    pub plies: Vec<Ply>,
+    pub materials: BTreeMap<String, Material>,
+    pub pzt: Pzt,
+    pub boundary: Boundary,
+    pub aero: Aero,
+    pub thermal: Thermal,
+    pub mesh: Mesh,
+    pub modes: Modes,
+    pub actuator: Actuator,
+    pub observation: Observation,
+    pub simulation: SimulationSettings,
+    pub control: Control,
+}
+
+pub const PRESET_NAMES: [&str; 2] = ["paper", "isotropic-square"];
+
+/// The graphite/epoxy ply of physics.md section 1 (the Mei-group set).
+pub fn graphite_epoxy() -> Material {
+    Material::Orthotropic {
+        e1: 155.0e9,
+        e2: 8.07e9,
+        g12: 4.55e9,
+        nu12: 0.22,
+        rho: 1550.0,
+        alpha1: -0.07e-6,
+        alpha2: 30.1e-6,
+    }
+}
+
+/// The G-1195N piezoceramic of physics.md section 1.
+pub fn g1195n() -> Material {
+    Material::Piezo {
+        e: 63.0e9,
+        nu: 0.3,
+        rho: 7600.0,
+        alpha: 0.9e-6,
+        d31: 254.0e-12,
+        d32: 254.0e-12,
+        eps33: 15.0e-9,
+    }
+}
+
+fn material_library() -> BTreeMap<String, Material> {
+    let mut lib = BTreeMap::new();
+    lib.insert("graphite-epoxy".to_string(), graphite_epoxy());
+    lib.insert("g1195n".to_string(), g1195n());
+    lib.insert(
+        "aluminium".to_string(),
+        Material::Isotropic {
+            e: 71.0e9,
+            nu: 0.3,
+            rho: 2700.0,
+            alpha: 22.5e-6,
+        },
+    );
+    lib
+}
+
+/// The leading-edge patch of the `paper` preset, in elements of the 12 x 6 mesh: the first
+/// `PAPER_PATCH_ELEMENTS_X` element columns, the full span. See README ("The PZT patch").
+pub const PAPER_PATCH_ELEMENTS_X: usize = 2;
+pub const PAPER_PATCH_ELEMENTS_Y: (usize, usize) = (0, 6);
+
+impl Case {
+    /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
+    pub fn paper() -> Case {
+        let a = 0.3;
+        let b = 0.3;
+        let angles = [45.0, -45.0, 90.0, 0.0, 0.0, 90.0, -45.0, 45.0];
+        let plies = angles
+            .iter()
+            .map(|&angle_deg| Ply {
+                material: "graphite-epoxy".to_string(),
+                angle_deg,
+                thickness: 0.125e-3,
+            })
+            .collect();
+        let dx = a / 12.0;
+        let dy = b / 6.0;
+        Case {
+            name: "paper".to_string(),
+            plate: Plate { a, b, h: 1.0e-3 },
+            plies,
+            materials: material_library(),
+            pzt: Pzt {
+                enabled: true,
+                material: "g1195n".to_string(),
+                thickness: 0.5e-3,
+                patches: vec![Patch {
+                    x0: 0.0,
+                    x1: PAPER_PATCH_ELEMENTS_X as f64 * dx,
+                    y0: PAPER_PATCH_ELEMENTS_Y.0 as f64 * dy,
+                    y1: PAPER_PATCH_ELEMENTS_Y.1 as f64 * dy,
+                }],
+            },
+            boundary: Boundary {
+                condition: EdgeSupport::SimplySupported,
+            },
+            aero: Aero {
+                lambda: 900.0,
+                ca: 0.01,
+            },
+            thermal: Thermal {
+                t0: 0.0,
+                distribution: TemperatureShape::Sine,
+            },
+            mesh: Mesh { nx: 12, ny: 6 },
+            modes: Modes {
+                count: 6,
+                selection: ModeSelection::Streamwise,
+            },
+            actuator: Actuator { e_max: 0.5e6 },
+            observation: Observation {
+                x_over_a: 0.75,
+                y_over_b: 0.5,
+            },
+            simulation: SimulationSettings {
+                integrator: IntegratorKind::Newmark,
+                dt_tau: 0.0,
+                initial_w_over_h: 0.01,
+                divergence_w_over_h: 20.0,
+            },
+            control: Control {
+                controller: ControllerKind::None,
+                r: 1.0e-6,
+                zeta: 0.707,
+                omega_n: Vec::new(),
+                switch_on_tau: 0.0,
+            },
+        }
+    }
+
+    /// The benchmark plate of physics.md section 6: isotropic, nu = 0.3, square, no PZT, c_a = 0.
+    pub fn isotropic_square() -> Case {
+        let mut case = Case::paper();
+        case.name = "isotropic-square".to_string();
+        case.plies = vec![Ply {
+            material: "aluminium".to_string(),
+            angle_deg: 0.0,
+            thickness: 1.0e-3,
+        }];
+        case.pzt.enabled = false;
+        case.pzt.patches.clear();
+        case.aero = Aero {
+            lambda: 800.0,
+            ca: 0.0,
+        };
+        case
+    }
+
+    pub fn preset(name: &str) -> Result<Case> {
+        match name {
+            "paper" => Ok(Case::paper()),
+            "isotropic-square" => Ok(Case::isotropic_square()),
+            other => Err(PanelError::field(
+                "preset",
+                format!("\"{other}\""),
+                format!("one of {}", PRESET_NAMES.join(", ")),
+            )),
+        }
+    }
+
+    /// Parses a whole case document and validates it.
+    pub fn from_toml(text: &str) -> Result<Case> {
+        let case: Case = toml::from_str(text).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
+        case.validate()?;
+        Ok(case)
+    }
+
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).map_err(|e| PanelError::CaseSyntax(e.to_string()))
+    }
+
+    /// Applies `key=value` overrides (dotted keys of the TOML document). The value is read as
+    /// TOML (a number, bool, string or array); a bare word is taken as a string.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Case> {
+        if overrides.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut doc =
+            toml::Value::try_from(self).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
+        for item in overrides {
+            let Some((key, raw)) = item.split_once('=') else {
+                return Err(PanelError::field(
+                    "--set",
+                    format!("\"{item}\""),
+                    "key=value, for example aero.lambda=900",
+                ));
+            };
+            let key = key.trim();
+            let value = parse_override_value(raw.trim());
+            set_dotted(&mut doc, key, value)?;
+        }
+        let text = toml::to_string(&doc).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
+        let case: Case =
+            toml::from_str(&text).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
+        case.validate()?;
+        Ok(case)
+    }
+
+    /// Total PZT layer thickness check aside, V_max = E_max h_p.
+    pub fn v_max(&self) -> f64 {
+        self.actuator.e_max * self.pzt.thickness
+    }
+
+    /// Checks every field that deserialisation cannot: ranges, references, NaN.
+    pub fn validate(&self) -> Result<()> {
+        positive("plate.a", self.plate.a)?;
+        positive("plate.b", self.plate.b)?;
+        positive("plate.h", self.plate.h)?;
+        if self.mesh.nx == 0 || self.mesh.nx > 200 {
+            return Err(PanelError::field(
+                "mesh.nx",
+                self.mesh.nx,
+                "an integer from 1 to 200",
+            ));
+        }
+        if self.mesh.ny == 0 || self.mesh.ny > 200 {
+            return Err(PanelError::field(
+                "mesh.ny",
+                self.mesh.ny,
+                "an integer from 1 to 200",
+            ));
+        }
+        if self.modes.count == 0 || self.modes.count > 40 {
+            return Err(PanelError::field(
+                "modes.count",
+                self.modes.count,
+                "an integer from 1 to 40",
+            ));
+        }
+        if self.plies.is_empty() {
+            return Err(PanelError::field("plies", "[]", "at least one ply"));
+        }
+        for (i, ply) in self.plies.iter().enumerate() {
+            let key = format!("plies[{i}]");
+            positive(&format!("{key}.thickness"), ply.thickness)?;
+            finite(&format!("{key}.angle_deg"), ply.angle_deg)?;
+            match self.materials.get(&ply.material) {
+                Some(Material::Orthotropic { .. }) | Some(Material::Isotropic { .. }) => {}
+                Some(Material::Piezo { .. }) => {
+                    return Err(PanelError::field(
+                        &format!("{key}.material"),
+                        format!("\"{}\"", ply.material),
+                        "a structural (orthotropic or isotropic) material; PZT goes in [pzt]",
+                    ))
+                }
+                None => {
+                    return Err(self.unknown_material(&format!("{key}.material"), &ply.material))
+                }
+            }
+        }
+        for (name, material) in &self.materials {
+            validate_material(name, material)?;
+        }
+        finite("aero.lambda", self.aero.lambda)?;
+        if self.aero.lambda < 0.0 {
+            return Err(PanelError::field(
+                "aero.lambda",
+                self.aero.lambda,
+                "a number >= 0",
+            ));
+        }
+        non_negative("aero.ca", self.aero.ca)?;
+        finite("thermal.t0", self.thermal.t0)?;
+        positive("actuator.e_max", self.actuator.e_max)?;
+        unit_interval("observation.x_over_a", self.observation.x_over_a)?;
+        unit_interval("observation.y_over_b", self.observation.y_over_b)?;
+        non_negative("simulation.dt_tau", self.simulation.dt_tau)?;
+        finite(
+            "simulation.initial_w_over_h",
+            self.simulation.initial_w_over_h,
+        )?;
+        positive(
+            "simulation.divergence_w_over_h",
+            self.simulation.divergence_w_over_h,
+        )?;
+        positive("control.r", self.control.r)?;
+        positive("control.zeta", self.control.zeta)?;
+        non_negative("control.switch_on_tau", self.control.switch_on_tau)?;
+        for (i, w) in self.control.omega_n.iter().enumerate() {
+            positive(&format!("control.omega_n[{i}]"), *w)?;
+        }
+        if !self.control.omega_n.is_empty() && self.control.omega_n.len() != self.modes.count {
+            return Err(PanelError::field(
+                "control.omega_n",
+                format!("{} values", self.control.omega_n.len()),
+                format!(
+                    "empty (use the modal frequencies) or exactly modes.count = {} values",
+                    self.modes.count
+                ),
+            ));
+        }
+        if self.pzt.enabled {
+            positive("pzt.thickness", self.pzt.thickness)?;
+            match self.materials.get(&self.pzt.material) {
+                Some(Material::Piezo { .. }) => {}
+                Some(_) => {
+                    return Err(PanelError::field(
+                        "pzt.material",
+                        format!("\"{}\"", self.pzt.material),
+                        "a material of kind \"piezo\"",
+                    ))
+                }
+                None => return Err(self.unknown_material("pzt.material", &self.pzt.material)),
+            }
+            if self.pzt.patches.is_empty() {
+                return Err(PanelError::field(
+                    "pzt.patches",
+                    "[]",
+                    "at least one patch while pzt.enabled = true",
+                ));
+            }
+            for (i, p) in self.pzt.patches.iter().enumerate() {
+                let key = format!("pzt.patches[{i}]");
+                for (field, v) in [("x0", p.x0), ("x1", p.x1), ("y0", p.y0), ("y1", p.y1)] {
+                    finite(&format!("{key}.{field}"), v)?;
+                }
+                let tol = 1e-12 * self.plate.a.max(self.plate.b);
+                if p.x0 < -tol || p.x1 > self.plate.a + tol || p.x0 >= p.x1 {
+                    return Err(PanelError::field(
+                        &format!("{key}.x0..x1"),
+                        format!("{}..{}", p.x0, p.x1),
+                        format!("0 <= x0 < x1 <= plate.a = {}", self.plate.a),
+                    ));
+                }
+                if p.y0 < -tol || p.y1 > self.plate.b + tol || p.y0 >= p.y1 {
+                    return Err(PanelError::field(
+                        &format!("{key}.y0..y1"),
+                        format!("{}..{}", p.y0, p.y1),
+                        format!("0 <= y0 < y1 <= plate.b = {}", self.plate.b),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn unknown_material(&self, key: &str, name: &str) -> PanelError {
+        let known: Vec<&str> = self.materials.keys().map(String::as_str).collect();
+        PanelError::field(
+            key,
+            format!("\"{name}\""),
+            format!("a material of [materials]: {}", known.join(", ")),
+        )
+    }
+}
+
+fn validate_material(name: &str, m: &Material) -> Result<()> {
+    let key = |f: &str| format!("materials.{name}.{f}");
+    match *m {
+        Material::Orthotropic {
+            e1,
+            e2,
+            g12,
+            nu12,
+            rho,
+            alpha1,
+            alpha2,
+        } => {
+            positive(&key("e1"), e1)?;
+            positive(&key("e2"), e2)?;
+            positive(&key("g12"), g12)?;
+            positive(&key("rho"), rho)?;
+            finite(&key("alpha1"), alpha1)?;
+            finite(&key("alpha2"), alpha2)?;
+            // Positive definiteness of the ply compliance: nu12^2 < E1/E2.
+            if !(nu12.is_finite() && nu12 * nu12 < e1 / e2) {
+                return Err(PanelError::field(
+                    &key("nu12"),
+                    nu12,
+                    format!("|nu12| < sqrt(e1/e2) = {:.3}", (e1 / e2).sqrt()),
+                ));
+            }
+        }
+        Material::Isotropic { e, nu, rho, alpha }
+        | Material::Piezo {
+            e, nu, rho, alpha, ..
+        } => {
+            positive(&key("e"), e)?;
+            positive(&key("rho"), rho)?;
+            finite(&key("alpha"), alpha)?;
+            if !(nu.is_finite() && nu > -1.0 && nu < 0.5) {
+                return Err(PanelError::field(&key("nu"), nu, "-1 < nu < 0.5"));
+            }
+            if let Material::Piezo {
+                d31, d32, eps33, ..
+            } = *m
+            {
+                finite(&key("d31"), d31)?;
+                finite(&key("d32"), d32)?;
+                positive(&key("eps33"), eps33)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn positive(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(PanelError::field(key, v, "a finite number > 0"))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(PanelError::field(key, v, "a finite number >= 0"))
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(PanelError::field(key, v, "a finite number"))
+    }
+}
+
+fn unit_interval(key: &str, v: f64) -> Result<()> {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(PanelError::field(key, v, "a number from 0 to 1"))
+    }
+}
+
+fn parse_override_value(raw: &str) -> toml::Value {
+    // `x = <raw>` parses any TOML value; anything else (a bare word) is a string.
+    match toml::from_str::<toml::Table>(&format!("x = {raw}")) {
+        Ok(mut t) => t
+            .remove("x")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.to_string()),
+    }
+}
+
+fn set_dotted(doc: &mut toml::Value, key: &str, value: toml::Value) -> Result<()> {
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut node = &mut *doc;
+    for (depth, part) in parts.iter().enumerate() {
+        let known = known_keys(node);
+        let toml::Value::Table(table) = node else {
+            return Err(PanelError::UnknownKey {
+                key: key.to_string(),
+                known: format!("`{}` is a value, not a table", parts[..depth].join(".")),
+            });
+        };
+        let Some(child) = table.get_mut(*part) else {
+            return Err(PanelError::UnknownKey {
+                key: key.to_string(),
+                known: known.unwrap_or_default(),
+            });
+        };
+        if depth + 1 == parts.len() {
+            let value = coerce_like(child, value);
+            if std::mem::discriminant(child) != std::mem::discriminant(&value) {
+                return Err(PanelError::field(
+                    key,
+                    value.to_string(),
+                    format!("a value of type {} (now {})", child.type_str(), child),
+                ));
+            }
+            *child = value;
+            return Ok(());
+        }
+        node = child;
+    }
+    Ok(())
+}
+
+/// Integers given for float fields (`aero.lambda=900`) are taken as floats.
+fn coerce_like(existing: &toml::Value, value: toml::Value) -> toml::Value {
+    match (existing, &value) {
+        (toml::Value::Float(_), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
+        (toml::Value::Float(_), toml::Value::String(s)) if s.eq_ignore_ascii_case("nan") => {
+            toml::Value::Float(f64::NAN)
+        }
+        (toml::Value::Array(_), toml::Value::Array(items)) => toml::Value::Array(
+            items
+                .iter()
+                .map(|v| match v {
+                    toml::Value::Integer(i) => toml::Value::Float(*i as f64),
+                    other => other.clone(),
+                })
+                .collect(),
+        ),
+        _ => value,
+    }
+}
+
+fn known_keys(node: &toml::Value) -> Option<String> {
+    match node {
+        toml::Value::Table(t) => Some(t.keys().cloned().collect::<Vec<_>>().join(", ")),
+        _ => None,
+    }
+}

@@ -1,0 +1,151 @@
+//! Linear flutter of the reduced modal model: eigenvalues of the state matrix against lambda,
+//! the flutter boundary lambda_cr (first lambda where an eigenvalue crosses into Re > 0, found
+//! by a scan in steps of `SCAN_STEP` and bisection), and root loci tracked through coalescence.
+
+use nalgebra::{Complex, DMatrix};
+
+use crate::error::{PanelError, Result};
+use crate::modal::ModalModel;
+
+/// Step of the scan that brackets lambda_cr before bisection.
+pub const SCAN_STEP: f64 = 5.0;
+/// Largest lambda searched for a flutter boundary.
+pub const SCAN_LIMIT: f64 = 20_000.0;
+
+/// Eigenvalues (in units of omega0) of a real square matrix, with an iteration limit.
+pub fn eigenvalues(a: &DMatrix<f64>, stage: &'static str) -> Result<Vec<Complex<f64>>> {
+    if a.iter().any(|v| !v.is_finite()) {
+        return Err(PanelError::numerical(
+            stage,
+            "matrix has non-finite entries",
+        ));
+    }
+    let schur = nalgebra::Schur::try_new(a.clone(), 1e-14, 100_000)
+        .ok_or_else(|| PanelError::numerical(stage, "Schur decomposition did not converge"))?;
+    Ok(schur.complex_eigenvalues().iter().copied().collect())
+}
+
+fn max_growth(model: &ModalModel, lambda: f64, t0: f64) -> Result<(f64, Complex<f64>)> {
+    let eig = eigenvalues(&model.state_matrix(lambda, t0), "flutter eigenvalues")?;
+    let mut best = Complex::new(f64::NEG_INFINITY, 0.0);
+    for z in eig {
+        if z.re > best.re {
+            best = z;
+        }
+    }
+    Ok((best.re, best))
+}
+
+/// The flutter boundary of the linear modal model at temperature amplitude t0.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct FlutterPoint {
+    pub lambda_cr: f64,
+    /// |Im| of the critical eigenvalue, in units of omega0.
+    pub omega_over_omega0: f64,
+}
+
+/// Growth rates below this (in omega0 units) count as neutral: with c_a = 0 the roots below
+/// flutter are imaginary up to round-off.
+fn neutral_tolerance(model: &ModalModel) -> f64 {
+    1e-9 * model.omega2.max().max(1.0)
+}
+
+/// lambda_cr: None when the model does not flutter below `SCAN_LIMIT`. An error when it is
+/// already unstable at lambda = 0 (a buckled panel).
+pub fn flutter_boundary(model: &ModalModel, t0: f64) -> Result<Option<FlutterPoint>> {
+    let tol = neutral_tolerance(model);
+    let (g0, _) = max_growth(model, 0.0, t0)?;
+    if g0 > tol {
+        return Err(PanelError::Model(format!(
+            "the linear model is unstable at lambda = 0 (growth rate {g0:.3e}); T0 = {t0} C is beyond buckling"
+        )));
+    }
+    let mut lo = 0.0;
+    let mut hi = None;
+    let mut lambda = SCAN_STEP;
+    while lambda <= SCAN_LIMIT {
+        if max_growth(model, lambda, t0)?.0 > tol {
+            hi = Some(lambda);
+            break;
+        }
+        lo = lambda;
+        lambda += SCAN_STEP;
+    }
+    let Some(mut hi) = hi else { return Ok(None) };
+    while hi - lo > 1e-9 * hi {
+        let mid = 0.5 * (lo + hi);
+        if max_growth(model, mid, t0)?.0 > tol {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let (_, z) = max_growth(model, hi, t0)?;
+    Ok(Some(FlutterPoint {
+        lambda_cr: 0.5 * (lo + hi),
+        omega_over_omega0: z.im.abs(),
+    }))
+}
+
+/// One root of a locus at one lambda.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct LocusPoint {
+    pub lambda: f64,
+    pub branch: usize,
+    pub re: f64,
+    pub im: f64,
+}
+
+/// The upper-half-plane roots (N of them) at each lambda, each branch continued from the last
+/// step by nearest distance, so branches stay themselves through coalescence.
+pub fn root_loci(model: &ModalModel, t0: f64, lambdas: &[f64]) -> Result<Vec<LocusPoint>> {
+    let n = model.n;
+    let mut previous: Option<Vec<Complex<f64>>> = None;
+    let mut out = Vec::with_capacity(lambdas.len() * n);
+    for &lambda in lambdas {
+        let mut eig = eigenvalues(&model.state_matrix(lambda, t0), "root loci")?;
+        eig.sort_by(|a, b| b.im.total_cmp(&a.im));
+        let mut upper: Vec<Complex<f64>> = eig.into_iter().take(n).collect();
+        let ordered = match &previous {
+            None => {
+                upper.sort_by(|a, b| a.im.total_cmp(&b.im));
+                upper
+            }
+            Some(prev) => match_branches(prev, upper),
+        };
+        for (branch, z) in ordered.iter().enumerate() {
+            out.push(LocusPoint {
+                lambda,
+                branch,
+                re: z.re,
+                im: z.im,
+            });
+        }
+        previous = Some(ordered);
+    }
+    Ok(out)
+}
+
+/// Greedy assignment of the new roots to the old branches, closest pair first.
+fn match_branches(prev: &[Complex<f64>], new: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
+    let n = prev.len();
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n * n);
+    for (i, p) in prev.iter().enumerate() {
+        for (j, z) in new.iter().enumerate() {
+            pairs.push(((p - z).norm(), i, j));
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out = vec![None; n];
+    let mut used = vec![false; new.len()];
+    for (_, i, j) in pairs {
+        if out[i].is_none() && !used[j] {
+            out[i] = Some(new[j]);
+            used[j] = true;
+        }
+    }
+    out.into_iter()
+        .zip(prev)
+        .map(|(z, p)| z.unwrap_or(*p))
+        .collect()
+}

@@ -1,0 +1,17 @@
+//! panel-flutter: nonlinear supersonic flutter of a piezolaminated composite panel and its
+//! active suppression. This crate is the headless core: it knows nothing of any front end.
+//!
+//! Data flow: [`case::Case`] (TOML) -> [`model::PanelModel`] (finite elements) ->
+//! [`modal::ModalModel`] (reduced, tau units) -> analyses ([`analysis`], [`flutter`]) and time
+//! integration.
+
+pub mod analysis;
+pub mod case;
+pub mod error;
+pub mod fem;
+pub mod flutter;
+pub mod laminate;
+pub mod modal;
+pub mod model;
+
+pub use error::{PanelError, Result};

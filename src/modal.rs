@@ -1,0 +1,555 @@
+//! Modal reduction (physics.md section 4, the note's Eq. 12): the mode basis, its
+//! classification by half-waves, the linear modal matrices in tau units and the cubic modal
+//! stiffness tensor from in-plane condensation.
+//!
+//! Coordinates: modes are normalised so that phi^T M phi = rho h a b (the bare panel mass) and
+//! the modal coordinates are eta = q / h, so w/h = sum eta_i phi_i and eta is of order one in a
+//! limit cycle. The equations, divided by rho h a b omega0^2, read (in tau = omega0 t)
+//! eta'' + sqrt(lambda c_a) G eta' + (Omega^2 + T0 K_G + lambda K_A) eta + f(eta) = T0 f_T + b V.
+
+use nalgebra::{DMatrix, DVector, Vector3};
+
+use crate::case::ModeSelection;
+use crate::error::{PanelError, Result};
+use crate::fem::{Shape, NB};
+use crate::model::PanelModel;
+
+/// A selected mode: its frequency and its dominant half-wave numbers.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModeInfo {
+    pub frequency_hz: f64,
+    pub omega_over_omega0: f64,
+    pub streamwise_half_waves: usize,
+    pub spanwise_half_waves: usize,
+}
+
+/// The cubic modal force f_k = 2 sum C_(ks)(it) eta_s eta_i eta_t and its tangent, with C stored
+/// over unordered index pairs.
+#[derive(Debug, Clone)]
+pub struct CubicTensor {
+    pub n: usize,
+    /// Pair index of (i, j), symmetric.
+    pair: Vec<usize>,
+    pair_count: usize,
+    /// C over pairs, pair_count x pair_count, row-major, in tau units.
+    c: Vec<f64>,
+}
+
+/// Scratch space for force and tangent evaluation, so the time loop allocates nothing.
+#[derive(Debug, Clone)]
+pub struct CubicWork {
+    /// y_(p, j) = sum_t C_(p)(jt) eta_t
+    y: Vec<f64>,
+    g: Vec<f64>,
+}
+
+impl CubicTensor {
+    pub fn pair_index(&self, i: usize, j: usize) -> usize {
+        self.pair[i * self.n + j]
+    }
+
+    pub fn coefficient(&self, p: usize, q: usize) -> f64 {
+        self.c[p * self.pair_count + q]
+    }
+
+    pub fn work(&self) -> CubicWork {
+        CubicWork {
+            y: vec![0.0; self.pair_count * self.n],
+            g: vec![0.0; self.pair_count],
+        }
+    }
+
+    fn fill_y(&self, eta: &[f64], work: &mut CubicWork) {
+        let (n, np) = (self.n, self.pair_count);
+        for p in 0..np {
+            let row = &self.c[p * np..(p + 1) * np];
+            let mut gp = 0.0;
+            for j in 0..n {
+                let pj = &self.pair[j * n..(j + 1) * n];
+                let mut acc = 0.0;
+                for t in 0..n {
+                    acc += row[pj[t]] * eta[t];
+                }
+                work.y[p * n + j] = acc;
+                gp += acc * eta[j];
+            }
+            work.g[p] = gp;
+        }
+    }
+
+    /// force[k] = 2 sum_s g_(ks) eta_s.
+    pub fn force(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) {
+        self.fill_y(eta, work);
+        self.force_from_work(eta, force, work);
+    }
+
+    fn force_from_work(&self, eta: &[f64], force: &mut [f64], work: &CubicWork) {
+        let n = self.n;
+        for k in 0..n {
+            let mut acc = 0.0;
+            for s in 0..n {
+                acc += work.g[self.pair[k * n + s]] * eta[s];
+            }
+            force[k] = 2.0 * acc;
+        }
+    }
+
+    /// Force and tangent d f_k / d eta_j = 2 g_(kj) + 4 sum_s eta_s y_((ks), j), row-major.
+    pub fn force_and_tangent(
+        &self,
+        eta: &[f64],
+        force: &mut [f64],
+        tangent: &mut [f64],
+        work: &mut CubicWork,
+    ) {
+        let n = self.n;
+        self.fill_y(eta, work);
+        self.force_from_work(eta, force, work);
+        for k in 0..n {
+            for j in 0..n {
+                let mut acc = 0.0;
+                for s in 0..n {
+                    acc += eta[s] * work.y[self.pair[k * n + s] * n + j];
+                }
+                tangent[k * n + j] = 2.0 * work.g[self.pair[k * n + j]] + 4.0 * acc;
+            }
+        }
+    }
+
+    /// Strain energy of the cubic force, 1/4 eta . f(eta) (f is homogeneous of degree three).
+    pub fn energy(&self, eta: &[f64], work: &mut CubicWork) -> f64 {
+        let mut f = vec![0.0; self.n];
+        self.force(eta, &mut f, work);
+        0.25 * eta.iter().zip(&f).map(|(a, b)| a * b).sum::<f64>()
+    }
+}
+
+/// The reduced model: everything a simulation or a controller needs, in tau units.
+#[derive(Debug, Clone)]
+pub struct ModalModel {
+    pub n: usize,
+    pub modes: Vec<ModeInfo>,
+    /// Omega_i^2 / omega0^2.
+    pub omega2: DVector<f64>,
+    /// Phi^T K_G Phi for T0 = 1 C.
+    pub kg: DMatrix<f64>,
+    /// Phi^T K_A Phi D110/a^3 for lambda = 1.
+    pub ka: DMatrix<f64>,
+    /// Phi^T (rho h G) Phi / (rho h a b), the damping matrix for g_a = 1.
+    pub g: DMatrix<f64>,
+    /// Modal load per volt.
+    pub input: DVector<f64>,
+    /// Modal thermal load for T0 = 1 C.
+    pub thermal: DVector<f64>,
+    pub cubic: CubicTensor,
+    /// w/h at the observation point is observation . eta.
+    pub observation: DVector<f64>,
+    /// Mode shapes over all bending dofs (w in units of h per unit eta).
+    pub shapes: Vec<Vec<f64>>,
+    pub omega0: f64,
+    pub ca: f64,
+}
+
+impl ModalModel {
+    /// K~(lambda, T0) = Omega^2 + T0 K_G + lambda K_A (tau units).
+    pub fn stiffness(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
+        let mut k = &self.kg * t0 + &self.ka * lambda;
+        for i in 0..self.n {
+            k[(i, i)] += self.omega2[i];
+        }
+        k
+    }
+
+    /// C~(lambda) = sqrt(lambda c_a) G.
+    pub fn damping(&self, lambda: f64) -> DMatrix<f64> {
+        &self.g * (lambda.max(0.0) * self.ca).sqrt()
+    }
+
+    /// The first-order system matrix of the linear model, state [eta, eta'].
+    pub fn state_matrix(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
+        let n = self.n;
+        let k = self.stiffness(lambda, t0);
+        let c = self.damping(lambda);
+        let mut a = DMatrix::zeros(2 * n, 2 * n);
+        for i in 0..n {
+            a[(i, n + i)] = 1.0;
+            for j in 0..n {
+                a[(n + i, j)] = -k[(i, j)];
+                a[(n + i, n + j)] = -c[(i, j)];
+            }
+        }
+        a
+    }
+
+    /// w/h anywhere on the plate for the modal coordinates eta.
+    pub fn deflection_over_h(&self, model: &PanelModel, eta: &[f64], x: f64, y: f64) -> f64 {
+        eta.iter()
+            .zip(&self.shapes)
+            .map(|(e, s)| e * model.deflection_at(s, x, y))
+            .sum()
+    }
+}
+
+/// Dominant (m, n) of a mode from its sine-series coefficients on a sample grid.
+fn half_waves(model: &PanelModel, shape: &[f64], samples: &SampleGrid) -> (usize, usize) {
+    let (mx, my) = (samples.max_m, samples.max_n);
+    let values = samples.evaluate(model, shape);
+    let (nxs, nys) = (samples.xs.len(), samples.ys.len());
+    // W_n(x) = sum_y w(x, y) sin(n pi y / b), then c_mn = sum_x W_n(x) sin(m pi x / a).
+    let mut wn = vec![0.0; nxs * my];
+    for ix in 0..nxs {
+        for n in 0..my {
+            wn[ix * my + n] = (0..nys)
+                .map(|iy| values[ix * nys + iy] * samples.sin_y[n * nys + iy])
+                .sum();
+        }
+    }
+    let mut best = (1, 1, 0.0);
+    for m in 0..mx {
+        for n in 0..my {
+            let c: f64 = (0..nxs)
+                .map(|ix| wn[ix * my + n] * samples.sin_x[m * nxs + ix])
+                .sum();
+            if c.abs() > best.2 {
+                best = (m + 1, n + 1, c.abs());
+            }
+        }
+    }
+    (best.0, best.1)
+}
+
+struct SampleGrid {
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    max_m: usize,
+    max_n: usize,
+    sin_x: Vec<f64>,
+    sin_y: Vec<f64>,
+}
+
+impl SampleGrid {
+    fn new(model: &PanelModel) -> SampleGrid {
+        let mesh = &model.mesh;
+        let per = 4;
+        let xs: Vec<f64> = (0..mesh.nx * per)
+            .map(|i| (i as f64 + 0.5) * mesh.a / (mesh.nx * per) as f64)
+            .collect();
+        let ys: Vec<f64> = (0..mesh.ny * per)
+            .map(|i| (i as f64 + 0.5) * mesh.b / (mesh.ny * per) as f64)
+            .collect();
+        let max_m = (2 * mesh.nx).clamp(1, 30);
+        let max_n = (2 * mesh.ny).clamp(1, 30);
+        let pi = std::f64::consts::PI;
+        let sin_x = (1..=max_m)
+            .flat_map(|m| xs.iter().map(move |x| (m as f64 * pi * x / mesh.a).sin()))
+            .collect();
+        let sin_y = (1..=max_n)
+            .flat_map(|n| ys.iter().map(move |y| (n as f64 * pi * y / mesh.b).sin()))
+            .collect();
+        SampleGrid {
+            xs,
+            ys,
+            max_m,
+            max_n,
+            sin_x,
+            sin_y,
+        }
+    }
+
+    fn evaluate(&self, model: &PanelModel, shape: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.xs.len() * self.ys.len());
+        for &x in &self.xs {
+            for &y in &self.ys {
+                out.push(model.deflection_at(shape, x, y));
+            }
+        }
+        out
+    }
+}
+
+/// Picks the modal basis: `count` modes, either the lowest or the lowest with one spanwise
+/// half-wave. Returns the modes with their classification.
+pub fn select_modes(
+    model: &PanelModel,
+    count: usize,
+    selection: ModeSelection,
+) -> Result<Vec<(crate::model::VibrationMode, (usize, usize))>> {
+    let samples = SampleGrid::new(model);
+    let free = model.bending_map.free_count;
+    let mut wanted = match selection {
+        ModeSelection::Lowest => count,
+        ModeSelection::Streamwise => (3 * count + 6).max(12),
+    }
+    .min(free);
+    loop {
+        let modes = model.vibration_modes(0.0, wanted)?;
+        let classified: Vec<_> = modes
+            .into_iter()
+            .map(|m| {
+                let hw = half_waves(model, &m.shape, &samples);
+                (m, hw)
+            })
+            .collect();
+        let chosen: Vec<_> = match selection {
+            ModeSelection::Lowest => classified.into_iter().take(count).collect(),
+            ModeSelection::Streamwise => classified
+                .into_iter()
+                .filter(|(_, (_, n))| *n == 1)
+                .take(count)
+                .collect(),
+        };
+        if chosen.len() == count {
+            return Ok(chosen);
+        }
+        if wanted >= free || wanted >= 400 {
+            return Err(PanelError::Model(format!(
+                "found {} of {count} modes with one spanwise half-wave among the lowest {wanted}; refine the mesh or use modes.selection = \"lowest\"",
+                chosen.len()
+            )));
+        }
+        wanted = (wanted * 2).min(free).min(400);
+    }
+}
+
+/// Values and slopes of the basis at every quadrature point of every element.
+struct BasisAtQuad {
+    /// [element][quad point][mode] of (w, w_x, w_y)
+    w: Vec<f64>,
+    wx: Vec<f64>,
+    wy: Vec<f64>,
+    nq: usize,
+    n: usize,
+}
+
+impl BasisAtQuad {
+    fn new(model: &PanelModel, shapes: &[Vec<f64>]) -> Self {
+        let n = shapes.len();
+        let nq = model.quad.len();
+        let ne = model.mesh.element_count();
+        let mut w = vec![0.0; ne * nq * n];
+        let mut wx = w.clone();
+        let mut wy = w.clone();
+        for e in 0..ne {
+            let dofs = model.mesh.bending_dofs(e);
+            for (g, q) in model.quad.iter().enumerate() {
+                for (r, s) in shapes.iter().enumerate() {
+                    let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+                    for i in 0..NB {
+                        let v = s[dofs[i]];
+                        a += q.shape.n[i] * v;
+                        b += q.shape.nx[i] * v;
+                        c += q.shape.ny[i] * v;
+                    }
+                    let k = (e * nq + g) * n + r;
+                    w[k] = a;
+                    wx[k] = b;
+                    wy[k] = c;
+                }
+            }
+        }
+        BasisAtQuad { w, wx, wy, nq, n }
+    }
+
+    fn at(&self, e: usize, g: usize) -> usize {
+        (e * self.nq + g) * self.n
+    }
+}
+
+/// Builds the reduced model from the full one (physics.md section 4).
+pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
+    let case = &model.case;
+    if model.has_coupling() {
+        return Err(PanelError::Model(
+            "the lay-up has bending-extension coupling (B != 0); the nonlinear modal model covers symmetric lay-ups only".into(),
+        ));
+    }
+    let selected = select_modes(model, case.modes.count, case.modes.selection)?;
+    let n = selected.len();
+    let h = case.plate.h;
+    let reference_mass = model.rho_h * case.plate.a * case.plate.b;
+    let omega0 = model.omega0;
+    let w0sq = omega0 * omega0;
+    // eta = q/h: shapes scaled to w per unit eta, in metres; the modal mass is m_ref h^2.
+    let shapes_m: Vec<Vec<f64>> = selected
+        .iter()
+        .map(|(m, _)| m.shape.iter().map(|v| v * h).collect())
+        .collect();
+    let modes: Vec<ModeInfo> = selected
+        .iter()
+        .map(|(m, (mh, nh))| ModeInfo {
+            frequency_hz: m.omega / (2.0 * std::f64::consts::PI),
+            omega_over_omega0: m.omega / omega0,
+            streamwise_half_waves: *mh,
+            spanwise_half_waves: *nh,
+        })
+        .collect();
+    let omega2 =
+        DVector::from_iterator(n, selected.iter().map(|(m, _)| (m.omega / omega0).powi(2)));
+    let scale = 1.0 / (reference_mass * h * h * w0sq);
+
+    let basis = BasisAtQuad::new(model, &shapes_m);
+    let ne = model.mesh.element_count();
+    let mut kg = DMatrix::zeros(n, n);
+    let mut ka = DMatrix::zeros(n, n);
+    let mut g = DMatrix::zeros(n, n);
+    for e in 0..ne {
+        for (gi, q) in model.quad.iter().enumerate() {
+            let k0 = basis.at(e, gi);
+            let n0 = model.prestress_per_t0[e * model.quad.len() + gi];
+            for r in 0..n {
+                for s in 0..n {
+                    let (wr, wxr, wyr) = (basis.w[k0 + r], basis.wx[k0 + r], basis.wy[k0 + r]);
+                    let (ws, wxs, wys) = (basis.w[k0 + s], basis.wx[k0 + s], basis.wy[k0 + s]);
+                    kg[(r, s)] += q.weight
+                        * (n0[0] * wxr * wxs + n0[1] * wyr * wys + n0[2] * (wxr * wys + wyr * wxs));
+                    ka[(r, s)] += q.weight * wr * wxs;
+                    g[(r, s)] += q.weight * wr * ws;
+                }
+            }
+        }
+    }
+    let a3 = case.plate.a.powi(3);
+    let kg = kg * scale;
+    let ka = ka * (model.d110 / a3) * scale;
+    // Piston-theory damping g_a D110/(omega0 a^4) w_t = g_a rho h omega0 w_t, and d/dt = omega0 d/dtau.
+    let g = g * (model.rho_h * omega0 * omega0 * scale);
+    let input = DVector::from_iterator(
+        n,
+        shapes_m.iter().map(|s| dot(s, &model.piezo_load) * scale),
+    );
+    let thermal = DVector::from_iterator(
+        n,
+        shapes_m.iter().map(|s| dot(s, &model.thermal_load) * scale),
+    );
+    let cubic = cubic_tensor(model, &basis, scale)?;
+    let (xo, yo) = (
+        case.observation.x_over_a * case.plate.a,
+        case.observation.y_over_b * case.plate.b,
+    );
+    let observation = DVector::from_iterator(
+        n,
+        selected
+            .iter()
+            .map(|(m, _)| model.deflection_at(&m.shape, xo, yo)),
+    );
+    Ok(ModalModel {
+        n,
+        modes,
+        omega2,
+        kg,
+        ka,
+        g,
+        input,
+        thermal,
+        cubic,
+        observation,
+        shapes: selected.into_iter().map(|(m, _)| m.shape).collect(),
+        omega0,
+        ca: case.aero.ca,
+    })
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// In-plane condensation and the cubic tensor C_(rs)(it) = int eps_rs^T A eps_it.
+fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<CubicTensor> {
+    let n = basis.n;
+    let mut pair = vec![0; n * n];
+    let mut pairs = Vec::new();
+    for r in 0..n {
+        for s in r..n {
+            pair[r * n + s] = pairs.len();
+            pair[s * n + r] = pairs.len();
+            pairs.push((r, s));
+        }
+    }
+    let np = pairs.len();
+    let ne = model.mesh.element_count();
+    let nq = model.quad.len();
+    let map = &model.inplane_map;
+    // eps_rs at every quadrature point: [pair][element][quad] -> Vector3
+    let mut eps = vec![Vector3::zeros(); np * ne * nq];
+    let mut rhs_full = vec![0.0; map.full_count()];
+    for (p, &(r, s)) in pairs.iter().enumerate() {
+        rhs_full.iter_mut().for_each(|v| *v = 0.0);
+        for e in 0..ne {
+            let a = model.laminate(e).a;
+            let dofs = model.mesh.inplane_dofs(e);
+            for (g, q) in model.quad.iter().enumerate() {
+                let k = basis.at(e, g);
+                let (xr, yr, xs, ys) = (
+                    basis.wx[k + r],
+                    basis.wy[k + r],
+                    basis.wx[k + s],
+                    basis.wy[k + s],
+                );
+                let e_rs = Vector3::new(0.5 * xr * xs, 0.5 * yr * ys, 0.5 * (xr * ys + yr * xs));
+                eps[(p * ne + e) * nq + g] = e_rs;
+                let stress = a * e_rs * q.weight;
+                for (i, &d) in dofs.iter().enumerate() {
+                    rhs_full[d] -= membrane_row_dot(&q.shape, i, &stress);
+                }
+            }
+        }
+        let mut u = map.to_free(&rhs_full);
+        model.k_membrane_factor.solve_in_place(&mut u);
+        let u = map.to_full(&u);
+        for e in 0..ne {
+            let dofs = model.mesh.inplane_dofs(e);
+            for (g, q) in model.quad.iter().enumerate() {
+                let mut em = Vector3::zeros();
+                for (i, &d) in dofs.iter().enumerate() {
+                    em += membrane_row_vec(&q.shape, i) * u[d];
+                }
+                eps[(p * ne + e) * nq + g] += em;
+            }
+        }
+    }
+    // Energy is in J for eta = 1; C then scales by 1/(m_ref h^2 omega0^2).
+    let mut c = vec![0.0; np * np];
+    for e in 0..ne {
+        let a = model.laminate(e).a;
+        for (g, q) in model.quad.iter().enumerate() {
+            for p in 0..np {
+                let sp = a * eps[(p * ne + e) * nq + g] * q.weight;
+                for pp in 0..=p {
+                    c[p * np + pp] += sp.dot(&eps[(pp * ne + e) * nq + g]);
+                }
+            }
+        }
+    }
+    for p in 0..np {
+        for pp in 0..=p {
+            let v = c[p * np + pp] * scale;
+            c[p * np + pp] = v;
+            c[pp * np + p] = v;
+        }
+    }
+    if c.iter().any(|v| !v.is_finite()) {
+        return Err(PanelError::numerical(
+            "cubic modal tensor",
+            "non-finite coefficient",
+        ));
+    }
+    Ok(CubicTensor {
+        n,
+        pair,
+        pair_count: np,
+        c,
+    })
+}
+
+fn membrane_row_vec(sh: &Shape, d: usize) -> Vector3<f64> {
+    let (l, c) = (d / 2, d % 2);
+    if c == 0 {
+        Vector3::new(sh.mx[l], 0.0, sh.my[l])
+    } else {
+        Vector3::new(0.0, sh.my[l], sh.mx[l])
+    }
+}
+
+fn membrane_row_dot(sh: &Shape, d: usize, v: &Vector3<f64>) -> f64 {
+    membrane_row_vec(sh, d).dot(v)
+}

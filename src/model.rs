@@ -1,0 +1,407 @@
+//! The finite-element model of the panel (physics.md section 3): per-element laminates, the
+//! global matrices M, K_b, K_m, K_G (per degree of T0), the thermal and piezoelectric loads,
+//! and the analyses that need the full model (vibration modes, thermal buckling).
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::case::{Case, TemperatureShape};
+use crate::error::{PanelError, Result};
+use crate::fem::banded::{BandedCholesky, SymBanded};
+use crate::fem::{assemble, eigen, DofMap, Mesh, QuadPoint, Shape, NB, NM};
+use crate::laminate::{bare_laminate, patched_laminate, reference_bending_stiffness, Laminate};
+
+/// Gauss order of every element integral (4 x 4 is exact for the linear matrices).
+pub const GAUSS_ORDER: usize = 4;
+
+/// A vibration mode of the full model: angular frequency (rad/s) and the shape over all bending
+/// dofs (constrained ones zero).
+#[derive(Debug, Clone)]
+pub struct VibrationMode {
+    pub omega: f64,
+    pub shape: Vec<f64>,
+}
+
+/// The assembled finite-element model of one case.
+#[derive(Debug, Clone)]
+pub struct PanelModel {
+    pub case: Case,
+    pub mesh: Mesh,
+    pub bare: Laminate,
+    pub patched: Option<Laminate>,
+    /// One flag per element: covered by the PZT patch.
+    pub patched_elements: Vec<bool>,
+    /// D110 of physics.md section 2, N m.
+    pub d110: f64,
+    /// Reference frequency omega0 = sqrt(D110 / (rho h a^4)), rad/s (bare laminate density).
+    pub omega0: f64,
+    /// Mass per area of the bare laminate, kg/m^2.
+    pub rho_h: f64,
+    pub bending_map: DofMap,
+    pub inplane_map: DofMap,
+    pub quad: Vec<QuadPoint>,
+    pub k_bending: SymBanded,
+    pub mass: SymBanded,
+    /// Geometric stiffness of the thermal prestress for T0 = 1 C.
+    pub k_geometric: SymBanded,
+    pub k_membrane_factor: BandedCholesky,
+    /// In-plane stress resultants (Nx, Ny, Nxy) at each element's quadrature points for T0 = 1 C.
+    pub prestress_per_t0: Vec<Vector3<f64>>,
+    /// Bending load of the thermal moment for T0 = 1 C, over all bending dofs.
+    pub thermal_load: Vec<f64>,
+    /// Bending load of the actuator for 1 V, over all bending dofs.
+    pub piezo_load: Vec<f64>,
+}
+
+fn curvature_row(sh: &Shape, d: usize) -> Vector3<f64> {
+    Vector3::new(-sh.nxx[d], -sh.nyy[d], -2.0 * sh.nxy[d])
+}
+
+fn membrane_row(sh: &Shape, d: usize) -> Vector3<f64> {
+    let (l, c) = (d / 2, d % 2);
+    if c == 0 {
+        Vector3::new(sh.mx[l], 0.0, sh.my[l])
+    } else {
+        Vector3::new(0.0, sh.my[l], sh.mx[l])
+    }
+}
+
+fn bending_stiffness(quad: &[QuadPoint], d: &Matrix3<f64>) -> [[f64; NB]; NB] {
+    let mut k = [[0.0; NB]; NB];
+    for q in quad {
+        let rows: Vec<Vector3<f64>> = (0..NB).map(|i| curvature_row(&q.shape, i)).collect();
+        for i in 0..NB {
+            let di = d * rows[i] * q.weight;
+            for j in 0..=i {
+                k[i][j] += di.dot(&rows[j]);
+            }
+        }
+    }
+    symmetrise(&mut k);
+    k
+}
+
+fn membrane_stiffness(quad: &[QuadPoint], a: &Matrix3<f64>) -> [[f64; NM]; NM] {
+    let mut k = [[0.0; NM]; NM];
+    for q in quad {
+        for i in 0..NM {
+            let ai = a * membrane_row(&q.shape, i) * q.weight;
+            for j in 0..=i {
+                k[i][j] += ai.dot(&membrane_row(&q.shape, j));
+            }
+        }
+    }
+    symmetrise(&mut k);
+    k
+}
+
+fn mass_matrix(quad: &[QuadPoint], rho_h: f64) -> [[f64; NB]; NB] {
+    let mut m = [[0.0; NB]; NB];
+    for q in quad {
+        for i in 0..NB {
+            for j in 0..=i {
+                m[i][j] += rho_h * q.weight * q.shape.n[i] * q.shape.n[j];
+            }
+        }
+    }
+    symmetrise(&mut m);
+    m
+}
+
+fn symmetrise<const N: usize>(k: &mut [[f64; N]; N]) {
+    for i in 0..N {
+        for j in 0..i {
+            k[j][i] = k[i][j];
+        }
+    }
+}
+
+impl PanelModel {
+    /// Assembles the model of a (validated) case.
+    pub fn build(case: &Case) -> Result<PanelModel> {
+        case.validate()?;
+        let mesh = Mesh::new(case.mesh.nx, case.mesh.ny, case.plate.a, case.plate.b);
+        let bare = bare_laminate(case)?;
+        let patched = if case.pzt.enabled {
+            Some(patched_laminate(case)?)
+        } else {
+            None
+        };
+        let patched_elements: Vec<bool> = (0..mesh.element_count())
+            .map(|e| {
+                let (x, y) = mesh.element_centre(e);
+                case.pzt.enabled
+                    && case
+                        .pzt
+                        .patches
+                        .iter()
+                        .any(|p| x > p.x0 && x < p.x1 && y > p.y0 && y < p.y1)
+            })
+            .collect();
+        if case.pzt.enabled && !patched_elements.iter().any(|&p| p) {
+            return Err(PanelError::field(
+                "pzt.patches",
+                format!("{:?}", case.pzt.patches),
+                format!(
+                    "patches that contain at least one element centre of the {} x {} mesh",
+                    mesh.nx, mesh.ny
+                ),
+            ));
+        }
+        let d110 = reference_bending_stiffness(case)?;
+        let rho_h = bare.mass_per_area;
+        let omega0 = (d110 / (rho_h * case.plate.a.powi(4))).sqrt();
+        let laminate_of = |e: usize| -> &Laminate {
+            match (&patched, patched_elements[e]) {
+                (Some(p), true) => p,
+                _ => &bare,
+            }
+        };
+
+        let quad = mesh.quadrature(GAUSS_ORDER);
+        let bending_map = DofMap::new(&mesh.bending_constraints(case.boundary.condition));
+        let inplane_map = DofMap::new(&mesh.inplane_constraints());
+        let elements = 0..mesh.element_count();
+        let bw_b = bending_map.bandwidth(elements.clone().map(|e| mesh.bending_dofs(e)));
+        let bw_m = inplane_map.bandwidth(elements.clone().map(|e| mesh.inplane_dofs(e)));
+        if bending_map.free_count == 0 || inplane_map.free_count == 0 {
+            return Err(PanelError::field(
+                "mesh",
+                format!("{} x {}", mesh.nx, mesh.ny),
+                "a mesh with interior nodes (at least 2 x 2 elements)",
+            ));
+        }
+
+        let kb_bare = bending_stiffness(&quad, &bare.d);
+        let m_bare = mass_matrix(&quad, bare.mass_per_area);
+        let km_bare = membrane_stiffness(&quad, &bare.a);
+        let (kb_patch, m_patch, km_patch) = match &patched {
+            Some(p) => (
+                bending_stiffness(&quad, &p.d),
+                mass_matrix(&quad, p.mass_per_area),
+                membrane_stiffness(&quad, &p.a),
+            ),
+            None => (kb_bare, m_bare, km_bare),
+        };
+        let pick = |e: usize| patched.is_some() && patched_elements[e];
+        let k_bending = assemble(
+            &bending_map,
+            bw_b,
+            elements.clone().map(|e| {
+                (
+                    mesh.bending_dofs(e),
+                    if pick(e) { kb_patch } else { kb_bare },
+                )
+            }),
+        );
+        let mass = assemble(
+            &bending_map,
+            bw_b,
+            elements
+                .clone()
+                .map(|e| (mesh.bending_dofs(e), if pick(e) { m_patch } else { m_bare })),
+        );
+        let k_membrane = assemble(
+            &inplane_map,
+            bw_m,
+            elements.clone().map(|e| {
+                (
+                    mesh.inplane_dofs(e),
+                    if pick(e) { km_patch } else { km_bare },
+                )
+            }),
+        );
+        let k_membrane_factor = k_membrane.cholesky("in-plane stiffness K_m")?;
+
+        // Temperature shape at the quadrature points, and the in-plane thermal load.
+        let theta = |e: usize, q: &QuadPoint| -> f64 {
+            match case.thermal.distribution {
+                TemperatureShape::Uniform => 1.0,
+                TemperatureShape::Sine => {
+                    let (ex, ey) = mesh.element_origin(e);
+                    let x = (ex as f64 + q.s) * mesh.dx;
+                    let y = (ey as f64 + q.t) * mesh.dy;
+                    (std::f64::consts::PI * x / mesh.a).sin()
+                        * (std::f64::consts::PI * y / mesh.b).sin()
+                }
+            }
+        };
+        let mut p_thermal = vec![0.0; inplane_map.full_count()];
+        let mut thermal_load = vec![0.0; bending_map.full_count()];
+        let mut piezo_load = vec![0.0; bending_map.full_count()];
+        for e in elements.clone() {
+            let lam = laminate_of(e);
+            let mdofs = mesh.inplane_dofs(e);
+            let bdofs = mesh.bending_dofs(e);
+            for q in &quad {
+                let th = theta(e, q);
+                for (i, &d) in mdofs.iter().enumerate() {
+                    p_thermal[d] += q.weight * th * membrane_row(&q.shape, i).dot(&lam.n_thermal);
+                }
+                for (i, &d) in bdofs.iter().enumerate() {
+                    let row = curvature_row(&q.shape, i);
+                    thermal_load[d] += q.weight * th * row.dot(&lam.m_thermal);
+                    if pick(e) {
+                        piezo_load[d] += q.weight * row.dot(&lam.m_piezo);
+                    }
+                }
+            }
+        }
+        let mut u_thermal = inplane_map.to_free(&p_thermal);
+        k_membrane_factor.solve_in_place(&mut u_thermal);
+        let u_thermal = inplane_map.to_full(&u_thermal);
+
+        // Prestress N0 = A eps0 - N_T theta, and its geometric stiffness.
+        let mut prestress_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
+        let mut kg_elements = Vec::with_capacity(mesh.element_count());
+        for e in elements.clone() {
+            let lam = laminate_of(e);
+            let mdofs = mesh.inplane_dofs(e);
+            let mut kg = [[0.0; NB]; NB];
+            for q in &quad {
+                let mut eps = Vector3::zeros();
+                for (i, &d) in mdofs.iter().enumerate() {
+                    eps += membrane_row(&q.shape, i) * u_thermal[d];
+                }
+                let n0 = lam.a * eps - lam.n_thermal * theta(e, q);
+                prestress_per_t0.push(n0);
+                let sh = &q.shape;
+                for i in 0..NB {
+                    let gx = n0[0] * sh.nx[i] + n0[2] * sh.ny[i];
+                    let gy = n0[2] * sh.nx[i] + n0[1] * sh.ny[i];
+                    for j in 0..=i {
+                        kg[i][j] += q.weight * (gx * sh.nx[j] + gy * sh.ny[j]);
+                    }
+                }
+            }
+            symmetrise(&mut kg);
+            kg_elements.push(kg);
+        }
+        let k_geometric = assemble(
+            &bending_map,
+            bw_b,
+            elements.map(|e| (mesh.bending_dofs(e), kg_elements[e])),
+        );
+
+        Ok(PanelModel {
+            case: case.clone(),
+            mesh,
+            bare,
+            patched,
+            patched_elements,
+            d110,
+            omega0,
+            rho_h,
+            bending_map,
+            inplane_map,
+            quad,
+            k_bending,
+            mass,
+            k_geometric,
+            k_membrane_factor,
+            prestress_per_t0,
+            thermal_load,
+            piezo_load,
+        })
+    }
+
+    /// Laminate of element e.
+    pub fn laminate(&self, e: usize) -> &Laminate {
+        match (&self.patched, self.patched_elements[e]) {
+            (Some(p), true) => p,
+            _ => &self.bare,
+        }
+    }
+
+    /// Whether any element has bending-extension coupling (unsymmetric lay-up).
+    pub fn has_coupling(&self) -> bool {
+        let scale = self.bare.a.norm() * self.case.plate.h;
+        self.bare.b.norm() > 1e-9 * scale || self.patched.is_some_and(|p| p.b.norm() > 1e-9 * scale)
+    }
+
+    /// The `count` lowest vibration modes of K_b + t0 K_G, normalised so that
+    /// phi^T M phi equals the bare panel mass rho h a b.
+    pub fn vibration_modes(&self, t0: f64, count: usize) -> Result<Vec<VibrationMode>> {
+        let k = if t0 == 0.0 {
+            self.k_bending.clone()
+        } else {
+            self.k_bending.plus_scaled(t0, &self.k_geometric)
+        };
+        let factor = k.cholesky("vibration stiffness K_b + T0 K_G").map_err(|e| match e {
+            PanelError::Numerical { .. } => PanelError::Model(format!(
+                "K_b + T0 K_G is not positive definite at T0 = {t0} C: the panel is buckled (T0 >= T0_cr), so it has no linear vibration modes there"
+            )),
+            other => other,
+        })?;
+        let count = count.min(self.bending_map.free_count);
+        let pairs =
+            eigen::largest_positive(&k, &factor, &self.mass, count, 1e-10, "vibration modes")?;
+        let reference_mass = self.rho_h * self.case.plate.a * self.case.plate.b;
+        Ok(pairs
+            .mu
+            .iter()
+            .zip(pairs.vectors)
+            .map(|(&mu, x)| {
+                // x^T K x = 1 and x^T M x = mu.
+                let scale = (reference_mass / mu).sqrt();
+                VibrationMode {
+                    omega: (1.0 / mu).sqrt(),
+                    shape: self
+                        .bending_map
+                        .to_full(&x.iter().map(|v| v * scale).collect::<Vec<_>>()),
+                }
+            })
+            .collect())
+    }
+
+    /// The critical amplitude T0_cr (C) of the case's temperature shape: the smallest T0 > 0 for
+    /// which K_b + T0 K_G is singular. None when heating never buckles the panel.
+    pub fn critical_temperature(&self) -> Result<Option<f64>> {
+        let factor = self.k_bending.cholesky("bending stiffness K_b")?;
+        let minus_kg = SymBanded::zeros(self.k_geometric.dim(), self.k_geometric.bandwidth())
+            .plus_scaled(-1.0, &self.k_geometric);
+        match eigen::largest_positive(
+            &self.k_bending,
+            &factor,
+            &minus_kg,
+            1,
+            1e-11,
+            "thermal buckling",
+        ) {
+            Ok(p) => Ok(p.mu.first().map(|mu| 1.0 / mu)),
+            Err(PanelError::Numerical { reason, .. })
+                if reason.contains("positive eigenvalues") =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// w at (x, y) of a field given over all bending dofs, m.
+    pub fn deflection_at(&self, field: &[f64], x: f64, y: f64) -> f64 {
+        let (e, s, t) = self.mesh.locate(x, y);
+        let sh = Shape::at(s, t, self.mesh.dx, self.mesh.dy);
+        self.mesh
+            .bending_dofs(e)
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| sh.n[i] * field[d])
+            .sum()
+    }
+
+    /// Element matrices of the aerodynamic operators for one element (the same for all):
+    /// K_A^e = int N^T N_x and G^e = int N^T N.
+    pub fn aero_element_matrices(&self) -> ([[f64; NB]; NB], [[f64; NB]; NB]) {
+        let mut ka = [[0.0; NB]; NB];
+        let mut g = [[0.0; NB]; NB];
+        for q in &self.quad {
+            for i in 0..NB {
+                for j in 0..NB {
+                    ka[i][j] += q.weight * q.shape.n[i] * q.shape.nx[j];
+                    g[i][j] += q.weight * q.shape.n[i] * q.shape.n[j];
+                }
+            }
+        }
+        (ka, g)
+    }
+}
