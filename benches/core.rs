@@ -1,1 +1,90 @@
-fn main() {}
+//! Benchmarks of the core: model building, one nonlinear force evaluation, time integration.
+//! Run with `cargo bench`; the README and closing notes quote these numbers.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use panel_flutter::analysis::BuiltCase;
+use panel_flutter::case::{Case, IntegratorKind};
+use panel_flutter::experiment::simulation_for;
+
+fn build(c: &mut Criterion) {
+    let paper = Case::paper();
+    c.bench_function(
+        "build default model (12x6, assembly + modes + modal model)",
+        |b| b.iter(|| BuiltCase::build(black_box(&paper)).expect("build")),
+    );
+    let fine = paper
+        .with_overrides(&["mesh.nx=48".into(), "mesh.ny=24".into()])
+        .expect("case");
+    let mut group = c.benchmark_group("fine");
+    group.sample_size(10);
+    group.bench_function("build 48x24 model", |b| {
+        b.iter(|| BuiltCase::build(black_box(&fine)).expect("build"))
+    });
+    group.finish();
+}
+
+fn force(c: &mut Criterion) {
+    let built = BuiltCase::build(&Case::paper()).expect("build");
+    let cubic = &built.modal.cubic;
+    let eta: Vec<f64> = (0..cubic.n).map(|i| 0.3 / (1.0 + i as f64)).collect();
+    let mut f = vec![0.0; cubic.n];
+    let mut t = vec![0.0; cubic.n * cubic.n];
+    let mut work = cubic.work();
+    c.bench_function("nonlinear modal force, 6 modes", |b| {
+        b.iter(|| cubic.force(black_box(&eta), &mut f, &mut work))
+    });
+    c.bench_function("nonlinear modal force and tangent, 6 modes", |b| {
+        b.iter(|| cubic.force_and_tangent(black_box(&eta), &mut f, &mut t, &mut work))
+    });
+}
+
+fn integrate(c: &mut Criterion) {
+    let mut group = c.benchmark_group("integrate");
+    group.sample_size(10);
+    for integrator in [IntegratorKind::Newmark, IntegratorKind::Rk4] {
+        let mut case = Case::paper();
+        case.simulation.integrator = integrator;
+        let built = BuiltCase::build(&case).expect("build");
+        // Settle into the limit cycle first, then time one second of physical time.
+        let mut settled = simulation_for(&built, &case).expect("sim");
+        settled.advance_to(60.0).expect("settle");
+        let one_second_tau = built.model.omega0;
+        group.bench_function(
+            format!("default panel, lambda 900, 1 s of limit cycle, {integrator:?}"),
+            |b| {
+                b.iter_batched(
+                    || simulation_for(&built, &case).map(|_| ()).expect("sim"),
+                    |_| {
+                        let mut sim = simulation_for(&built, &case).expect("sim");
+                        sim.advance_to(one_second_tau).expect("run");
+                        black_box(sim.w_over_h())
+                    },
+                    criterion::BatchSize::SmallInput,
+                )
+            },
+        );
+        let iso = {
+            let mut c = Case::isotropic_square();
+            c.aero.ca = 0.01;
+            c.simulation.integrator = integrator;
+            c
+        };
+        let built_iso = BuiltCase::build(&iso).expect("build");
+        group.bench_function(
+            format!("isotropic square, lambda 800, tau 0..100, {integrator:?}"),
+            |b| {
+                b.iter(|| {
+                    let mut sim = simulation_for(&built_iso, &iso).expect("sim");
+                    sim.advance_to(100.0).expect("run");
+                    black_box(sim.w_over_h())
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, build, force, integrate);
+criterion_main!(benches);

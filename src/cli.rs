@@ -8,6 +8,8 @@ use clap::{Args, Parser, Subcommand};
 
 use panel_flutter::analysis::{analyze, AnalysisReport, BuiltCase};
 use panel_flutter::case::Case;
+use panel_flutter::case::ControllerKind;
+use panel_flutter::experiment::{self, RunOptions};
 use panel_flutter::flutter::root_loci;
 
 #[derive(Parser)]
@@ -69,6 +71,66 @@ enum Command {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
+    /// Time history of the nonlinear modal model, open or closed loop.
+    Simulate {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// Length of the run in tau = omega0 t.
+        #[arg(long, default_value_t = 100.0)]
+        duration_tau: f64,
+        /// Controller: none, lqr or fl (default: the case's control.controller).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Run open loop until this tau, then switch the controller on (the note's experiment).
+        #[arg(long)]
+        switch_on_tau: Option<f64>,
+        /// Time history to CSV: tau, t_s, w_over_h, voltage_v, eta_1..eta_N.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Keep every k-th step in the CSV.
+        #[arg(long, default_value_t = 1)]
+        csv_every: usize,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Limit-cycle amplitude and frequency against lambda (parallel over lambda).
+    Bifurcation {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// START:STOP:STEP
+        #[arg(long, default_value = "0:1200:20")]
+        lambda: String,
+        /// Length of each run in tau.
+        #[arg(long, default_value_t = 150.0)]
+        duration_tau: f64,
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn parse_controller(text: &str) -> Result<ControllerKind> {
+    match text {
+        "none" => Ok(ControllerKind::None),
+        "lqr" => Ok(ControllerKind::Lqr),
+        "fl" => Ok(ControllerKind::Fl),
+        other => bail!("--controller = \"{other}\": expected none, lqr or fl"),
+    }
+}
+
+fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(len),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{what} [{{bar:40}}] {{pos}}/{{len}} {{elapsed}}"
+    )) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
 }
 
 pub fn run() -> Result<()> {
@@ -123,6 +185,149 @@ pub fn run() -> Result<()> {
             }
             Ok(())
         }
+        Command::Simulate {
+            case,
+            duration_tau,
+            controller,
+            switch_on_tau,
+            csv,
+            csv_every,
+            json,
+        } => {
+            let mut case = case.resolve()?;
+            if let Some(c) = controller {
+                case.control.controller = parse_controller(&c)?;
+            }
+            let switch_on_tau = switch_on_tau
+                .or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
+            if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
+                bail!("--switch-on-tau needs a controller (--controller lqr or fl)");
+            }
+            let built = BuiltCase::build(&case)?;
+            let mut sim = experiment::simulation_for(&built, &case)?;
+            let bar = progress_bar(100, "simulate");
+            let options = RunOptions {
+                duration_tau,
+                record_every: csv_every.max(1),
+                switch_on_tau,
+            };
+            let (rows, mut summary) =
+                experiment::run(&mut sim, &options, |f| bar.set_position((f * 100.0) as u64))?;
+            bar.finish_and_clear();
+            summary.controller = format!("{:?}", case.control.controller).to_lowercase();
+            if let Some(path) = csv {
+                let omega0 = built.model.omega0;
+                let n = built.modal.n;
+                let mut text = String::from("tau,t_s,w_over_h,voltage_v");
+                for i in 1..=n {
+                    text.push_str(&format!(",eta_{i}"));
+                }
+                text.push('\n');
+                for r in &rows {
+                    text.push_str(&format!(
+                        "{:.9e},{:.9e},{:.9e},{:.9e}",
+                        r.tau,
+                        r.tau / omega0,
+                        r.w_over_h,
+                        r.voltage_v
+                    ));
+                    for e in &r.eta {
+                        text.push_str(&format!(",{e:.9e}"));
+                    }
+                    text.push('\n');
+                }
+                write_atomically(&path, text.as_bytes())?;
+                eprintln!("wrote {} rows to {}", rows.len(), path.display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                print_summary(&summary);
+            }
+            Ok(())
+        }
+        Command::Bifurcation {
+            case,
+            lambda,
+            duration_tau,
+            csv,
+            json,
+        } => {
+            let case = case.resolve()?;
+            let lambdas = parse_range("--lambda", &lambda)?;
+            let built = BuiltCase::build(&case)?;
+            let bar = progress_bar(lambdas.len() as u64, "bifurcation");
+            let points =
+                experiment::bifurcation(&built, &case, &lambdas, duration_tau, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            if let Some(path) = csv {
+                let mut text = String::from(
+                    "lambda,lco_amplitude_w_over_h,lco_omega_over_omega0,settled,diverged\n",
+                );
+                for p in &points {
+                    text.push_str(&format!(
+                        "{},{:.9e},{},{},{}\n",
+                        p.lambda,
+                        p.lco_amplitude_w_over_h,
+                        p.lco_omega_over_omega0
+                            .map_or(String::new(), |w| format!("{w:.9e}")),
+                        p.settled,
+                        p.diverged.is_some()
+                    ));
+                }
+                write_atomically(&path, text.as_bytes())?;
+                eprintln!("wrote {} points to {}", points.len(), path.display());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&points)?);
+            } else {
+                println!(
+                    "{:>10} {:>14} {:>14} {:>8}",
+                    "lambda", "W_max/h", "omega/omega0", "settled"
+                );
+                for p in &points {
+                    println!(
+                        "{:>10.2} {:>14.5} {:>14} {:>8}{}",
+                        p.lambda,
+                        p.lco_amplitude_w_over_h,
+                        opt(p.lco_omega_over_omega0, 3),
+                        p.settled,
+                        if p.diverged.is_some() {
+                            "  diverged"
+                        } else {
+                            ""
+                        }
+                    );
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn print_summary(s: &experiment::RunSummary) {
+    println!(
+        "lambda {}  T0 {} C  controller {}  {} steps of dtau {:.3e} ({:.2} tau, {:.4} s)",
+        s.lambda, s.t0_c, s.controller, s.steps, s.dt_tau, s.duration_tau, s.duration_s
+    );
+    println!(
+        "  LCO amplitude W_max/h   {:.5}  (settled: {})",
+        s.lco_amplitude_w_over_h, s.settled
+    );
+    println!(
+        "  LCO frequency           {} omega0",
+        opt(s.lco_omega_over_omega0, 3)
+    );
+    println!(
+        "  final amplitude         {:.5}",
+        s.final_amplitude_w_over_h
+    );
+    if let Some(sup) = s.suppressed {
+        println!("  suppressed              {sup}");
+        println!("  peak / rms voltage      {:.1} V / {:.1} V  (V_max {:.1} V, saturated {:.1} % of steps)", s.peak_voltage_v, s.rms_voltage_v, s.v_max_v, 100.0 * s.saturated_fraction);
+    }
+    if let Some(d) = &s.diverged {
+        println!("  stopped: {d}");
     }
 }
 

@@ -239,7 +239,7 @@ mod tests {
         let case = Case::paper();
         let d110 = reference_bending_stiffness(&case).expect("laminate");
         // E1 h^3 / (12 (1 - nu12 nu21)), physics.md section 2.
-        let (e1, e2, nu12, h) = (155.0e9, 8.07e9, 0.22, 1.0e-3);
+        let (e1, e2, nu12, h): (f64, f64, f64, f64) = (155.0e9, 8.07e9, 0.22, 1.0e-3);
         let closed = e1 * h.powi(3) / (12.0 * (1.0 - nu12 * nu12 * e2 / e1));
         assert!((d110 - closed).abs() / closed < 1e-12, "{d110} vs {closed}");
         assert!(

@@ -7,11 +7,14 @@
 
 pub mod analysis;
 pub mod case;
+pub mod control;
 pub mod error;
+pub mod experiment;
 pub mod fem;
 pub mod flutter;
 pub mod laminate;
 pub mod modal;
 pub mod model;
+pub mod simulation;
 
 pub use error::{PanelError, Result};

@@ -24,26 +24,62 @@ pub struct ModeInfo {
 }
 
 /// The cubic modal force f_k = 2 sum C_(ks)(it) eta_s eta_i eta_t and its tangent, with C stored
-/// over unordered index pairs.
+/// over unordered index pairs (for the force) and densely over (k, s, j, t) (for the tangent).
 #[derive(Debug, Clone)]
 pub struct CubicTensor {
     pub n: usize,
     /// Pair index of (i, j), symmetric.
     pair: Vec<usize>,
+    /// The two indices of each pair, i <= j, and the multiplicity of eta_i eta_j in the sum.
+    pair_members: Vec<(usize, usize, f64)>,
     pair_count: usize,
     /// C over pairs, pair_count x pair_count, row-major, in tau units.
     c: Vec<f64>,
+    /// E[p][j][t] = C_(p)(jt), pair_count x N x N entries.
+    by_pair: Vec<f64>,
 }
 
 /// Scratch space for force and tangent evaluation, so the time loop allocates nothing.
 #[derive(Debug, Clone)]
 pub struct CubicWork {
+    /// x_p = multiplicity * eta_i eta_j
+    x: Vec<f64>,
+    /// g_p = sum_p' C_pp' x_p'
+    g: Vec<f64>,
     /// y_(p, j) = sum_t C_(p)(jt) eta_t
     y: Vec<f64>,
-    g: Vec<f64>,
 }
 
 impl CubicTensor {
+    fn new(
+        n: usize,
+        pair: Vec<usize>,
+        pair_members: Vec<(usize, usize)>,
+        c: Vec<f64>,
+    ) -> CubicTensor {
+        let np = pair_members.len();
+        let mut by_pair = vec![0.0; np * n * n];
+        for p in 0..np {
+            for j in 0..n {
+                for t in 0..n {
+                    by_pair[(p * n + j) * n + t] = c[p * np + pair[j * n + t]];
+                }
+            }
+        }
+        let pair_members = pair_members
+            .into_iter()
+            .map(|(i, j)| (i, j, if i == j { 1.0 } else { 2.0 }))
+            .collect();
+        CubicTensor {
+            n,
+            pair,
+            pair_members,
+            pair_count: np,
+            c,
+            by_pair,
+        }
+    }
+
     pub fn pair_index(&self, i: usize, j: usize) -> usize {
         self.pair[i * self.n + j]
     }
@@ -54,43 +90,38 @@ impl CubicTensor {
 
     pub fn work(&self) -> CubicWork {
         CubicWork {
-            y: vec![0.0; self.pair_count * self.n],
+            x: vec![0.0; self.pair_count],
             g: vec![0.0; self.pair_count],
+            y: vec![0.0; self.pair_count * self.n],
         }
     }
 
-    fn fill_y(&self, eta: &[f64], work: &mut CubicWork) {
-        let (n, np) = (self.n, self.pair_count);
-        for p in 0..np {
-            let row = &self.c[p * np..(p + 1) * np];
-            let mut gp = 0.0;
-            for j in 0..n {
-                let pj = &self.pair[j * n..(j + 1) * n];
-                let mut acc = 0.0;
-                for t in 0..n {
-                    acc += row[pj[t]] * eta[t];
-                }
-                work.y[p * n + j] = acc;
-                gp += acc * eta[j];
-            }
-            work.g[p] = gp;
+    fn fill_g(&self, eta: &[f64], work: &mut CubicWork) {
+        let np = self.pair_count;
+        for (x, &(i, j, m)) in work.x.iter_mut().zip(&self.pair_members) {
+            *x = m * eta[i] * eta[j];
+        }
+        for (p, g) in work.g.iter_mut().enumerate() {
+            *g = self.c[p * np..(p + 1) * np]
+                .iter()
+                .zip(&work.x)
+                .map(|(c, x)| c * x)
+                .sum();
         }
     }
 
-    /// force[k] = 2 sum_s g_(ks) eta_s.
+    /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t.
     pub fn force(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) {
-        self.fill_y(eta, work);
-        self.force_from_work(eta, force, work);
-    }
-
-    fn force_from_work(&self, eta: &[f64], force: &mut [f64], work: &CubicWork) {
+        self.fill_g(eta, work);
         let n = self.n;
         for k in 0..n {
-            let mut acc = 0.0;
-            for s in 0..n {
-                acc += work.g[self.pair[k * n + s]] * eta[s];
-            }
-            force[k] = 2.0 * acc;
+            let row = &self.pair[k * n..(k + 1) * n];
+            force[k] = 2.0
+                * row
+                    .iter()
+                    .zip(eta)
+                    .map(|(&p, e)| work.g[p] * e)
+                    .sum::<f64>();
         }
     }
 
@@ -102,25 +133,33 @@ impl CubicTensor {
         tangent: &mut [f64],
         work: &mut CubicWork,
     ) {
+        self.force(eta, force, work);
         let n = self.n;
-        self.fill_y(eta, work);
-        self.force_from_work(eta, force, work);
+        let eta = &eta[..n];
+        for (row, yv) in self.by_pair.chunks_exact(n).zip(work.y.iter_mut()) {
+            let mut acc = 0.0;
+            for t in 0..n {
+                acc += row[t] * eta[t];
+            }
+            *yv = acc;
+        }
         for k in 0..n {
+            let pk = &self.pair[k * n..(k + 1) * n];
             for j in 0..n {
                 let mut acc = 0.0;
                 for s in 0..n {
-                    acc += eta[s] * work.y[self.pair[k * n + s] * n + j];
+                    acc += eta[s] * work.y[pk[s] * n + j];
                 }
-                tangent[k * n + j] = 2.0 * work.g[self.pair[k * n + j]] + 4.0 * acc;
+                tangent[k * n + j] = 2.0 * work.g[pk[j]] + 4.0 * acc;
             }
         }
     }
 
     /// Strain energy of the cubic force, 1/4 eta . f(eta) (f is homogeneous of degree three).
     pub fn energy(&self, eta: &[f64], work: &mut CubicWork) -> f64 {
-        let mut f = vec![0.0; self.n];
-        self.force(eta, &mut f, work);
-        0.25 * eta.iter().zip(&f).map(|(a, b)| a * b).sum::<f64>()
+        self.fill_g(eta, work);
+        // U = 1/2 sum_p x_p g_p (each unordered pair counted with its multiplicity).
+        0.5 * work.x.iter().zip(&work.g).map(|(x, g)| x * g).sum::<f64>()
     }
 }
 
@@ -533,12 +572,7 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
             "non-finite coefficient",
         ));
     }
-    Ok(CubicTensor {
-        n,
-        pair,
-        pair_count: np,
-        c,
-    })
+    Ok(CubicTensor::new(n, pair, pairs, c))
 }
 
 fn membrane_row_vec(sh: &Shape, d: usize) -> Vector3<f64> {

@@ -405,3 +405,97 @@ impl PanelModel {
         (ka, g)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::Case;
+
+    fn element_quad() -> (Mesh, Vec<QuadPoint>) {
+        let mesh = Mesh::new(4, 3, 0.4, 0.3);
+        let quad = mesh.quadrature(GAUSS_ORDER);
+        (mesh, quad)
+    }
+
+    /// Nodal bending values of w = c0 + c1 x + c2 y + kxx x^2/2 on one element at the origin.
+    fn nodal_bending(mesh: &Mesh, c: [f64; 3], kxx: f64) -> [f64; NB] {
+        let mut u = [0.0; NB];
+        for l in 0..4 {
+            let (x, y) = ((l % 2) as f64 * mesh.dx, (l / 2) as f64 * mesh.dy);
+            u[4 * l] = c[0] + c[1] * x + c[2] * y + 0.5 * kxx * x * x;
+            u[4 * l + 1] = c[1] + kxx * x;
+            u[4 * l + 2] = c[2];
+        }
+        u
+    }
+
+    fn energy<const N: usize>(k: &[[f64; N]; N], u: &[f64; N]) -> f64 {
+        (0..N).map(|i| (0..N).map(|j| u[i] * k[i][j] * u[j]).sum::<f64>()).sum()
+    }
+
+    #[test]
+    fn rigid_motions_strain_nothing_and_constant_curvature_gives_d11_times_area() {
+        let (mesh, quad) = element_quad();
+        let lam = bare_laminate(&Case::paper()).unwrap();
+        let kb = bending_stiffness(&quad, &lam.d);
+        let rigid = nodal_bending(&mesh, [0.3, -1.2, 0.7], 0.0);
+        let scale = lam.d[(0, 0)] * mesh.dx * mesh.dy;
+        assert!(energy(&kb, &rigid).abs() < 1e-9 * scale, "rigid energy {}", energy(&kb, &rigid));
+        // w = x^2 / 2: kappa = (-1, 0, 0), so u^T K u = D11 * area exactly.
+        let bend = nodal_bending(&mesh, [0.0, 0.0, 0.0], 1.0);
+        let e = energy(&kb, &bend);
+        assert!((e - scale).abs() < 1e-10 * scale, "{e} vs {scale}");
+    }
+
+    #[test]
+    fn constant_membrane_strain_gives_a11_times_area() {
+        let (mesh, quad) = element_quad();
+        let lam = bare_laminate(&Case::paper()).unwrap();
+        let km = membrane_stiffness(&quad, &lam.a);
+        let mut u = [0.0; NM];
+        let mut rigid = [0.0; NM];
+        for l in 0..4 {
+            let (x, y) = ((l % 2) as f64 * mesh.dx, (l / 2) as f64 * mesh.dy);
+            u[2 * l] = x; // eps_x = 1
+            rigid[2 * l] = 0.2 - 0.5 * y; // translation + rotation
+            rigid[2 * l + 1] = -0.1 + 0.5 * x;
+        }
+        let area = mesh.dx * mesh.dy;
+        assert!((energy(&km, &u) - lam.a[(0, 0)] * area).abs() < 1e-10 * lam.a[(0, 0)] * area);
+        assert!(energy(&km, &rigid).abs() < 1e-12 * lam.a[(0, 0)] * area);
+    }
+
+    #[test]
+    fn global_matrices_are_symmetric_and_the_aero_matrix_is_skew_after_constraints() {
+        let model = PanelModel::build(&Case::paper()).unwrap();
+        let (ka, g) = model.aero_element_matrices();
+        for i in 0..NB {
+            for j in 0..NB {
+                assert!((g[i][j] - g[j][i]).abs() < 1e-15);
+            }
+        }
+        // Assemble K_A densely over the free dofs and check K_A + K_A^T = 0.
+        let map = &model.bending_map;
+        let n = map.free_count;
+        let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for e in 0..model.mesh.element_count() {
+            let dofs = model.mesh.bending_dofs(e);
+            for i in 0..NB {
+                for j in 0..NB {
+                    if let (Some(a), Some(b)) = (map.full_to_free[dofs[i]], map.full_to_free[dofs[j]]) {
+                        dense[(a, b)] += ka[i][j];
+                    }
+                }
+            }
+        }
+        let skew = (&dense + dense.transpose()).norm() / dense.norm();
+        assert!(skew < 1e-12, "K_A + K_A^T relative norm {skew}");
+        // Banded storage is symmetric by construction; check a product against its transpose.
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let y: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+        for m in [&model.k_bending, &model.mass, &model.k_geometric] {
+            let (a, b) = (m.bilinear(&x, &y), m.bilinear(&y, &x));
+            assert!((a - b).abs() < 1e-12 * a.abs().max(1e-30));
+        }
+    }
+}

@@ -91,7 +91,7 @@ impl SymBanded {
                     s -= l[ri + k] * l[rj + k];
                 }
                 if j == i {
-                    if !(s > 0.0) || !s.is_finite() {
+                    if s.is_nan() || s <= 0.0 || !s.is_finite() {
                         return Err(PanelError::numerical(
                             stage,
                             format!(
@@ -155,6 +155,31 @@ impl BandedCholesky {
     }
 }
 
+impl SymBanded {
+    /// self + alpha * other; both must share dimension and bandwidth.
+    pub fn plus_scaled(&self, alpha: f64, other: &SymBanded) -> SymBanded {
+        debug_assert_eq!((self.n, self.bw), (other.n, other.bw));
+        let data = self
+            .data
+            .iter()
+            .zip(&other.data)
+            .map(|(a, b)| a + alpha * b)
+            .collect();
+        SymBanded {
+            n: self.n,
+            bw: self.bw,
+            data,
+        }
+    }
+
+    /// x^T A y.
+    pub fn bilinear(&self, x: &[f64], y: &[f64]) -> f64 {
+        let mut ay = vec![0.0; self.n];
+        self.mul_vec(y, &mut ay);
+        x.iter().zip(&ay).map(|(a, b)| a * b).sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,30 +232,5 @@ mod tests {
         a.add(1, 1, 1.0);
         a.add(1, 0, 2.0);
         assert!(a.cholesky("test").is_err());
-    }
-}
-
-impl SymBanded {
-    /// self + alpha * other; both must share dimension and bandwidth.
-    pub fn plus_scaled(&self, alpha: f64, other: &SymBanded) -> SymBanded {
-        debug_assert_eq!((self.n, self.bw), (other.n, other.bw));
-        let data = self
-            .data
-            .iter()
-            .zip(&other.data)
-            .map(|(a, b)| a + alpha * b)
-            .collect();
-        SymBanded {
-            n: self.n,
-            bw: self.bw,
-            data,
-        }
-    }
-
-    /// x^T A y.
-    pub fn bilinear(&self, x: &[f64], y: &[f64]) -> f64 {
-        let mut ay = vec![0.0; self.n];
-        self.mul_vec(y, &mut ay);
-        x.iter().zip(&ay).map(|(a, b)| a * b).sum()
     }
 }

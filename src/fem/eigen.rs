@@ -120,7 +120,7 @@ pub fn largest_positive(
         }
         beta.push(1.0); // placeholder, set from the next norm (0 marks a restart)
 
-        let check = m >= wanted && (m % 8 == 0 || m == max_steps || m == n);
+        let check = m >= wanted && (m.is_multiple_of(8) || m == max_steps || m == n);
         if check {
             k.mul_vec(&w, &mut kw);
             let beta_m = dot(&w, &kw).max(0.0).sqrt();

@@ -1,0 +1,390 @@
+//! Flutter suppression (physics.md section 5): the controller interface (full state in,
+//! voltage out), LQR on the linear modal model with a continuous algebraic Riccati solver, and
+//! the feedback-linearisation law of Eqs. 15-20. Saturation is applied by the simulation to
+//! what the actuator receives.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{PanelError, Result};
+use crate::modal::{CubicWork, ModalModel};
+
+/// A state-feedback law: designed at (lambda, T0), then asked for a voltage each step.
+pub trait Controller: Send {
+    fn name(&self) -> &'static str;
+    /// (Re)designs the law for the current flow and temperature.
+    fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()>;
+    /// The commanded actuator voltage (V) before saturation.
+    fn voltage(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64;
+}
+
+/// Solution of A^T X + X A - X G X + Q = 0 with G = B R^-1 B^T.
+#[derive(Debug, Clone)]
+pub struct RiccatiSolution {
+    pub x: DMatrix<f64>,
+    /// ||residual||_F / (||A^T X||_F + ||X A||_F + ||X G X||_F + ||Q||_F).
+    pub relative_residual: f64,
+}
+
+fn frob(m: &DMatrix<f64>) -> f64 {
+    m.norm()
+}
+
+fn riccati_residual(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>, x: &DMatrix<f64>) -> f64 {
+    let atx = a.transpose() * x;
+    let xa = x * a;
+    let xgx = x * g * x;
+    let res = &atx + &xa - &xgx + q;
+    frob(&res) / (frob(&atx) + frob(&xa) + frob(&xgx) + frob(q)).max(1e-300)
+}
+
+/// Matrix sign function of the Hamiltonian (Newton with determinant scaling), then
+/// Newton-Kleinman refinement from the stabilising solution it gives.
+pub fn solve_care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<RiccatiSolution> {
+    const STAGE: &str = "Riccati equation";
+    let n = a.nrows();
+    let r_inv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| PanelError::numerical(STAGE, "R is singular"))?;
+    let g = b * &r_inv * b.transpose();
+    if a.iter()
+        .chain(q.iter())
+        .chain(g.iter())
+        .any(|v| !v.is_finite())
+    {
+        return Err(PanelError::numerical(STAGE, "non-finite A, B, Q or R"));
+    }
+    let mut z = DMatrix::zeros(2 * n, 2 * n);
+    z.view_mut((0, 0), (n, n)).copy_from(a);
+    z.view_mut((0, n), (n, n)).copy_from(&(-&g));
+    z.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    z.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let mut converged = false;
+    for _ in 0..100 {
+        let lu = z.clone().lu();
+        // |det Z|^(1/2n) from the LU diagonal, in logs (a plain det overflows).
+        let log_det: f64 = (0..2 * n).map(|i| lu.u()[(i, i)].abs().ln()).sum();
+        if !log_det.is_finite() {
+            return Err(PanelError::numerical(
+                STAGE,
+                "Hamiltonian has an eigenvalue on the imaginary axis (not stabilisable/detectable)",
+            ));
+        }
+        let c = (log_det / (2 * n) as f64).exp();
+        let z_inv = lu
+            .try_inverse()
+            .ok_or_else(|| PanelError::numerical(STAGE, "singular iterate in the sign function"))?;
+        let next = (&z / c + &z_inv * c) * 0.5;
+        let change = frob(&(&next - &z)) / frob(&next);
+        z = next;
+        if change < 1e-13 {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return Err(PanelError::numerical(
+            STAGE,
+            "sign function iteration did not converge",
+        ));
+    }
+    // [W12; W22 + I] X = -[W11 + I; W21], solved in the least-squares sense.
+    let mut lhs = DMatrix::zeros(2 * n, n);
+    let mut rhs = DMatrix::zeros(2 * n, n);
+    lhs.view_mut((0, 0), (n, n))
+        .copy_from(&z.view((0, n), (n, n)));
+    lhs.view_mut((n, 0), (n, n))
+        .copy_from(&(z.view((n, n), (n, n)) + DMatrix::identity(n, n)));
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(z.view((0, 0), (n, n)) + DMatrix::identity(n, n))));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-z.view((n, 0), (n, n))));
+    let normal = lhs.transpose() * &lhs;
+    let x = normal
+        .lu()
+        .solve(&(lhs.transpose() * rhs))
+        .ok_or_else(|| PanelError::numerical(STAGE, "singular least-squares system for X"))?;
+    let mut x = (&x + x.transpose()) * 0.5;
+    // Newton-Kleinman: (A - G X)^T X+ + X+ (A - G X) = -(Q + X G X).
+    let mut best = riccati_residual(a, &g, q, &x);
+    for _ in 0..8 {
+        if best < 1e-14 {
+            break;
+        }
+        let ak = a - &g * &x;
+        let rhs = -(q + &x * &g * &x);
+        let Some(next) = solve_lyapunov(&ak, &rhs) else {
+            break;
+        };
+        let next = (&next + next.transpose()) * 0.5;
+        let res = riccati_residual(a, &g, q, &next);
+        if res < best {
+            best = res;
+            x = next;
+        } else {
+            break;
+        }
+    }
+    if !best.is_finite() {
+        return Err(PanelError::numerical(STAGE, "non-finite solution"));
+    }
+    Ok(RiccatiSolution {
+        x,
+        relative_residual: best,
+    })
+}
+
+/// Solves A^T X + X A = C through the Kronecker form (the systems here have at most 2 x 40 states).
+fn solve_lyapunov(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let mut k = DMatrix::zeros(n * n, n * n);
+    // vec(A^T X + X A) = (I kron A^T + A^T kron I) vec(X), column-major vec.
+    for j in 0..n {
+        for i in 0..n {
+            let row = j * n + i;
+            for p in 0..n {
+                // (A^T X)_ij = sum_p A_pi X_pj
+                k[(row, j * n + p)] += a[(p, i)];
+                // (X A)_ij = sum_p X_ip A_pj
+                k[(row, p * n + i)] += a[(p, j)];
+            }
+        }
+    }
+    let rhs = DVector::from_iterator(n * n, c.iter().copied());
+    let sol = k.lu().solve(&rhs)?;
+    Some(DMatrix::from_column_slice(n, n, sol.as_slice()))
+}
+
+/// The structural stiffness used for the LQR state weight: Omega^2 + T0 K_G (symmetric), or
+/// Omega^2 alone when the heated panel is past buckling.
+pub fn structural_stiffness(modal: &ModalModel, t0: f64) -> DMatrix<f64> {
+    let k = modal.stiffness(0.0, t0);
+    let k = (&k + k.transpose()) * 0.5;
+    match k.clone().cholesky() {
+        Some(_) => k,
+        None => DMatrix::from_diagonal(&modal.omega2),
+    }
+}
+
+/// The linear design model at (lambda, T0): A (2N x 2N) and B (2N x 1).
+pub fn linear_design_model(
+    modal: &ModalModel,
+    lambda: f64,
+    t0: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = modal.n;
+    let a = modal.state_matrix(lambda, t0);
+    let mut b = DMatrix::zeros(2 * n, 1);
+    for i in 0..n {
+        b[(n + i, 0)] = modal.input[i];
+    }
+    (a, b)
+}
+
+/// LQR on the linear modal model, J = int E^T Q E + R V^2 dtau, Q = blockdiag(K_s, I).
+#[derive(Debug, Clone)]
+pub struct Lqr {
+    pub r: f64,
+    pub gain: DVector<f64>,
+    pub q: DMatrix<f64>,
+    pub relative_residual: f64,
+}
+
+impl Lqr {
+    pub fn new(r: f64) -> Lqr {
+        Lqr {
+            r,
+            gain: DVector::zeros(0),
+            q: DMatrix::zeros(0, 0),
+            relative_residual: f64::NAN,
+        }
+    }
+
+    pub fn designed(modal: &ModalModel, lambda: f64, t0: f64, r: f64) -> Result<Lqr> {
+        let mut lqr = Lqr::new(r);
+        lqr.design(modal, lambda, t0)?;
+        Ok(lqr)
+    }
+
+    /// Closed-loop eigenvalues of A - B K (units of omega0).
+    pub fn closed_loop_eigenvalues(
+        &self,
+        modal: &ModalModel,
+        lambda: f64,
+        t0: f64,
+    ) -> Result<Vec<nalgebra::Complex<f64>>> {
+        let (a, b) = linear_design_model(modal, lambda, t0);
+        let acl = a - &b * self.gain.transpose();
+        crate::flutter::eigenvalues(&acl, "LQR closed loop")
+    }
+}
+
+impl Controller for Lqr {
+    fn name(&self) -> &'static str {
+        "lqr"
+    }
+
+    fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()> {
+        let n = modal.n;
+        let (a, b) = linear_design_model(modal, lambda, t0);
+        let mut q = DMatrix::zeros(2 * n, 2 * n);
+        q.view_mut((0, 0), (n, n))
+            .copy_from(&structural_stiffness(modal, t0));
+        for i in 0..n {
+            q[(n + i, n + i)] = 1.0;
+        }
+        let r = DMatrix::from_element(1, 1, self.r);
+        let sol = solve_care(&a, &b, &q, &r)?;
+        self.gain =
+            DVector::from_iterator(2 * n, (b.transpose() * &sol.x / self.r).iter().copied());
+        self.q = q;
+        self.relative_residual = sol.relative_residual;
+        Ok(())
+    }
+
+    fn voltage(&mut self, _modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64 {
+        let n = eta.len();
+        -(0..n)
+            .map(|i| self.gain[i] * eta[i] + self.gain[n + i] * eta_dot[i])
+            .sum::<f64>()
+    }
+}
+
+/// Feedback linearisation with the pseudoinverse of the modal input (Eqs. 15-20), for any
+/// number of actuators m (columns of `input`); one actuator in the panel.
+#[derive(Debug, Clone)]
+pub struct FeedbackLinearisation {
+    pub zeta: f64,
+    /// Target frequencies w_ni (units of omega0); empty: the open-loop Omega_i / omega0.
+    pub omega_n: Vec<f64>,
+    input: DMatrix<f64>,
+    pinv: DMatrix<f64>,
+    stiffness: DMatrix<f64>,
+    damping: DMatrix<f64>,
+    thermal: DVector<f64>,
+    a_m: Vec<f64>,
+    b_m: Vec<f64>,
+    work: Option<CubicWork>,
+    f: Vec<f64>,
+    u: DVector<f64>,
+    out: DVector<f64>,
+}
+
+impl FeedbackLinearisation {
+    pub fn new(zeta: f64, omega_n: Vec<f64>) -> Self {
+        FeedbackLinearisation {
+            zeta,
+            omega_n,
+            input: DMatrix::zeros(0, 0),
+            pinv: DMatrix::zeros(0, 0),
+            stiffness: DMatrix::zeros(0, 0),
+            damping: DMatrix::zeros(0, 0),
+            thermal: DVector::zeros(0),
+            a_m: Vec::new(),
+            b_m: Vec::new(),
+            work: None,
+            f: Vec::new(),
+            u: DVector::zeros(0),
+            out: DVector::zeros(0),
+        }
+    }
+
+    /// Designs with an explicit input matrix (N x m): the panel passes its one column; tests
+    /// pass a fully actuated one.
+    pub fn design_with_input(
+        &mut self,
+        modal: &ModalModel,
+        input: DMatrix<f64>,
+        lambda: f64,
+        t0: f64,
+    ) -> Result<()> {
+        let n = modal.n;
+        let btb = input.transpose() * &input;
+        let inv = btb.try_inverse().ok_or_else(|| {
+            PanelError::numerical(
+                "feedback linearisation",
+                "the modal input has no pseudoinverse (B^T B singular)",
+            )
+        })?;
+        self.pinv = inv * input.transpose();
+        self.input = input;
+        self.stiffness = modal.stiffness(lambda, t0);
+        self.damping = modal.damping(lambda);
+        self.thermal = &modal.thermal * t0;
+        let w: Vec<f64> = if self.omega_n.is_empty() {
+            modal.omega2.iter().map(|v| v.sqrt()).collect()
+        } else {
+            self.omega_n.clone()
+        };
+        if w.len() != n {
+            return Err(PanelError::field(
+                "control.omega_n",
+                format!("{} values", w.len()),
+                format!("{n} values (one per mode)"),
+            ));
+        }
+        self.a_m = w.iter().map(|w| 2.0 * self.zeta * w).collect();
+        self.b_m = w.iter().map(|w| w * w).collect();
+        self.work = Some(modal.cubic.work());
+        self.f = vec![0.0; n];
+        self.u = DVector::zeros(n);
+        self.out = DVector::zeros(self.input.ncols());
+        Ok(())
+    }
+
+    /// Actuator commands V = B^+ (-F_T + u), u = (K + K1 + K2) eta + C eta' - A_m eta' - B_m eta.
+    pub fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> &DVector<f64> {
+        let n = eta.len();
+        let Some(work) = self.work.as_mut() else {
+            return &self.out;
+        };
+        modal.cubic.force(eta, &mut self.f, work);
+        for i in 0..n {
+            let mut s =
+                self.f[i] - self.thermal[i] - self.a_m[i] * eta_dot[i] - self.b_m[i] * eta[i];
+            for j in 0..n {
+                s += self.stiffness[(i, j)] * eta[j] + self.damping[(i, j)] * eta_dot[j];
+            }
+            self.u[i] = s;
+        }
+        self.out.gemv(1.0, &self.pinv, &self.u, 0.0);
+        &self.out
+    }
+}
+
+impl Controller for FeedbackLinearisation {
+    fn name(&self) -> &'static str {
+        "fl"
+    }
+
+    fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()> {
+        let input = DMatrix::from_column_slice(modal.n, 1, modal.input.as_slice());
+        if modal.input.norm() == 0.0 {
+            return Err(PanelError::Model(
+                "the panel has no actuator (pzt.enabled = false or zero modal input)".into(),
+            ));
+        }
+        self.design_with_input(modal, input, lambda, t0)
+    }
+
+    fn voltage(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64 {
+        self.voltages(modal, eta, eta_dot)[0]
+    }
+}
+
+/// Builds the case's controller, or None for open loop.
+pub fn controller_for(case: &crate::case::Case) -> Option<Box<dyn Controller>> {
+    match case.control.controller {
+        crate::case::ControllerKind::None => None,
+        crate::case::ControllerKind::Lqr => Some(Box::new(Lqr::new(case.control.r))),
+        crate::case::ControllerKind::Fl => Some(Box::new(FeedbackLinearisation::new(
+            case.control.zeta,
+            case.control.omega_n.clone(),
+        ))),
+    }
+}
