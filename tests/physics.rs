@@ -1,0 +1,275 @@
+//! Physics checks against independent results: closed forms, a separate Rayleigh-Ritz
+//! computation written here, and the reference numbers of physics.md section 6. Each test
+//! states its tolerance.
+
+use std::f64::consts::PI;
+
+use nalgebra::DMatrix;
+use panel_flutter::analysis::{analyze, BuiltCase};
+use panel_flutter::case::{Case, IntegratorKind};
+use panel_flutter::experiment::{crossing_frequency, run, simulation_for, RunOptions};
+use panel_flutter::flutter::flutter_boundary;
+use panel_flutter::laminate::bare_laminate;
+use panel_flutter::PanelError;
+
+fn case(base: Case, overrides: &[&str]) -> Case {
+    let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    base.with_overrides(&o).expect("valid overrides")
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+fn iso(overrides: &[&str]) -> BuiltCase {
+    BuiltCase::build(&case(Case::isotropic_square(), overrides)).expect("build")
+}
+
+// ---------------------------------------------------------------- linear: isotropic plate
+
+#[test]
+fn isotropic_frequencies_match_the_closed_form_within_half_a_percent() {
+    let c = case(Case::isotropic_square(), &["mesh.nx=12", "mesh.ny=12"]);
+    let b = BuiltCase::build(&c).unwrap();
+    let report = analyze(&b).unwrap();
+    let (e, nu, rho, h, a): (f64, f64, f64, f64, f64) = (71.0e9, 0.3, 2700.0, 1.0e-3, 0.3);
+    let d = e * h * h * h / (12.0 * (1.0 - nu * nu));
+    let mut closed: Vec<f64> = Vec::new();
+    for m in 1..=6 {
+        for n in 1..=6 {
+            let w = PI * PI * ((m * m + n * n) as f64 / (a * a)) * (d / (rho * h)).sqrt();
+            closed.push(w / (2.0 * PI));
+        }
+    }
+    closed.sort_by(f64::total_cmp);
+    for (i, f) in report.natural_frequencies_hz.iter().take(8).enumerate() {
+        assert!(rel(*f, closed[i]) < 0.005, "mode {}: {f} Hz vs closed form {} Hz", i + 1, closed[i]);
+    }
+    // omega_11 / omega0 = 2 pi^2 for the square plate.
+    assert!(rel(b.modal.modes[0].omega_over_omega0, 2.0 * PI * PI) < 0.005);
+}
+
+#[test]
+fn isotropic_flutter_boundaries_match_galerkin_within_one_percent() {
+    // physics.md section 6, 24 x 12 mesh.
+    let cases: [(&str, &str, f64, Option<f64>); 4] = [
+        ("modes.count=2", "aero.ca=0", 383.55, Some(37.58)),
+        ("modes.count=6", "aero.ca=0", 511.84, Some(42.96)),
+        ("modes.count=6", "aero.ca=0.01", 514.09, None),
+        ("modes.count=8", "aero.ca=0", 512.49, None),
+    ];
+    for (modes, ca, lambda_ref, omega_ref) in cases {
+        let b = iso(&["mesh.nx=24", "mesh.ny=12", modes, ca]);
+        let f = flutter_boundary(&b.modal, 0.0).unwrap().expect("flutters");
+        assert!(rel(f.lambda_cr, lambda_ref) < 0.01, "{modes} {ca}: lambda_cr {} vs {lambda_ref}", f.lambda_cr);
+        if let Some(w) = omega_ref {
+            assert!(rel(f.omega_over_omega0, w) < 0.01, "{modes}: omega_f {} vs {w}", f.omega_over_omega0);
+        }
+    }
+    // 2-mode closed form 63 pi^4 / 16 at tighter tolerance.
+    let b = iso(&["mesh.nx=24", "mesh.ny=12", "modes.count=2"]);
+    let f = flutter_boundary(&b.modal, 0.0).unwrap().unwrap();
+    assert!(rel(f.lambda_cr, 63.0 * PI.powi(4) / 16.0) < 1e-3, "{}", f.lambda_cr);
+}
+
+// ---------------------------------------------------------------- linear: bare laminate
+
+/// Rayleigh-Ritz with a double sine series for a simply supported anisotropic plate: an
+/// independent calculation of the bare laminate's frequencies (Hz), ascending.
+fn ritz_frequencies(c: &Case, terms: usize) -> Vec<f64> {
+    let lam = bare_laminate(c).unwrap();
+    let d = lam.d;
+    let (a, b) = (c.plate.a, c.plate.b);
+    let sc = |m: usize, p: usize, l: f64| -> f64 {
+        // int_0^l sin(m pi x/l) cos(p pi x/l) dx
+        if m == p || (m + p) % 2 == 0 {
+            0.0
+        } else {
+            let (m, p) = (m as f64, p as f64);
+            l * m * 2.0 / (PI * (m * m - p * p))
+        }
+    };
+    let idx: Vec<(usize, usize)> = (1..=terms).flat_map(|m| (1..=terms).map(move |n| (m, n))).collect();
+    let k_dim = idx.len();
+    let mut k = DMatrix::<f64>::zeros(k_dim, k_dim);
+    for (i, &(m, n)) in idx.iter().enumerate() {
+        for (j, &(p, q)) in idx.iter().enumerate() {
+            let (am, bn, ap, bq) = (m as f64 * PI / a, n as f64 * PI / b, p as f64 * PI / a, q as f64 * PI / b);
+            let ss = if m == p && n == q { a * b / 4.0 } else { 0.0 };
+            let mut v = ss * (d[(0, 0)] * am * am * ap * ap + d[(1, 1)] * bn * bn * bq * bq + d[(0, 1)] * (am * am * bq * bq + bn * bn * ap * ap) + 4.0 * d[(2, 2)] * am * bn * ap * bq);
+            // w_xx^i w_xy^j: (-am^2 s_m s_n)(ap bq c_p c_q); w_xy^i w_xx^j likewise.
+            let xxi_xyj = -am * am * ap * bq * sc(m, p, a) * sc(n, q, b);
+            let xyi_xxj = -ap * ap * am * bn * sc(p, m, a) * sc(q, n, b);
+            let yyi_xyj = -bn * bn * ap * bq * sc(m, p, a) * sc(n, q, b);
+            let xyi_yyj = -bq * bq * am * bn * sc(p, m, a) * sc(q, n, b);
+            v += 2.0 * d[(0, 2)] * (xxi_xyj + xyi_xxj) + 2.0 * d[(1, 2)] * (yyi_xyj + xyi_yyj);
+            k[(i, j)] = v;
+        }
+    }
+    let mass = lam.mass_per_area * a * b / 4.0;
+    let eig = nalgebra::SymmetricEigen::new((&k + k.transpose()) * (0.5 / mass));
+    let mut f: Vec<f64> = eig.eigenvalues.iter().map(|w2| w2.sqrt() / (2.0 * PI)).collect();
+    f.sort_by(f64::total_cmp);
+    f
+}
+
+#[test]
+fn bare_laminate_matches_rayleigh_ritz_and_the_reference_values() {
+    let c = case(Case::paper(), &["pzt.enabled=false"]);
+    let b = BuiltCase::build(&c).unwrap();
+    let r = analyze(&b).unwrap();
+    assert!(rel(r.d110_n_m, 12.949) < 0.015, "D110 {}", r.d110_n_m);
+    assert!(rel(r.omega0_rad_s, 32.12) < 0.015, "omega0 {}", r.omega0_rad_s);
+    assert!(rel(r.natural_frequencies_hz[0], 70.16) < 0.015, "f1 {}", r.natural_frequencies_hz[0]);
+    let ritz = ritz_frequencies(&c, 16);
+    for i in 0..3 {
+        assert!(rel(r.natural_frequencies_hz[i], ritz[i]) < 0.015, "mode {}: FE {} Hz vs Ritz {} Hz", i + 1, r.natural_frequencies_hz[i], ritz[i]);
+    }
+    let t_cr = r.delta_t_cr_c.expect("buckles");
+    assert!(rel(t_cr, 18.88) < 0.015, "T0_cr {t_cr}");
+    let u = BuiltCase::build(&case(c, &["thermal.distribution=\"uniform\""])).unwrap();
+    let t_u = u.model.critical_temperature().unwrap().unwrap();
+    assert!(rel(t_u, 9.55) < 0.015, "uniform T0_cr {t_u}");
+}
+
+#[test]
+fn linear_frequencies_drop_to_zero_at_the_buckling_temperature() {
+    // The fundamental of K_b + T0 K_G vanishes as T0 -> T0_cr: omega^2 is linear in T0 for the
+    // buckling mode, so omega^2(T0) / omega^2(0) ~ 1 - T0/T0_cr near it (checked at 90 %).
+    let c = case(Case::paper(), &["pzt.enabled=false"]);
+    let b = BuiltCase::build(&c).unwrap();
+    let t_cr = b.model.critical_temperature().unwrap().unwrap();
+    let w0 = b.model.vibration_modes(0.0, 1).unwrap()[0].omega;
+    let w9 = b.model.vibration_modes(0.9 * t_cr, 1).unwrap()[0].omega;
+    let ratio = (w9 / w0).powi(2);
+    assert!(ratio < 0.2 && ratio > 0.0, "omega^2 ratio at 0.9 T0_cr: {ratio}");
+    assert!(matches!(b.model.vibration_modes(1.01 * t_cr, 1), Err(PanelError::Model(_))));
+}
+
+// ---------------------------------------------------------------- nonlinear
+
+#[test]
+fn single_mode_duffing_coefficient_and_frequency_ratio() {
+    let b = iso(&["mesh.nx=24", "mesh.ny=24", "modes.count=1", "observation.x_over_a=0.5", "aero.lambda=0"]);
+    let m = &b.modal;
+    let phi_c = m.observation[0];
+    let p = m.cubic.pair_index(0, 0);
+    // eta'' + w^2 eta + 2 C eta^3 = 0 and W/h = phi_c eta: kappa = 2 C / (w^2 phi_c^2).
+    let kappa = 2.0 * m.cubic.coefficient(p, p) / (m.omega2[0] * phi_c * phi_c);
+    assert!(rel(kappa, 1.323) < 0.01, "kappa {kappa}");
+    // Released from W/h = 1 at rest: the period gives omega_NL / omega_L = 1.404 (exact Duffing).
+    for integrator in [IntegratorKind::Newmark, IntegratorKind::Rk4] {
+        let mut c = b.model.case.clone();
+        c.simulation.integrator = integrator;
+        c.simulation.initial_w_over_h = 1.0;
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let (rows, _) = run(&mut sim, &RunOptions { duration_tau: 5.0, record_every: 1, switch_on_tau: None }, |_| {}).unwrap();
+        let taus: Vec<f64> = rows.iter().map(|r| r.tau).collect();
+        let ws: Vec<f64> = rows.iter().map(|r| r.w_over_h).collect();
+        let peak = ws.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        assert!(rel(peak, 1.0) < 1e-3, "amplitude stays 1: {peak}");
+        let omega = crossing_frequency(&taus, &ws, 0.0).unwrap();
+        let ratio = omega / m.omega2[0].sqrt();
+        assert!(rel(ratio, 1.404) < 0.01, "{integrator:?}: ratio {ratio}");
+    }
+}
+
+#[test]
+fn isotropic_limit_cycle_at_lambda_800_matches_the_reference() {
+    // physics.md: 6 modes, c_a = 0.01, lambda = 800: W_max/h = 1.055 at (0.75a, 0.5b), 55.6 omega0.
+    let b = iso(&["mesh.nx=24", "mesh.ny=12", "aero.ca=0.01", "aero.lambda=800"]);
+    let c = b.model.case.clone();
+    let mut sim = simulation_for(&b, &c).unwrap();
+    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+    assert!(s.settled);
+    assert!(rel(s.lco_amplitude_w_over_h, 1.055) < 0.03, "W_max/h {}", s.lco_amplitude_w_over_h);
+    let w = s.lco_omega_over_omega0.unwrap();
+    assert!(rel(w, 55.6) < 0.03, "omega {w}");
+}
+
+#[test]
+fn perturbations_decay_below_the_flutter_boundary_and_grow_above_it() {
+    let b = iso(&["aero.ca=0.01"]);
+    let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
+    for (factor, grows) in [(0.9, false), (1.1, true)] {
+        let mut c = b.model.case.clone();
+        c.aero.lambda = factor * lcr;
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let (_, s) = run(&mut sim, &RunOptions { duration_tau: 200.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+        let start = c.simulation.initial_w_over_h;
+        if grows {
+            assert!(s.final_amplitude_w_over_h > 10.0 * start, "lambda {}: {}", c.aero.lambda, s.final_amplitude_w_over_h);
+        } else {
+            assert!(s.final_amplitude_w_over_h < 0.1 * start, "lambda {}: {}", c.aero.lambda, s.final_amplitude_w_over_h);
+        }
+    }
+}
+
+#[test]
+fn undamped_nonlinear_motion_conserves_energy_over_1000_periods() {
+    let b = iso(&["aero.lambda=0", "aero.ca=0"]);
+    let period = 2.0 * PI / b.modal.omega2[0].sqrt();
+    // RK4 loses energy at O(h^4) per period; average-acceleration Newmark conserves it exactly
+    // only for linear forces, and for the cubic ones keeps a bounded O(h^2) error.
+    for (integrator, bound) in [(IntegratorKind::Rk4, 1e-4), (IntegratorKind::Newmark, 1e-3)] {
+        let mut c = b.model.case.clone();
+        c.simulation.integrator = integrator;
+        c.simulation.initial_w_over_h = 1.0;
+        // 20 steps per period of the fastest mode (the cubic terms feed all of them).
+        let fastest = b.modal.omega2.max().sqrt();
+        c.simulation.dt_tau = 2.0 * PI / fastest / 20.0;
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let e0 = sim.energy();
+        let mut drift = 0.0f64;
+        for k in 1..=10 {
+            sim.advance_to(100.0 * k as f64 * period).unwrap();
+            drift = drift.max((sim.energy() - e0).abs() / e0);
+        }
+        assert!(drift < bound, "{integrator:?}: relative energy drift {drift:.3e} over 1000 periods (bound {bound:.0e})");
+    }
+}
+
+#[test]
+fn both_integrators_converge_to_the_same_limit_cycle() {
+    let amplitude = |integrator: IntegratorKind, dt: f64| {
+        let b = iso(&["aero.ca=0.01", "aero.lambda=800"]);
+        let mut c = b.model.case.clone();
+        c.simulation.integrator = integrator;
+        c.simulation.dt_tau = dt;
+        let mut sim = simulation_for(&b, &c).unwrap();
+        run(&mut sim, &RunOptions { duration_tau: 60.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap().1.lco_amplitude_w_over_h
+    };
+    let coarse = (amplitude(IntegratorKind::Newmark, 2e-3) - amplitude(IntegratorKind::Rk4, 2e-3)).abs();
+    let fine = (amplitude(IntegratorKind::Newmark, 5e-4) - amplitude(IntegratorKind::Rk4, 5e-4)).abs();
+    assert!(fine < 1e-3, "difference at dtau = 5e-4: {fine}");
+    assert!(fine < coarse, "the difference shrinks with the step: {coarse} -> {fine}");
+}
+
+#[test]
+fn a_diverging_run_stops_with_a_typed_error() {
+    // Far past buckling the nonlinear model has no bounded answer once w/h passes the limit.
+    let b = iso(&["aero.ca=0.01", "aero.lambda=800", "simulation.divergence_w_over_h=0.5"]);
+    let c = b.model.case.clone();
+    let mut sim = simulation_for(&b, &c).unwrap();
+    match sim.advance_to(100.0) {
+        Err(PanelError::Diverged { tau, reason, .. }) => {
+            assert!(tau > 0.0 && tau < 100.0);
+            assert!(reason.contains("exceeds the limit 0.5"), "{reason}");
+        }
+        other => panic!("expected a divergence, got {other:?}"),
+    }
+    // The experiment layer keeps what ran and says why it stopped.
+    let mut sim = simulation_for(&b, &c).unwrap();
+    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: 1, switch_on_tau: None }, |_| {}).unwrap();
+    assert!(s.diverged.is_some() && !s.settled);
+}
+
+#[test]
+fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
+    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
+    assert!(lcr < 900.0, "the note: lambda_cr < 900, got {lcr}");
+    let mut sim = simulation_for(&b, &b.model.case).unwrap();
+    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+    assert!(s.settled && s.lco_amplitude_w_over_h > 0.5, "{s:?}");
+}
