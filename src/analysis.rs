@@ -100,3 +100,51 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
         notes,
     })
 }
+
+/// One leading-edge patch layout of the calibration study.
+#[derive(Debug, Clone, Serialize)]
+pub struct PatchStudyRow {
+    /// Element columns from the leading edge.
+    pub columns: usize,
+    /// Element rows, centred on the span.
+    pub rows: usize,
+    pub x1_m: f64,
+    pub y0_m: f64,
+    pub y1_m: f64,
+    pub delta_t_cr_c: Option<f64>,
+    pub lambda_cr: Option<f64>,
+}
+
+/// T0_cr and lambda_cr for rectangular leading-edge patches of whole elements (`columns` x
+/// `rows`, centred spanwise), on the case's mesh: the data behind the `paper` patch choice.
+pub fn patch_study(case: &Case, max_columns: usize) -> Result<Vec<PatchStudyRow>> {
+    let (nx, ny) = (case.mesh.nx, case.mesh.ny);
+    let (dx, dy) = (case.plate.a / nx as f64, case.plate.b / ny as f64);
+    let mut rows = Vec::new();
+    for columns in 1..=max_columns.min(nx) {
+        for span in (1..=ny).filter(|r| (ny - r) % 2 == 0) {
+            let mut c = case.clone();
+            c.pzt.enabled = true;
+            let y0 = ((ny - span) / 2) as f64 * dy;
+            c.pzt.patches = vec![crate::case::Patch {
+                x0: 0.0,
+                x1: columns as f64 * dx,
+                y0,
+                y1: y0 + span as f64 * dy,
+            }];
+            let built = BuiltCase::build(&c)?;
+            let t_cr = built.model.critical_temperature()?;
+            let lambda_cr = flutter_boundary(&built.modal, 0.0)?.map(|f| f.lambda_cr);
+            rows.push(PatchStudyRow {
+                columns,
+                rows: span,
+                x1_m: columns as f64 * dx,
+                y0_m: y0,
+                y1_m: y0 + span as f64 * dy,
+                delta_t_cr_c: t_cr,
+                lambda_cr,
+            });
+        }
+    }
+    Ok(rows)
+}

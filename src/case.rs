@@ -271,9 +271,10 @@ fn material_library() -> BTreeMap<String, Material> {
 }
 
 /// The leading-edge patch of the `paper` preset, in elements of the 12 x 6 mesh: the first
-/// `PAPER_PATCH_ELEMENTS_X` element columns, the full span. See README ("The PZT patch").
-pub const PAPER_PATCH_ELEMENTS_X: usize = 2;
-pub const PAPER_PATCH_ELEMENTS_Y: (usize, usize) = (0, 6);
+/// `PAPER_PATCH_ELEMENTS_X` element columns and element rows `PAPER_PATCH_ELEMENTS_Y` (the
+/// middle two thirds of the span). See README ("The PZT patch") for how it was chosen.
+pub const PAPER_PATCH_ELEMENTS_X: usize = 3;
+pub const PAPER_PATCH_ELEMENTS_Y: (usize, usize) = (1, 5);
 
 impl Case {
     /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
@@ -336,7 +337,7 @@ impl Case {
             },
             control: Control {
                 controller: ControllerKind::None,
-                r: 1.0e-6,
+                r: 3.0e-2,
                 zeta: 0.707,
                 omega_n: Vec::new(),
                 switch_on_tau: 0.0,

@@ -71,6 +71,37 @@ enum Command {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
+    /// T0_cr and lambda_cr against the size of a leading-edge PZT patch (whole elements).
+    PatchStudy {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// Largest number of element columns from the leading edge.
+        #[arg(long, default_value_t = 4)]
+        max_columns: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The linear modal model at the case's lambda and T0 (tau units) and its LQR design.
+    Model {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// Print JSON (the only format).
+        #[arg(long)]
+        json: bool,
+    },
+    /// The largest lambda at which the saturated controller suppresses the settled limit cycle.
+    LambdaMax {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// lqr or fl (default: the case's control.controller, else lqr).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Stop when the bracket is narrower than this fraction of lambda_max.
+        #[arg(long, default_value_t = 0.005)]
+        tolerance: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time history of the nonlinear modal model, open or closed loop.
     Simulate {
         #[command(flatten)]
@@ -243,6 +274,110 @@ pub fn run() -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&summary)?);
             } else {
                 print_summary(&summary);
+            }
+            Ok(())
+        }
+        Command::PatchStudy {
+            case,
+            max_columns,
+            json,
+        } => {
+            let case = case.resolve()?;
+            let bare = panel_flutter::model::PanelModel::build(&Case {
+                pzt: panel_flutter::case::Pzt {
+                    enabled: false,
+                    ..case.pzt.clone()
+                },
+                ..case.clone()
+            })?
+            .critical_temperature()?;
+            let rows = panel_flutter::analysis::patch_study(&case, max_columns)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                println!(
+                    "bare laminate: T0_cr = {} C   (the note, with its patch: 18.37 C)",
+                    opt(bare, 3)
+                );
+                println!(
+                    "{:>8} {:>6} {:>10} {:>16} {:>10} {:>10}",
+                    "columns", "rows", "x1 (m)", "y0..y1 (m)", "T0_cr (C)", "lambda_cr"
+                );
+                for r in &rows {
+                    println!(
+                        "{:>8} {:>6} {:>10.4} {:>16} {:>10} {:>10}",
+                        r.columns,
+                        r.rows,
+                        r.x1_m,
+                        format!("{:.3}..{:.3}", r.y0_m, r.y1_m),
+                        opt(r.delta_t_cr_c, 3),
+                        opt(r.lambda_cr, 1)
+                    );
+                }
+            }
+            Ok(())
+        }
+        Command::Model { case, json: _ } => {
+            let case = case.resolve()?;
+            let built = BuiltCase::build(&case)?;
+            let report = panel_flutter::control::ModelReport::new(
+                &built.modal,
+                case.aero.lambda,
+                case.thermal.t0,
+                case.control.r,
+                case.control.zeta,
+                &case.control.omega_n,
+            )?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }
+        Command::LambdaMax {
+            case,
+            controller,
+            tolerance,
+            json,
+        } => {
+            let mut case = case.resolve()?;
+            case.control.controller = match controller {
+                Some(c) => parse_controller(&c)?,
+                None if case.control.controller == ControllerKind::None => ControllerKind::Lqr,
+                None => case.control.controller,
+            };
+            if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 0.5) {
+                bail!("--tolerance = {tolerance}: expected a number between 0 and 0.5");
+            }
+            let built = BuiltCase::build(&case)?;
+            let bar = indicatif::ProgressBar::new_spinner();
+            let result = experiment::lambda_max(&built, &case, tolerance, &|t| {
+                bar.set_message(format!(
+                    "lambda {:.1}: {}",
+                    t.lambda,
+                    if t.suppressed {
+                        "suppressed"
+                    } else {
+                        "not suppressed"
+                    }
+                ));
+                bar.tick();
+            })?;
+            bar.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!(
+                    "controller {}  V_max {:.1} V  lambda_cr {:.2}",
+                    result.controller, result.v_max_v, result.lambda_cr
+                );
+                println!(
+                    "lambda_max = {:.2}   bracket [{:.2}, {:.2}]  ({} trials)",
+                    result.lambda_max,
+                    result.bracket[0],
+                    result.bracket[1],
+                    result.trials.len()
+                );
+                for t in &result.trials {
+                    println!("  lambda {:>9.2}  LCO {:>7.4}  {:<15} peak {:>6.1} V  rms {:>6.1} V  saturated {:>5.1} %", t.lambda, t.lco_amplitude_w_over_h, if t.suppressed { "suppressed" } else { "not suppressed" }, t.summary.peak_voltage_v, t.summary.rms_voltage_v, 100.0 * t.summary.saturated_fraction);
+                }
             }
             Ok(())
         }

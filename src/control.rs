@@ -388,3 +388,120 @@ pub fn controller_for(case: &crate::case::Case) -> Option<Box<dyn Controller>> {
         ))),
     }
 }
+
+/// The linear modal model at (lambda, T0) and its LQR design, for other tools (`model --json`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModelReport {
+    pub lambda: f64,
+    pub t0_c: f64,
+    pub units: &'static str,
+    pub stiffness: Vec<Vec<f64>>,
+    pub damping: Vec<Vec<f64>>,
+    pub input: Vec<f64>,
+    pub observation: Vec<f64>,
+    pub lqr: LqrReport,
+    pub fl: FlReport,
+}
+
+/// The feedback-linearisation loop linearised about rest, without saturation:
+/// eta'' = P(-A_m eta' - B_m eta) + (I - P)(-C eta' - K eta), P = b b^T / (b^T b).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FlReport {
+    pub zeta: f64,
+    pub omega_n: Vec<f64>,
+    pub closed_loop_eigenvalues: Vec<[f64; 2]>,
+    /// Largest real part: positive means the partially linearised loop is unstable.
+    pub max_growth_rate: f64,
+}
+
+/// Closed-loop matrix of the linearised feedback-linearisation loop (see [`FlReport`]).
+pub fn fl_linear_closed_loop(
+    modal: &ModalModel,
+    lambda: f64,
+    t0: f64,
+    zeta: f64,
+    omega_n: &[f64],
+) -> DMatrix<f64> {
+    let n = modal.n;
+    let b = &modal.input;
+    let p = b * b.transpose() / b.dot(b).max(1e-300);
+    let q = DMatrix::identity(n, n) - &p;
+    let k = modal.stiffness(lambda, t0);
+    let c = modal.damping(lambda);
+    let bm = DMatrix::from_diagonal(&DVector::from_iterator(n, omega_n.iter().map(|w| w * w)));
+    let am = DMatrix::from_diagonal(&DVector::from_iterator(
+        n,
+        omega_n.iter().map(|w| 2.0 * zeta * w),
+    ));
+    let stiff = &q * &k + &p * &bm;
+    let damp = &q * &c + &p * &am;
+    let mut a = DMatrix::zeros(2 * n, 2 * n);
+    for i in 0..n {
+        a[(i, n + i)] = 1.0;
+        for j in 0..n {
+            a[(n + i, j)] = -stiff[(i, j)];
+            a[(n + i, n + j)] = -damp[(i, j)];
+        }
+    }
+    a
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LqrReport {
+    pub q: Vec<Vec<f64>>,
+    pub r: f64,
+    pub gain: Vec<f64>,
+    pub closed_loop_eigenvalues: Vec<[f64; 2]>,
+    pub riccati_relative_residual: f64,
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+impl ModelReport {
+    pub fn new(
+        modal: &ModalModel,
+        lambda: f64,
+        t0: f64,
+        r: f64,
+        zeta: f64,
+        omega_n: &[f64],
+    ) -> Result<ModelReport> {
+        let lqr = Lqr::designed(modal, lambda, t0, r)?;
+        let eig = lqr.closed_loop_eigenvalues(modal, lambda, t0)?;
+        let omega_n: Vec<f64> = if omega_n.is_empty() {
+            modal.omega2.iter().map(|v| v.sqrt()).collect()
+        } else {
+            omega_n.to_vec()
+        };
+        let fl_eig = crate::flutter::eigenvalues(
+            &fl_linear_closed_loop(modal, lambda, t0, zeta, &omega_n),
+            "feedback-linearisation closed loop",
+        )?;
+        Ok(ModelReport {
+            lambda,
+            t0_c: t0,
+            units: "eta'' + damping eta' + stiffness eta = input V (+ cubic terms), tau = omega0 t, eta = q/h, V in volts; w/h at the observation point = observation . eta",
+            stiffness: rows(&modal.stiffness(lambda, t0)),
+            damping: rows(&modal.damping(lambda)),
+            input: modal.input.iter().copied().collect(),
+            observation: modal.observation.iter().copied().collect(),
+            lqr: LqrReport {
+                q: rows(&lqr.q),
+                r,
+                gain: lqr.gain.iter().copied().collect(),
+                closed_loop_eigenvalues: eig.iter().map(|z| [z.re, z.im]).collect(),
+                riccati_relative_residual: lqr.relative_residual,
+            },
+            fl: FlReport {
+                zeta,
+                max_growth_rate: fl_eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max),
+                closed_loop_eigenvalues: fl_eig.iter().map(|z| [z.re, z.im]).collect(),
+                omega_n,
+            },
+        })
+    }
+}

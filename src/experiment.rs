@@ -52,6 +52,9 @@ pub struct RunSummary {
     pub rms_voltage_v: f64,
     pub saturated_fraction: f64,
     pub suppressed: Option<bool>,
+    /// Peak |w/h| over the `SUPPRESSION_CHECK_TAU` before the controller came on, when it came
+    /// on during the run.
+    pub open_loop_amplitude_w_over_h: Option<f64>,
     pub v_max_v: f64,
     /// Set when the run stopped early; the summary then covers what ran.
     pub diverged: Option<String>,
@@ -251,6 +254,14 @@ fn summarise(
         rms_voltage_v: rms,
         saturated_fraction: sat,
         suppressed,
+        open_loop_amplitude_w_over_h: (has_controller && controlled_from > t_start).then(|| {
+            window_peak(
+                taus,
+                ws,
+                controlled_from - SUPPRESSION_CHECK_TAU,
+                controlled_from,
+            )
+        }),
         v_max_v: v_max,
         diverged,
     }
@@ -310,4 +321,114 @@ pub fn bifurcation(
             })
         })
         .collect()
+}
+
+/// The outcome of one closed-loop trial of the lambda_max experiment.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuppressionTrial {
+    pub lambda: f64,
+    pub suppressed: bool,
+    /// Peak |w/h| of the open-loop limit cycle when the controller came on.
+    pub lco_amplitude_w_over_h: f64,
+    pub summary: RunSummary,
+}
+
+/// The note's experiment at one lambda: open loop for `LMAX_SETTLE_TAU`, then the saturated
+/// controller (designed at this lambda) for `LMAX_CONTROL_TAU`; suppressed when the peak |w/h|
+/// of the last `SUPPRESSION_CHECK_TAU` is below `SUPPRESSION_THRESHOLD_W_OVER_H`.
+pub fn suppression_trial(built: &BuiltCase, case: &Case, lambda: f64) -> Result<SuppressionTrial> {
+    let mut c = case.clone();
+    c.aero.lambda = lambda;
+    let mut sim = simulation_for(built, &c)?;
+    let options = RunOptions {
+        duration_tau: LMAX_SETTLE_TAU + LMAX_CONTROL_TAU,
+        record_every: usize::MAX,
+        switch_on_tau: Some(LMAX_SETTLE_TAU),
+    };
+    let (_, summary) = run(&mut sim, &options, |_| {})?;
+    let lco = summary.open_loop_amplitude_w_over_h.unwrap_or(0.0);
+    Ok(SuppressionTrial {
+        lambda,
+        suppressed: summary.suppressed.unwrap_or(false),
+        lco_amplitude_w_over_h: lco,
+        summary,
+    })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LambdaMax {
+    pub controller: String,
+    pub lambda_max: f64,
+    /// [highest lambda suppressed, lowest lambda found not suppressed above it].
+    pub bracket: [f64; 2],
+    pub lambda_cr: f64,
+    pub v_max_v: f64,
+    pub trials: Vec<SuppressionTrial>,
+    /// Relative width of the bracket the search stops at.
+    pub tolerance: f64,
+}
+
+/// Brackets the largest suppressible lambda upward from lambda_cr (steps of 25 %), then
+/// bisects until the bracket is narrower than `tolerance` of its lower end.
+pub fn lambda_max(
+    built: &BuiltCase,
+    case: &Case,
+    tolerance: f64,
+    progress: &dyn Fn(&SuppressionTrial),
+) -> Result<LambdaMax> {
+    if case.control.controller == crate::case::ControllerKind::None {
+        return Err(PanelError::field(
+            "control.controller",
+            "none",
+            "lqr or fl for a lambda_max search",
+        ));
+    }
+    let lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+        .ok_or_else(|| {
+            PanelError::Model("the panel does not flutter: no lambda_max to search".into())
+        })?
+        .lambda_cr;
+    let mut trials = Vec::new();
+    let trial = |lambda: f64, trials: &mut Vec<SuppressionTrial>| -> Result<bool> {
+        let t = suppression_trial(built, case, lambda)?;
+        progress(&t);
+        let ok = t.suppressed;
+        trials.push(t);
+        Ok(ok)
+    };
+    let mut lo = lambda_cr;
+    let mut hi = None;
+    let mut lambda = lambda_cr * 1.25;
+    while lambda <= crate::flutter::SCAN_LIMIT {
+        if trial(lambda, &mut trials)? {
+            lo = lambda;
+            lambda *= 1.25;
+        } else {
+            hi = Some(lambda);
+            break;
+        }
+    }
+    let Some(mut hi) = hi else {
+        return Err(PanelError::Model(format!(
+            "suppressed up to lambda = {lo:.1}; no upper end below {}",
+            crate::flutter::SCAN_LIMIT
+        )));
+    };
+    while hi - lo > tolerance * lo {
+        let mid = 0.5 * (lo + hi);
+        if trial(mid, &mut trials)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(LambdaMax {
+        controller: format!("{:?}", case.control.controller).to_lowercase(),
+        lambda_max: lo,
+        bracket: [lo, hi],
+        lambda_cr,
+        v_max_v: case.v_max(),
+        trials,
+        tolerance,
+    })
 }

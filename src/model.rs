@@ -430,7 +430,9 @@ mod tests {
     }
 
     fn energy<const N: usize>(k: &[[f64; N]; N], u: &[f64; N]) -> f64 {
-        (0..N).map(|i| (0..N).map(|j| u[i] * k[i][j] * u[j]).sum::<f64>()).sum()
+        (0..N)
+            .map(|i| (0..N).map(|j| u[i] * k[i][j] * u[j]).sum::<f64>())
+            .sum()
     }
 
     #[test]
@@ -440,7 +442,11 @@ mod tests {
         let kb = bending_stiffness(&quad, &lam.d);
         let rigid = nodal_bending(&mesh, [0.3, -1.2, 0.7], 0.0);
         let scale = lam.d[(0, 0)] * mesh.dx * mesh.dy;
-        assert!(energy(&kb, &rigid).abs() < 1e-9 * scale, "rigid energy {}", energy(&kb, &rigid));
+        assert!(
+            energy(&kb, &rigid).abs() < 1e-9 * scale,
+            "rigid energy {}",
+            energy(&kb, &rigid)
+        );
         // w = x^2 / 2: kappa = (-1, 0, 0), so u^T K u = D11 * area exactly.
         let bend = nodal_bending(&mesh, [0.0, 0.0, 0.0], 1.0);
         let e = energy(&kb, &bend);
@@ -482,7 +488,9 @@ mod tests {
             let dofs = model.mesh.bending_dofs(e);
             for i in 0..NB {
                 for j in 0..NB {
-                    if let (Some(a), Some(b)) = (map.full_to_free[dofs[i]], map.full_to_free[dofs[j]]) {
+                    if let (Some(a), Some(b)) =
+                        (map.full_to_free[dofs[i]], map.full_to_free[dofs[j]])
+                    {
                         dense[(a, b)] += ka[i][j];
                     }
                 }

@@ -17,6 +17,8 @@ pub const STEPS_PER_REFERENCE_PERIOD: f64 = 80.0;
 pub const STEPS_PER_SHORTEST_PERIOD: f64 = 8.0;
 const NEWTON_MAX_ITERATIONS: usize = 30;
 const NEWTON_TOLERANCE: f64 = 1e-9;
+/// Modified-Newton iterations before the tangent is re-evaluated.
+const TANGENT_REFRESH: usize = 4;
 
 /// LU with partial pivoting of a small row-major matrix, in place (the time loop does not allocate).
 fn lu_in_place(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
@@ -520,7 +522,25 @@ impl Simulation {
             if !factored {
                 break;
             }
-            if iteration > 0 {
+            if iteration > 0 && iteration % TANGENT_REFRESH == 0 {
+                // Slow convergence: refresh the tangent at the current iterate (full Newton).
+                self.modal.cubic.force_and_tangent(
+                    &new_eta,
+                    &mut self.f,
+                    &mut self.tangent,
+                    &mut self.work,
+                );
+                for i in 0..n {
+                    for j in 0..n {
+                        self.jac[i * n + j] =
+                            self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
+                    }
+                    self.jac[i * n + i] += a0;
+                }
+                if !lu_in_place(&mut self.jac, &mut self.pivots, n) {
+                    break;
+                }
+            } else if iteration > 0 {
                 self.modal
                     .cubic
                     .force(&new_eta, &mut self.f, &mut self.work);

@@ -43,7 +43,12 @@ fn isotropic_frequencies_match_the_closed_form_within_half_a_percent() {
     }
     closed.sort_by(f64::total_cmp);
     for (i, f) in report.natural_frequencies_hz.iter().take(8).enumerate() {
-        assert!(rel(*f, closed[i]) < 0.005, "mode {}: {f} Hz vs closed form {} Hz", i + 1, closed[i]);
+        assert!(
+            rel(*f, closed[i]) < 0.005,
+            "mode {}: {f} Hz vs closed form {} Hz",
+            i + 1,
+            closed[i]
+        );
     }
     // omega_11 / omega0 = 2 pi^2 for the square plate.
     assert!(rel(b.modal.modes[0].omega_over_omega0, 2.0 * PI * PI) < 0.005);
@@ -61,15 +66,27 @@ fn isotropic_flutter_boundaries_match_galerkin_within_one_percent() {
     for (modes, ca, lambda_ref, omega_ref) in cases {
         let b = iso(&["mesh.nx=24", "mesh.ny=12", modes, ca]);
         let f = flutter_boundary(&b.modal, 0.0).unwrap().expect("flutters");
-        assert!(rel(f.lambda_cr, lambda_ref) < 0.01, "{modes} {ca}: lambda_cr {} vs {lambda_ref}", f.lambda_cr);
+        assert!(
+            rel(f.lambda_cr, lambda_ref) < 0.01,
+            "{modes} {ca}: lambda_cr {} vs {lambda_ref}",
+            f.lambda_cr
+        );
         if let Some(w) = omega_ref {
-            assert!(rel(f.omega_over_omega0, w) < 0.01, "{modes}: omega_f {} vs {w}", f.omega_over_omega0);
+            assert!(
+                rel(f.omega_over_omega0, w) < 0.01,
+                "{modes}: omega_f {} vs {w}",
+                f.omega_over_omega0
+            );
         }
     }
     // 2-mode closed form 63 pi^4 / 16 at tighter tolerance.
     let b = iso(&["mesh.nx=24", "mesh.ny=12", "modes.count=2"]);
     let f = flutter_boundary(&b.modal, 0.0).unwrap().unwrap();
-    assert!(rel(f.lambda_cr, 63.0 * PI.powi(4) / 16.0) < 1e-3, "{}", f.lambda_cr);
+    assert!(
+        rel(f.lambda_cr, 63.0 * PI.powi(4) / 16.0) < 1e-3,
+        "{}",
+        f.lambda_cr
+    );
 }
 
 // ---------------------------------------------------------------- linear: bare laminate
@@ -89,14 +106,25 @@ fn ritz_frequencies(c: &Case, terms: usize) -> Vec<f64> {
             l * m * 2.0 / (PI * (m * m - p * p))
         }
     };
-    let idx: Vec<(usize, usize)> = (1..=terms).flat_map(|m| (1..=terms).map(move |n| (m, n))).collect();
+    let idx: Vec<(usize, usize)> = (1..=terms)
+        .flat_map(|m| (1..=terms).map(move |n| (m, n)))
+        .collect();
     let k_dim = idx.len();
     let mut k = DMatrix::<f64>::zeros(k_dim, k_dim);
     for (i, &(m, n)) in idx.iter().enumerate() {
         for (j, &(p, q)) in idx.iter().enumerate() {
-            let (am, bn, ap, bq) = (m as f64 * PI / a, n as f64 * PI / b, p as f64 * PI / a, q as f64 * PI / b);
+            let (am, bn, ap, bq) = (
+                m as f64 * PI / a,
+                n as f64 * PI / b,
+                p as f64 * PI / a,
+                q as f64 * PI / b,
+            );
             let ss = if m == p && n == q { a * b / 4.0 } else { 0.0 };
-            let mut v = ss * (d[(0, 0)] * am * am * ap * ap + d[(1, 1)] * bn * bn * bq * bq + d[(0, 1)] * (am * am * bq * bq + bn * bn * ap * ap) + 4.0 * d[(2, 2)] * am * bn * ap * bq);
+            let mut v = ss
+                * (d[(0, 0)] * am * am * ap * ap
+                    + d[(1, 1)] * bn * bn * bq * bq
+                    + d[(0, 1)] * (am * am * bq * bq + bn * bn * ap * ap)
+                    + 4.0 * d[(2, 2)] * am * bn * ap * bq);
             // w_xx^i w_xy^j: (-am^2 s_m s_n)(ap bq c_p c_q); w_xy^i w_xx^j likewise.
             let xxi_xyj = -am * am * ap * bq * sc(m, p, a) * sc(n, q, b);
             let xyi_xxj = -ap * ap * am * bn * sc(p, m, a) * sc(q, n, b);
@@ -108,7 +136,11 @@ fn ritz_frequencies(c: &Case, terms: usize) -> Vec<f64> {
     }
     let mass = lam.mass_per_area * a * b / 4.0;
     let eig = nalgebra::SymmetricEigen::new((&k + k.transpose()) * (0.5 / mass));
-    let mut f: Vec<f64> = eig.eigenvalues.iter().map(|w2| w2.sqrt() / (2.0 * PI)).collect();
+    let mut f: Vec<f64> = eig
+        .eigenvalues
+        .iter()
+        .map(|w2| w2.sqrt() / (2.0 * PI))
+        .collect();
     f.sort_by(f64::total_cmp);
     f
 }
@@ -119,11 +151,25 @@ fn bare_laminate_matches_rayleigh_ritz_and_the_reference_values() {
     let b = BuiltCase::build(&c).unwrap();
     let r = analyze(&b).unwrap();
     assert!(rel(r.d110_n_m, 12.949) < 0.015, "D110 {}", r.d110_n_m);
-    assert!(rel(r.omega0_rad_s, 32.12) < 0.015, "omega0 {}", r.omega0_rad_s);
-    assert!(rel(r.natural_frequencies_hz[0], 70.16) < 0.015, "f1 {}", r.natural_frequencies_hz[0]);
+    assert!(
+        rel(r.omega0_rad_s, 32.12) < 0.015,
+        "omega0 {}",
+        r.omega0_rad_s
+    );
+    assert!(
+        rel(r.natural_frequencies_hz[0], 70.16) < 0.015,
+        "f1 {}",
+        r.natural_frequencies_hz[0]
+    );
     let ritz = ritz_frequencies(&c, 16);
     for i in 0..3 {
-        assert!(rel(r.natural_frequencies_hz[i], ritz[i]) < 0.015, "mode {}: FE {} Hz vs Ritz {} Hz", i + 1, r.natural_frequencies_hz[i], ritz[i]);
+        assert!(
+            rel(r.natural_frequencies_hz[i], ritz[i]) < 0.015,
+            "mode {}: FE {} Hz vs Ritz {} Hz",
+            i + 1,
+            r.natural_frequencies_hz[i],
+            ritz[i]
+        );
     }
     let t_cr = r.delta_t_cr_c.expect("buckles");
     assert!(rel(t_cr, 18.88) < 0.015, "T0_cr {t_cr}");
@@ -142,15 +188,27 @@ fn linear_frequencies_drop_to_zero_at_the_buckling_temperature() {
     let w0 = b.model.vibration_modes(0.0, 1).unwrap()[0].omega;
     let w9 = b.model.vibration_modes(0.9 * t_cr, 1).unwrap()[0].omega;
     let ratio = (w9 / w0).powi(2);
-    assert!(ratio < 0.2 && ratio > 0.0, "omega^2 ratio at 0.9 T0_cr: {ratio}");
-    assert!(matches!(b.model.vibration_modes(1.01 * t_cr, 1), Err(PanelError::Model(_))));
+    assert!(
+        ratio < 0.2 && ratio > 0.0,
+        "omega^2 ratio at 0.9 T0_cr: {ratio}"
+    );
+    assert!(matches!(
+        b.model.vibration_modes(1.01 * t_cr, 1),
+        Err(PanelError::Model(_))
+    ));
 }
 
 // ---------------------------------------------------------------- nonlinear
 
 #[test]
 fn single_mode_duffing_coefficient_and_frequency_ratio() {
-    let b = iso(&["mesh.nx=24", "mesh.ny=24", "modes.count=1", "observation.x_over_a=0.5", "aero.lambda=0"]);
+    let b = iso(&[
+        "mesh.nx=24",
+        "mesh.ny=24",
+        "modes.count=1",
+        "observation.x_over_a=0.5",
+        "aero.lambda=0",
+    ]);
     let m = &b.modal;
     let phi_c = m.observation[0];
     let p = m.cubic.pair_index(0, 0);
@@ -163,7 +221,16 @@ fn single_mode_duffing_coefficient_and_frequency_ratio() {
         c.simulation.integrator = integrator;
         c.simulation.initial_w_over_h = 1.0;
         let mut sim = simulation_for(&b, &c).unwrap();
-        let (rows, _) = run(&mut sim, &RunOptions { duration_tau: 5.0, record_every: 1, switch_on_tau: None }, |_| {}).unwrap();
+        let (rows, _) = run(
+            &mut sim,
+            &RunOptions {
+                duration_tau: 5.0,
+                record_every: 1,
+                switch_on_tau: None,
+            },
+            |_| {},
+        )
+        .unwrap();
         let taus: Vec<f64> = rows.iter().map(|r| r.tau).collect();
         let ws: Vec<f64> = rows.iter().map(|r| r.w_over_h).collect();
         let peak = ws.iter().fold(0.0f64, |m, w| m.max(w.abs()));
@@ -177,12 +244,30 @@ fn single_mode_duffing_coefficient_and_frequency_ratio() {
 #[test]
 fn isotropic_limit_cycle_at_lambda_800_matches_the_reference() {
     // physics.md: 6 modes, c_a = 0.01, lambda = 800: W_max/h = 1.055 at (0.75a, 0.5b), 55.6 omega0.
-    let b = iso(&["mesh.nx=24", "mesh.ny=12", "aero.ca=0.01", "aero.lambda=800"]);
+    let b = iso(&[
+        "mesh.nx=24",
+        "mesh.ny=12",
+        "aero.ca=0.01",
+        "aero.lambda=800",
+    ]);
     let c = b.model.case.clone();
     let mut sim = simulation_for(&b, &c).unwrap();
-    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+    let (_, s) = run(
+        &mut sim,
+        &RunOptions {
+            duration_tau: 100.0,
+            record_every: usize::MAX,
+            switch_on_tau: None,
+        },
+        |_| {},
+    )
+    .unwrap();
     assert!(s.settled);
-    assert!(rel(s.lco_amplitude_w_over_h, 1.055) < 0.03, "W_max/h {}", s.lco_amplitude_w_over_h);
+    assert!(
+        rel(s.lco_amplitude_w_over_h, 1.055) < 0.03,
+        "W_max/h {}",
+        s.lco_amplitude_w_over_h
+    );
     let w = s.lco_omega_over_omega0.unwrap();
     assert!(rel(w, 55.6) < 0.03, "omega {w}");
 }
@@ -195,12 +280,31 @@ fn perturbations_decay_below_the_flutter_boundary_and_grow_above_it() {
         let mut c = b.model.case.clone();
         c.aero.lambda = factor * lcr;
         let mut sim = simulation_for(&b, &c).unwrap();
-        let (_, s) = run(&mut sim, &RunOptions { duration_tau: 200.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+        let (_, s) = run(
+            &mut sim,
+            &RunOptions {
+                duration_tau: 200.0,
+                record_every: usize::MAX,
+                switch_on_tau: None,
+            },
+            |_| {},
+        )
+        .unwrap();
         let start = c.simulation.initial_w_over_h;
         if grows {
-            assert!(s.final_amplitude_w_over_h > 10.0 * start, "lambda {}: {}", c.aero.lambda, s.final_amplitude_w_over_h);
+            assert!(
+                s.final_amplitude_w_over_h > 10.0 * start,
+                "lambda {}: {}",
+                c.aero.lambda,
+                s.final_amplitude_w_over_h
+            );
         } else {
-            assert!(s.final_amplitude_w_over_h < 0.1 * start, "lambda {}: {}", c.aero.lambda, s.final_amplitude_w_over_h);
+            assert!(
+                s.final_amplitude_w_over_h < 0.1 * start,
+                "lambda {}: {}",
+                c.aero.lambda,
+                s.final_amplitude_w_over_h
+            );
         }
     }
 }
@@ -237,18 +341,38 @@ fn both_integrators_converge_to_the_same_limit_cycle() {
         c.simulation.integrator = integrator;
         c.simulation.dt_tau = dt;
         let mut sim = simulation_for(&b, &c).unwrap();
-        run(&mut sim, &RunOptions { duration_tau: 60.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap().1.lco_amplitude_w_over_h
+        run(
+            &mut sim,
+            &RunOptions {
+                duration_tau: 60.0,
+                record_every: usize::MAX,
+                switch_on_tau: None,
+            },
+            |_| {},
+        )
+        .unwrap()
+        .1
+        .lco_amplitude_w_over_h
     };
-    let coarse = (amplitude(IntegratorKind::Newmark, 2e-3) - amplitude(IntegratorKind::Rk4, 2e-3)).abs();
-    let fine = (amplitude(IntegratorKind::Newmark, 5e-4) - amplitude(IntegratorKind::Rk4, 5e-4)).abs();
+    let coarse =
+        (amplitude(IntegratorKind::Newmark, 2e-3) - amplitude(IntegratorKind::Rk4, 2e-3)).abs();
+    let fine =
+        (amplitude(IntegratorKind::Newmark, 5e-4) - amplitude(IntegratorKind::Rk4, 5e-4)).abs();
     assert!(fine < 1e-3, "difference at dtau = 5e-4: {fine}");
-    assert!(fine < coarse, "the difference shrinks with the step: {coarse} -> {fine}");
+    assert!(
+        fine < coarse,
+        "the difference shrinks with the step: {coarse} -> {fine}"
+    );
 }
 
 #[test]
 fn a_diverging_run_stops_with_a_typed_error() {
     // Far past buckling the nonlinear model has no bounded answer once w/h passes the limit.
-    let b = iso(&["aero.ca=0.01", "aero.lambda=800", "simulation.divergence_w_over_h=0.5"]);
+    let b = iso(&[
+        "aero.ca=0.01",
+        "aero.lambda=800",
+        "simulation.divergence_w_over_h=0.5",
+    ]);
     let c = b.model.case.clone();
     let mut sim = simulation_for(&b, &c).unwrap();
     match sim.advance_to(100.0) {
@@ -260,7 +384,16 @@ fn a_diverging_run_stops_with_a_typed_error() {
     }
     // The experiment layer keeps what ran and says why it stopped.
     let mut sim = simulation_for(&b, &c).unwrap();
-    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: 1, switch_on_tau: None }, |_| {}).unwrap();
+    let (_, s) = run(
+        &mut sim,
+        &RunOptions {
+            duration_tau: 100.0,
+            record_every: 1,
+            switch_on_tau: None,
+        },
+        |_| {},
+    )
+    .unwrap();
     assert!(s.diverged.is_some() && !s.settled);
 }
 
@@ -270,6 +403,236 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
     let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
     assert!(lcr < 900.0, "the note: lambda_cr < 900, got {lcr}");
     let mut sim = simulation_for(&b, &b.model.case).unwrap();
-    let (_, s) = run(&mut sim, &RunOptions { duration_tau: 100.0, record_every: usize::MAX, switch_on_tau: None }, |_| {}).unwrap();
+    let (_, s) = run(
+        &mut sim,
+        &RunOptions {
+            duration_tau: 100.0,
+            record_every: usize::MAX,
+            switch_on_tau: None,
+        },
+        |_| {},
+    )
+    .unwrap();
     assert!(s.settled && s.lco_amplitude_w_over_h > 0.5, "{s:?}");
+}
+
+// ---------------------------------------------------------------- control
+
+use nalgebra::DVector;
+use panel_flutter::control::{
+    fl_linear_closed_loop, solve_care, Controller, FeedbackLinearisation, Lqr,
+};
+use panel_flutter::experiment::lambda_max;
+
+#[test]
+fn riccati_matches_closed_forms() {
+    // Scalar: 2 a X - X^2 b^2 / r + q = 0, stabilising root X = r (a + sqrt(a^2 + b^2 q / r)) / b^2.
+    let (a, b, q, r) = (1.0, 2.0, 3.0, 0.5);
+    let s = solve_care(
+        &DMatrix::from_element(1, 1, a),
+        &DMatrix::from_element(1, 1, b),
+        &DMatrix::from_element(1, 1, q),
+        &DMatrix::from_element(1, 1, r),
+    )
+    .unwrap();
+    let exact = r * (a + (a * a + b * b * q / r).sqrt()) / (b * b);
+    assert!(
+        rel(s.x[(0, 0)], exact) < 1e-12,
+        "{} vs {exact}",
+        s.x[(0, 0)]
+    );
+    // Double integrator, Q = I, R = 1: X = [[sqrt 3, 1], [1, sqrt 3]].
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let s = solve_care(&a, &b, &DMatrix::identity(2, 2), &DMatrix::identity(1, 1)).unwrap();
+    let exact = DMatrix::from_row_slice(2, 2, &[3f64.sqrt(), 1.0, 1.0, 3f64.sqrt()]);
+    assert!((&s.x - &exact).norm() < 1e-12, "{}", s.x);
+}
+
+#[test]
+fn lqr_at_lambda_900_has_a_small_residual_and_a_hurwitz_closed_loop() {
+    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let lqr = Lqr::designed(&b.modal, 900.0, 0.0, b.model.case.control.r).unwrap();
+    assert!(
+        lqr.relative_residual < 1e-9,
+        "relative residual {:.3e}",
+        lqr.relative_residual
+    );
+    let eig = lqr.closed_loop_eigenvalues(&b.modal, 900.0, 0.0).unwrap();
+    let worst = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+    assert!(worst < 0.0, "closed loop not Hurwitz: max Re {worst}");
+    // And the open loop it stabilises is unstable there.
+    let open =
+        panel_flutter::flutter::eigenvalues(&b.modal.state_matrix(900.0, 0.0), "open").unwrap();
+    assert!(open.iter().any(|z| z.re > 0.0));
+}
+
+#[test]
+fn fully_actuated_feedback_linearisation_gives_the_designed_linear_loop() {
+    // A synthetic case with one actuator per mode: the law cancels all of the nonlinear, aero
+    // and thermal terms, so each mode must follow eta'' + 2 zeta w eta' + w^2 eta = 0.
+    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let m = &b.modal;
+    let n = m.n;
+    let (zeta, lambda, t0) = (0.1, 900.0, 5.0);
+    let omega_n: Vec<f64> = (0..n).map(|i| 20.0 + 10.0 * i as f64).collect();
+    let mut fl = FeedbackLinearisation::new(zeta, omega_n.clone());
+    let input = DMatrix::from_fn(n, n, |i, j| {
+        if i == j {
+            1.0 + 0.1 * i as f64
+        } else {
+            0.05 * (i + j) as f64
+        }
+    });
+    fl.design_with_input(m, input.clone(), lambda, t0).unwrap();
+    // RK4 on the full nonlinear modal model, the law evaluated at every stage (continuous time).
+    let k = m.stiffness(lambda, t0);
+    let c = m.damping(lambda);
+    let mut work = m.cubic.work();
+    let mut rhs = |eta: &DVector<f64>, vel: &DVector<f64>| -> DVector<f64> {
+        let u = fl.voltages(m, eta.as_slice(), vel.as_slice()).clone();
+        let mut f = vec![0.0; n];
+        m.cubic.force(eta.as_slice(), &mut f, &mut work);
+        -(&c * vel) - (&k * eta) - DVector::from_vec(f) + &m.thermal * t0 + &input * u
+    };
+    let mut eta = DVector::zeros(n);
+    eta[0] = 1.0 / m.observation[0].abs().max(1e-3);
+    let mut vel = DVector::zeros(n);
+    let h = 2.0 * PI / omega_n[n - 1] / 400.0;
+    let mut history = Vec::new();
+    for step in 0..(6.0 * 2.0 * PI / omega_n[0] / h) as usize {
+        let k1v = vel.clone();
+        let k1a = rhs(&eta, &vel);
+        let k2v = &vel + &k1a * (0.5 * h);
+        let k2a = rhs(&(&eta + &k1v * (0.5 * h)), &k2v);
+        let k3v = &vel + &k2a * (0.5 * h);
+        let k3a = rhs(&(&eta + &k2v * (0.5 * h)), &k3v);
+        let k4v = &vel + &k3a * h;
+        let k4a = rhs(&(&eta + &k3v * h), &k4v);
+        eta += (&k1v + &k2v * 2.0 + &k3v * 2.0 + &k4v) * (h / 6.0);
+        vel += (&k1a + &k2a * 2.0 + &k3a * 2.0 + &k4a) * (h / 6.0);
+        history.push(((step + 1) as f64 * h, eta[0], eta.rows(1, n - 1).norm()));
+    }
+    // Peaks of mode 1: log decrement gives zeta, spacing gives the damped frequency.
+    let peaks: Vec<(f64, f64)> = history
+        .windows(3)
+        .filter(|w| w[1].1 > w[0].1 && w[1].1 >= w[2].1)
+        .map(|w| (w[1].0, w[1].1))
+        .collect();
+    assert!(peaks.len() >= 3, "peaks {peaks:?}");
+    let (t1, a1) = peaks[0];
+    let (t2, a2) = peaks[1];
+    let delta = (a1 / a2).ln();
+    let zeta_measured = delta / (4.0 * PI * PI + delta * delta).sqrt();
+    let wd = 2.0 * PI / (t2 - t1);
+    let wn_measured = wd / (1.0 - zeta_measured * zeta_measured).sqrt();
+    assert!(rel(zeta_measured, zeta) < 0.01, "zeta {zeta_measured}");
+    assert!(rel(wn_measured, omega_n[0]) < 0.01, "w_n {wn_measured}");
+    // The other modes stay at rest: the loop is decoupled.
+    let leak = history.iter().map(|h| h.2).fold(0.0, f64::max);
+    assert!(leak < 1e-9, "other modes moved: {leak}");
+}
+
+#[test]
+fn the_actuator_never_receives_more_than_v_max() {
+    let b = BuiltCase::build(&Case::paper()).unwrap();
+    for controller in ["lqr", "fl"] {
+        let c = case(
+            Case::paper(),
+            &[
+                &format!("control.controller=\"{controller}\""),
+                "aero.lambda=1400",
+                "actuator.e_max=2e5",
+            ],
+        );
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let (rows, s) = run(
+            &mut sim,
+            &RunOptions {
+                duration_tau: 40.0,
+                record_every: 1,
+                switch_on_tau: Some(20.0),
+            },
+            |_| {},
+        )
+        .unwrap();
+        let v_max = c.v_max();
+        assert!((v_max - 100.0).abs() < 1e-9);
+        let peak = rows.iter().map(|r| r.voltage_v.abs()).fold(0.0, f64::max);
+        assert!(peak <= v_max, "{controller}: {peak} V > {v_max} V");
+        if controller == "lqr" {
+            assert!(
+                s.saturated_fraction > 0.0,
+                "the test must drive the actuator into saturation"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_same_case_gives_bit_identical_results() {
+    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let go = || {
+        let b = BuiltCase::build(&c).unwrap();
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let (rows, _) = run(
+            &mut sim,
+            &RunOptions {
+                duration_tau: 20.0,
+                record_every: 7,
+                switch_on_tau: Some(10.0),
+            },
+            |_| {},
+        )
+        .unwrap();
+        rows.iter()
+            .flat_map(|r| {
+                std::iter::once(r.w_over_h.to_bits())
+                    .chain(std::iter::once(r.voltage_v.to_bits()))
+                    .chain(r.eta.iter().map(|e| e.to_bits()))
+            })
+            .collect::<Vec<u64>>()
+    };
+    assert_eq!(go(), go());
+}
+
+#[test]
+fn feedback_linearisation_lambda_max_is_bracketed_and_agrees_with_its_linearised_loop() {
+    let c = case(Case::paper(), &["control.controller=\"fl\""]);
+    let b = BuiltCase::build(&c).unwrap();
+    let r = lambda_max(&b, &c, 0.005, &|_| {}).unwrap();
+    assert!(
+        r.bracket[1] - r.bracket[0] <= 0.01 * r.lambda_max,
+        "{:?}",
+        r.bracket
+    );
+    assert!(r.lambda_max >= r.lambda_cr);
+    // Independent check: the linearised FL loop (no saturation) loses stability inside the bracket
+    // or just above it, since the nonlinear loop cannot do better than its linearisation here.
+    let growth = |lambda: f64| {
+        let a = fl_linear_closed_loop(
+            &b.modal,
+            lambda,
+            0.0,
+            c.control.zeta,
+            &b.modal.omega2.iter().map(|v| v.sqrt()).collect::<Vec<_>>(),
+        );
+        panel_flutter::flutter::eigenvalues(&a, "fl")
+            .unwrap()
+            .iter()
+            .map(|z| z.re)
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    assert!(
+        growth(0.98 * r.bracket[0]) < 0.0,
+        "linearised loop unstable below lambda_max"
+    );
+    assert!(
+        growth(1.03 * r.bracket[1]) > 0.0,
+        "linearised loop still stable above lambda_max"
+    );
+    // A controller object is reusable across designs.
+    let mut fl = FeedbackLinearisation::new(0.707, Vec::new());
+    fl.design(&b.modal, 500.0, 0.0).unwrap();
+    assert_eq!(fl.name(), "fl");
 }
