@@ -148,3 +148,53 @@ pub fn patch_study(case: &Case, max_columns: usize) -> Result<Vec<PatchStudyRow>
     }
     Ok(rows)
 }
+
+/// One row of the mesh and mode-count convergence study.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvergenceRow {
+    pub mesh: [usize; 2],
+    pub modes: usize,
+    pub selection: String,
+    pub first_frequencies_hz: Vec<f64>,
+    pub delta_t_cr_c: Option<f64>,
+    pub lambda_cr: Option<f64>,
+    pub flutter_omega_over_omega0: Option<f64>,
+}
+
+/// lambda_cr, T0_cr and the lowest frequencies for each mesh and mode count.
+pub fn convergence_study(
+    case: &Case,
+    meshes: &[[usize; 2]],
+    bases: &[(crate::case::ModeSelection, usize)],
+) -> Result<Vec<ConvergenceRow>> {
+    let mut rows = Vec::new();
+    for &[nx, ny] in meshes {
+        {
+            for &(selection, count) in bases {
+                let mut c = case.clone();
+                c.mesh.nx = nx;
+                c.mesh.ny = ny;
+                c.modes.count = count;
+                c.modes.selection = selection;
+                let built = BuiltCase::build(&c)?;
+                let freqs = built
+                    .model
+                    .vibration_modes(0.0, 3)?
+                    .iter()
+                    .map(|m| m.omega / (2.0 * std::f64::consts::PI))
+                    .collect();
+                let flutter = flutter_boundary(&built.modal, c.thermal.t0)?;
+                rows.push(ConvergenceRow {
+                    mesh: [nx, ny],
+                    modes: count,
+                    selection: format!("{selection:?}").to_lowercase(),
+                    first_frequencies_hz: freqs,
+                    delta_t_cr_c: built.model.critical_temperature()?,
+                    lambda_cr: flutter.map(|f| f.lambda_cr),
+                    flutter_omega_over_omega0: flutter.map(|f| f.omega_over_omega0),
+                });
+            }
+        }
+    }
+    Ok(rows)
+}

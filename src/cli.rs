@@ -71,6 +71,13 @@ enum Command {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
+    /// Frequencies, T0_cr and lambda_cr for meshes 12x6, 24x12, 48x24 and 4, 6, 8, 12 modes.
+    Convergence {
+        #[command(flatten)]
+        case: CaseArgs,
+        #[arg(long)]
+        json: bool,
+    },
     /// T0_cr and lambda_cr against the size of a leading-edge PZT patch (whole elements).
     PatchStudy {
         #[command(flatten)]
@@ -274,6 +281,56 @@ pub fn run() -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&summary)?);
             } else {
                 print_summary(&summary);
+            }
+            Ok(())
+        }
+        Command::Convergence { case, json } => {
+            use panel_flutter::case::ModeSelection;
+            let case = case.resolve()?;
+            let meshes = [[12, 6], [24, 12], [48, 24]];
+            let bar = progress_bar(meshes.len() as u64, "convergence");
+            let mut rows = Vec::new();
+            for mesh in meshes {
+                let bases: Vec<(ModeSelection, usize)> = [4, 6, 8, 12]
+                    .iter()
+                    .map(|&n| (ModeSelection::Streamwise, n))
+                    .chain(
+                        [4, 6, 8, 12, 24, 32]
+                            .iter()
+                            .map(|&n| (ModeSelection::Lowest, n)),
+                    )
+                    .collect();
+                rows.extend(panel_flutter::analysis::convergence_study(
+                    &case,
+                    &[mesh],
+                    &bases,
+                )?);
+                bar.inc(1);
+            }
+            bar.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                println!("| mesh | modes | selection | f1, f2, f3 (Hz) | T0_cr (C) | lambda_cr | omega_f/omega0 |");
+                println!("|---|---|---|---|---|---|---|");
+                for r in &rows {
+                    let f: Vec<String> = r
+                        .first_frequencies_hz
+                        .iter()
+                        .map(|f| format!("{f:.2}"))
+                        .collect();
+                    println!(
+                        "| {}x{} | {} | {} | {} | {} | {} | {} |",
+                        r.mesh[0],
+                        r.mesh[1],
+                        r.modes,
+                        r.selection,
+                        f.join(", "),
+                        opt(r.delta_t_cr_c, 3),
+                        opt(r.lambda_cr, 2),
+                        opt(r.flutter_omega_over_omega0, 2)
+                    );
+                }
             }
             Ok(())
         }

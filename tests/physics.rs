@@ -99,7 +99,7 @@ fn ritz_frequencies(c: &Case, terms: usize) -> Vec<f64> {
     let (a, b) = (c.plate.a, c.plate.b);
     let sc = |m: usize, p: usize, l: f64| -> f64 {
         // int_0^l sin(m pi x/l) cos(p pi x/l) dx
-        if m == p || (m + p) % 2 == 0 {
+        if m == p || (m + p).is_multiple_of(2) {
             0.0
         } else {
             let (m, p) = (m as f64, p as f64);
