@@ -19,8 +19,9 @@ use panel_flutter::flutter::root_loci;
     about = "Nonlinear supersonic panel flutter of a piezolaminated plate and its active suppression"
 )]
 struct Cli {
+    /// Without a command, the interactive app opens on the default panel.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Args, Clone)]
@@ -52,6 +53,34 @@ impl CaseArgs {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The interactive app (the default): live 3-D panel, plots and controls.
+    App {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// Start from the given case instead of the settings saved by the last session.
+        #[arg(long)]
+        fresh: bool,
+    },
+    /// Simulate to --time-tau, then draw the panel view offscreen (no window) to a PNG.
+    Render {
+        #[command(flatten)]
+        case: CaseArgs,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1280)]
+        width: u32,
+        #[arg(long, default_value_t = 720)]
+        height: u32,
+        /// Simulated time before the picture, tau.
+        #[arg(long, default_value_t = 0.0)]
+        time_tau: f64,
+        /// Controller during the run: none, lqr or fl.
+        #[arg(long)]
+        controller: Option<String>,
+        /// Deflection exaggeration of the view.
+        #[arg(long, default_value_t = 30.0)]
+        exaggeration: f32,
+    },
     /// Print the resolved case as TOML (save it, edit it, load it with --case).
     Case {
         #[command(flatten)]
@@ -131,6 +160,9 @@ enum Command {
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
+        /// Rerun recording (.rrd) of the run: time series and the panel surface.
+        #[arg(long)]
+        rrd: Option<PathBuf>,
     },
     /// Limit-cycle amplitude and frequency against lambda (parallel over lambda).
     Bifurcation {
@@ -173,7 +205,63 @@ fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
 
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
-    match cli.command {
+    let command = cli.command.unwrap_or(Command::App {
+        case: CaseArgs {
+            preset: "paper".into(),
+            case: None,
+            set: Vec::new(),
+        },
+        fresh: false,
+    });
+    match command {
+        Command::App { case, fresh } => {
+            let explicit =
+                fresh || case.case.is_some() || !case.set.is_empty() || case.preset != "paper";
+            let case = case.resolve()?;
+            run_app(explicit.then_some(case))
+        }
+        Command::Render {
+            case,
+            out,
+            width,
+            height,
+            time_tau,
+            controller,
+            exaggeration,
+        } => {
+            let mut case = case.resolve()?;
+            if let Some(c) = controller {
+                case.control.controller = parse_controller(&c)?;
+            }
+            if !(time_tau.is_finite() && time_tau >= 0.0) {
+                bail!("--time-tau = {time_tau}: expected a finite number >= 0");
+            }
+            if !(exaggeration.is_finite() && exaggeration > 0.0) {
+                bail!("--exaggeration = {exaggeration}: expected a number > 0");
+            }
+            let built = BuiltCase::build(&case)?;
+            let mut sim = experiment::simulation_for(&built, &case)?;
+            if case.control.controller != ControllerKind::None {
+                sim.switch_controller(true);
+            }
+            sim.advance_to(time_tau)?;
+            let image = panel_flutter::render::offscreen_panel_image(
+                &built,
+                sim.eta(),
+                sim.voltage() / case.v_max(),
+                exaggeration,
+                width,
+                height,
+            )?;
+            panel_flutter::app::save_png_atomically(&image, &out).map_err(anyhow::Error::msg)?;
+            eprintln!(
+                "wrote {} ({width} x {height}) at tau = {:.3}, w/h = {:.4}",
+                out.display(),
+                sim.tau(),
+                sim.w_over_h()
+            );
+            Ok(())
+        }
         Command::Case { case } => {
             let case = case.resolve()?;
             print!("{}", case.to_toml()?);
@@ -231,6 +319,7 @@ pub fn run() -> Result<()> {
             csv,
             csv_every,
             json,
+            rrd,
         } => {
             let mut case = case.resolve()?;
             if let Some(c) = controller {
@@ -252,6 +341,20 @@ pub fn run() -> Result<()> {
             let (rows, mut summary) =
                 experiment::run(&mut sim, &options, |f| bar.set_position((f * 100.0) as u64))?;
             bar.finish_and_clear();
+            if let Some(path) = rrd {
+                let written = panel_flutter::record::record_run(
+                    &built,
+                    &rows,
+                    &path,
+                    case.control.controller,
+                    switch_on_tau,
+                )?;
+                eprintln!(
+                    "wrote the Rerun recording {} (Rerun {})",
+                    written.display(),
+                    panel_flutter::record::RERUN_VERSION
+                );
+            }
             summary.controller = format!("{:?}", case.control.controller).to_lowercase();
             if let Some(path) = csv {
                 let omega0 = built.model.omega0;
@@ -495,6 +598,35 @@ pub fn run() -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn run_app(case: Option<Case>) -> Result<()> {
+    let options = eframe::NativeOptions {
+        viewport: eframe::egui::ViewportBuilder::default()
+            .with_inner_size([1280.0, 800.0])
+            .with_min_inner_size([900.0, 600.0])
+            .with_title("panel-flutter"),
+        ..Default::default()
+    };
+    eframe::run_native(
+        "panel-flutter",
+        options,
+        Box::new(move |cc| {
+            let app = match case {
+                Some(case) => {
+                    let mut settings = panel_flutter::app::AppSettings::default();
+                    settings.controller.v_max = case.v_max();
+                    settings.controller.r = case.control.r;
+                    settings.controller.zeta = case.control.zeta;
+                    settings.case = case;
+                    panel_flutter::app::PanelApp::with_settings(cc, settings)
+                }
+                None => panel_flutter::app::PanelApp::new(cc),
+            };
+            Ok(Box::new(app))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("the app could not start: {e}"))
 }
 
 fn print_summary(s: &experiment::RunSummary) {

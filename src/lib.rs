@@ -6,6 +6,7 @@
 //! integration.
 
 pub mod analysis;
+pub mod app;
 pub mod case;
 pub mod control;
 pub mod error;
@@ -15,6 +16,9 @@ pub mod flutter;
 pub mod laminate;
 pub mod modal;
 pub mod model;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod record;
+pub mod render;
 pub mod simulation;
 
 pub use error::{PanelError, Result};

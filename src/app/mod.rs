@@ -1,0 +1,822 @@
+//! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
+//! controls. The simulation runs in [`worker`]; this module only draws and sends commands.
+
+pub mod plots;
+pub mod view3d;
+pub mod worker;
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use eframe::egui;
+use serde::{Deserialize, Serialize};
+
+use crate::case::{Case, ControllerKind, ModeSelection};
+use crate::render::scene::{OrbitCamera, SurfaceSampler, ViewSettings};
+use worker::{Command, ControllerSettings, HistoryPoint, Message, ModelInfo, Snapshot};
+
+/// Settings that survive a restart (eframe storage).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AppSettings {
+    pub case: Case,
+    /// T0 as a fraction of T0_cr.
+    pub t0_ratio: f64,
+    pub controller: ControllerSettings,
+    /// Simulated seconds per wall-clock second.
+    pub playback: f64,
+    pub view: ViewSettings,
+    pub camera: OrbitCamera,
+    /// Length of the plotted history, tau.
+    pub window_tau: f64,
+    pub case_path: String,
+}
+
+impl Default for AppSettings {
+    fn default() -> Self {
+        let case = Case::paper();
+        AppSettings {
+            controller: ControllerSettings {
+                kind: ControllerKind::None,
+                r: case.control.r,
+                zeta: case.control.zeta,
+                omega_n_scale: 1.0,
+                v_max: case.v_max(),
+            },
+            case,
+            t0_ratio: 0.0,
+            playback: 0.005,
+            view: ViewSettings::default(),
+            camera: OrbitCamera::default(),
+            window_tau: 2.0,
+            case_path: "panel.toml".into(),
+        }
+    }
+}
+
+/// Where screenshots and recordings go (relative to the working directory).
+pub const SCREENSHOT_DIR: &str = "screenshots";
+pub const RECORDING_DIR: &str = "recordings";
+/// History kept for the plots.
+const HISTORY_CAPACITY: usize = 60_000;
+
+enum Backend {
+    #[cfg(not(target_arch = "wasm32"))]
+    Thread(worker::WorkerThread),
+    /// The web build: the worker runs inside the frame, in time slices.
+    #[allow(dead_code)]
+    Inline(Box<worker::WorkerCore>, Vec<Command>),
+}
+
+impl Backend {
+    fn send(&mut self, command: Command) {
+        match self {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread(t) => t.send(command),
+            Backend::Inline(_, queue) => queue.push(command),
+        }
+    }
+
+    fn messages(&mut self, wall_dt: f64) -> Vec<Message> {
+        match self {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread(t) => t.messages(),
+            Backend::Inline(core, queue) => {
+                core.tick(std::mem::take(queue), wall_dt);
+                core.take_messages()
+            }
+        }
+    }
+}
+
+/// Status line entries.
+#[derive(Debug, Clone)]
+struct Notice {
+    text: String,
+    error: bool,
+}
+
+pub struct PanelApp {
+    pub settings: AppSettings,
+    backend: Backend,
+    model: Option<ModelInfo>,
+    sampler: Option<Arc<SurfaceSampler>>,
+    history: VecDeque<HistoryPoint>,
+    latest: Option<Snapshot>,
+    lambda_max: [Option<Result<[f64; 2], String>>; 2],
+    building: Option<String>,
+    diverged: Option<String>,
+    notices: VecDeque<Notice>,
+    recording: Option<PathBuf>,
+    screenshot_result: Arc<Mutex<Option<Result<PathBuf, String>>>>,
+    render_available: bool,
+    /// Wall-clock seconds between frames (for the lag and frame-time readouts).
+    frame_dt: f64,
+}
+
+impl PanelApp {
+    pub fn new(cc: &eframe::CreationContext<'_>) -> PanelApp {
+        let settings: AppSettings = cc
+            .storage
+            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .unwrap_or_default();
+        Self::with_settings(cc, settings)
+    }
+
+    /// Starts with explicit settings (tests, and the command line's case options).
+    pub fn with_settings(cc: &eframe::CreationContext<'_>, settings: AppSettings) -> PanelApp {
+        style_for_projector(&cc.egui_ctx);
+        cc.egui_ctx.set_theme(egui::Theme::Light);
+        let render_available = match cc.wgpu_render_state.as_ref() {
+            Some(rs) => {
+                view3d::install(rs);
+                true
+            }
+            None => false,
+        };
+        let mut case = settings.case.clone();
+        case.control.controller = ControllerKind::None;
+        #[cfg(not(target_arch = "wasm32"))]
+        let backend = {
+            let ctx = cc.egui_ctx.clone();
+            match worker::WorkerThread::spawn(
+                case.clone(),
+                settings.controller.clone(),
+                settings.playback,
+                move || ctx.request_repaint(),
+            ) {
+                Ok(t) => Backend::Thread(t),
+                Err(_) => Backend::Inline(
+                    Box::new(worker::WorkerCore::new(
+                        case,
+                        settings.controller.clone(),
+                        settings.playback,
+                    )),
+                    Vec::new(),
+                ),
+            }
+        };
+        #[cfg(target_arch = "wasm32")]
+        let backend = Backend::Inline(
+            Box::new(worker::WorkerCore::new(
+                case,
+                settings.controller.clone(),
+                settings.playback,
+            )),
+            Vec::new(),
+        );
+        PanelApp {
+            settings,
+            backend,
+            model: None,
+            sampler: None,
+            history: VecDeque::with_capacity(HISTORY_CAPACITY),
+            latest: None,
+            lambda_max: [None, None],
+            building: None,
+            diverged: None,
+            notices: VecDeque::new(),
+            recording: None,
+            screenshot_result: Arc::new(Mutex::new(None)),
+            render_available,
+            frame_dt: 0.0,
+        }
+    }
+
+    fn notice(&mut self, text: impl Into<String>, error: bool) {
+        self.notices.push_back(Notice {
+            text: text.into(),
+            error,
+        });
+        while self.notices.len() > 4 {
+            self.notices.pop_front();
+        }
+    }
+
+    pub fn model(&self) -> Option<&ModelInfo> {
+        self.model.as_ref()
+    }
+
+    pub fn latest(&self) -> Option<&Snapshot> {
+        self.latest.as_ref()
+    }
+
+    /// lambda_max bracket of the selected controller, when known.
+    pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
+        match kind {
+            ControllerKind::Lqr => self.lambda_max[0].as_ref(),
+            ControllerKind::Fl => self.lambda_max[1].as_ref(),
+            ControllerKind::None => None,
+        }
+    }
+
+    fn pump(&mut self) {
+        for m in self.backend.messages(self.frame_dt) {
+            match m {
+                Message::Building(text) => self.building = Some(text),
+                Message::ModelReady(info) => {
+                    self.building = None;
+                    self.sampler = Some(Arc::new(SurfaceSampler::new(
+                        &info.built.model,
+                        &info.built.modal,
+                        96,
+                    )));
+                    self.history.clear();
+                    self.lambda_max = [None, None];
+                    self.diverged = None;
+                    let t_cr = info.t0_cr;
+                    self.notice(
+                        format!(
+                            "model ready in {:.2} s: lambda_cr = {}, T0_cr = {}",
+                            info.build_seconds,
+                            fmt_opt(info.lambda_cr, 1),
+                            fmt_opt(t_cr, 2)
+                        ),
+                        false,
+                    );
+                    self.model = Some(info);
+                    self.send_t0();
+                }
+                Message::Snapshot(s) => {
+                    for p in &s.history {
+                        if self.history.len() == HISTORY_CAPACITY {
+                            self.history.pop_front();
+                        }
+                        self.history.push_back(*p);
+                    }
+                    if let Some(last) = self.history.back() {
+                        // A reset starts tau again: drop the old history.
+                        if s.tau + 1e-12 < last.tau {
+                            self.history.clear();
+                        }
+                    }
+                    self.latest = Some(Snapshot {
+                        history: Vec::new(),
+                        ..s
+                    });
+                }
+                Message::LambdaMax { controller, result } => {
+                    let slot = if controller == ControllerKind::Lqr {
+                        0
+                    } else {
+                        1
+                    };
+                    self.lambda_max[slot] = Some(result);
+                }
+                Message::Diverged(text) => {
+                    self.notice(text.clone(), true);
+                    self.diverged = Some(text);
+                }
+                Message::Error(text) => {
+                    self.building = None;
+                    self.notice(text, true);
+                }
+                #[cfg(not(target_arch = "wasm32"))]
+                Message::Recording { path, finished } => {
+                    self.recording = path;
+                    match finished {
+                        Some(Ok(p)) => {
+                            self.notice(format!("Rerun recording saved: {}", p.display()), false)
+                        }
+                        Some(Err(e)) => self.notice(e, true),
+                        None => {}
+                    }
+                }
+            }
+        }
+        let shot = self
+            .screenshot_result
+            .lock()
+            .ok()
+            .and_then(|mut r| r.take());
+        match shot {
+            Some(Ok(p)) => self.notice(format!("screenshot saved: {}", p.display()), false),
+            Some(Err(e)) => self.notice(format!("screenshot failed: {e}"), true),
+            None => {}
+        }
+    }
+
+    fn send(&mut self, c: Command) {
+        self.backend.send(c);
+    }
+
+    fn send_t0(&mut self) {
+        if let Some(t_cr) = self.model.as_ref().and_then(|m| m.t0_cr) {
+            let t0 = self.settings.t0_ratio * t_cr;
+            self.settings.case.thermal.t0 = t0;
+            self.send(Command::SetT0(t0));
+        }
+    }
+
+    fn take_screenshot(&self, ctx: &egui::Context) {
+        let result = self.screenshot_result.clone();
+        let ctx2 = ctx.clone();
+        ctx.request_screenshot(move |image| {
+            let outcome = save_screenshot(&image);
+            if let Ok(mut r) = result.lock() {
+                *r = Some(outcome);
+            }
+            ctx2.request_repaint();
+        });
+    }
+}
+
+fn save_screenshot(image: &egui::ColorImage) -> Result<PathBuf, String> {
+    std::fs::create_dir_all(SCREENSHOT_DIR)
+        .map_err(|e| format!("cannot create {SCREENSHOT_DIR}/: {e}"))?;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis())
+        .unwrap_or(0);
+    let path = PathBuf::from(SCREENSHOT_DIR).join(format!("panel-flutter-{stamp}.png"));
+    let [w, h] = image.size;
+    let bytes: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
+    let rgba = image::RgbaImage::from_raw(w as u32, h as u32, bytes)
+        .ok_or("screenshot has the wrong size")?;
+    save_png_atomically(&rgba, &path)?;
+    Ok(path)
+}
+
+/// PNG to a temporary name, then renamed: a failed save leaves nothing behind.
+pub fn save_png_atomically(image: &image::RgbaImage, path: &std::path::Path) -> Result<(), String> {
+    let tmp = path.with_extension("png.partial");
+    let result = image
+        .save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())
+        .and_then(|_| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
+}
+
+/// Large type for a lecture hall.
+fn style_for_projector(ctx: &egui::Context) {
+    use egui::{FontId, TextStyle};
+    ctx.global_style_mut(|style| {
+        style.text_styles = [
+            (TextStyle::Small, FontId::proportional(13.0)),
+            (TextStyle::Body, FontId::proportional(16.0)),
+            (TextStyle::Button, FontId::proportional(16.0)),
+            (TextStyle::Heading, FontId::proportional(22.0)),
+            (TextStyle::Monospace, FontId::monospace(15.0)),
+        ]
+        .into();
+        style.spacing.slider_width = 190.0;
+    });
+}
+
+/// Where lambda stands against lambda_cr and the controller's lambda_max.
+pub fn regime_text(
+    lambda: f64,
+    lambda_cr: Option<f64>,
+    lambda_max: Option<&Result<[f64; 2], String>>,
+    controller: ControllerKind,
+) -> String {
+    let Some(lcr) = lambda_cr else {
+        return "no flutter boundary found".into();
+    };
+    if lambda < lcr {
+        return format!("below lambda_cr: the panel is stable (lambda {lambda:.0} < {lcr:.0})");
+    }
+    match (controller, lambda_max) {
+        (ControllerKind::None, _) => {
+            format!("beyond lambda_cr: limit-cycle flutter (lambda {lambda:.0} > {lcr:.0})")
+        }
+        (_, Some(Ok([lo, _]))) if lambda <= *lo => format!(
+            "between lambda_cr and lambda_max: suppressible ({lcr:.0} < {lambda:.0} <= {lo:.0})"
+        ),
+        (_, Some(Ok([lo, _]))) => {
+            format!("beyond lambda_max: not suppressible (lambda {lambda:.0} > {lo:.0})")
+        }
+        (_, Some(Err(e))) => format!("beyond lambda_cr; lambda_max unknown ({e})"),
+        (_, None) => "beyond lambda_cr; lambda_max being computed".into(),
+    }
+}
+
+impl eframe::App for PanelApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        let ctx = ui.ctx().clone();
+        self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
+        self.pump();
+        self.shortcuts(&ctx);
+        egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
+        egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
+        egui::Panel::left("controls")
+            .resizable(true)
+            .default_size(340.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.controls_ui(ui, &ctx));
+            });
+        egui::CentralPanel::default().show(ui, |ui| self.central_ui(ui));
+        if self.latest.as_ref().is_some_and(|s| !s.paused) {
+            ctx.request_repaint();
+        }
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+    }
+
+    fn on_exit(&mut self) {
+        // Stops the worker, which finishes (flushes) any Rerun recording.
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Backend::Thread(t) = &mut self.backend {
+            t.shutdown();
+        }
+    }
+}
+
+impl PanelApp {
+    fn shortcuts(&mut self, ctx: &egui::Context) {
+        if ctx.memory(|m| m.focused().is_some()) {
+            return;
+        }
+        let (shot, pause, kick, reset) = ctx.input(|i| {
+            (
+                i.key_pressed(egui::Key::F12),
+                i.key_pressed(egui::Key::Space),
+                i.key_pressed(egui::Key::K),
+                i.key_pressed(egui::Key::R),
+            )
+        });
+        if shot {
+            self.take_screenshot(ctx);
+        }
+        if pause {
+            let paused = self.latest.as_ref().is_some_and(|s| s.paused);
+            self.send(Command::Pause(!paused));
+        }
+        if kick {
+            self.send(Command::Kick(0.1));
+        }
+        if reset {
+            self.diverged = None;
+            self.send(Command::Reset);
+        }
+    }
+
+    fn readouts_ui(&mut self, ui: &mut egui::Ui) {
+        let lambda = self.settings.case.aero.lambda;
+        let lcr = self.model.as_ref().and_then(|m| m.lambda_cr);
+        let tcr = self.model.as_ref().and_then(|m| m.t0_cr);
+        let kind = self.settings.controller.kind;
+        let lmax = self.lambda_max_of(kind).cloned();
+        let window = (self.settings.window_tau * 0.5).max(0.2);
+        let now = self.history.back().map_or(0.0, |p| p.tau);
+        let recent = self
+            .history
+            .iter()
+            .rev()
+            .take_while(|p| p.tau >= now - window);
+        let (mut amp, mut peak_v, mut sat, mut count) = (0.0f64, 0.0f64, 0usize, 0usize);
+        let v_max = self.settings.controller.v_max;
+        for p in recent {
+            amp = amp.max(p.w_over_h.abs());
+            peak_v = peak_v.max(p.voltage_v.abs());
+            if p.voltage_v.abs() >= v_max * (1.0 - 1e-9) {
+                sat += 1;
+            }
+            count += 1;
+        }
+        let sat_frac = if count > 0 {
+            sat as f64 / count as f64
+        } else {
+            0.0
+        };
+        ui.horizontal_wrapped(|ui| {
+            ui.heading("panel-flutter");
+            ui.separator();
+            ui.label(egui::RichText::new(format!("lambda = {lambda:.0}")).strong());
+            ui.label(format!("lambda_cr = {}", fmt_opt(lcr, 1)));
+            let lmax_text = match &lmax {
+                Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
+                Some(Err(_)) => "lambda_max = n/a".into(),
+                None if kind == ControllerKind::None => "lambda_max: choose a controller".into(),
+                None => "lambda_max = ...".into(),
+            };
+            ui.label(lmax_text);
+            ui.label(format!("T0_cr = {} C", fmt_opt(tcr, 2)));
+            ui.separator();
+            ui.label(format!("amplitude |w/h| = {amp:.3}"));
+            ui.label(format!("peak V = {peak_v:.0} V"));
+            ui.label(format!("saturated = {:.0} %", 100.0 * sat_frac));
+        });
+        let regime = regime_text(lambda, lcr, lmax.as_ref(), kind);
+        let safe = regime.starts_with("below") || regime.starts_with("between");
+        let colour = if safe {
+            egui::Color32::from_rgb(20, 120, 40)
+        } else {
+            egui::Color32::from_rgb(190, 60, 20)
+        };
+        ui.label(egui::RichText::new(regime).color(colour).strong());
+    }
+
+    fn status_ui(&mut self, ui: &mut egui::Ui) {
+        ui.horizontal_wrapped(|ui| {
+            if let Some(s) = &self.latest {
+                ui.label(format!(
+                    "tau = {:.2}  t = {:.4} s  steps {}",
+                    s.tau, s.time_s, s.steps
+                ));
+                let lag_colour = if s.lag_s > 0.05 {
+                    egui::Color32::from_rgb(200, 80, 0)
+                } else {
+                    ui.visuals().text_color()
+                };
+                ui.label(
+                    egui::RichText::new(format!("lag behind playback {:.0} ms", 1000.0 * s.lag_s))
+                        .color(lag_colour),
+                );
+                ui.label(format!("frame {:.1} ms", 1000.0 * self.frame_dt));
+                if s.paused {
+                    ui.label(egui::RichText::new("PAUSED").strong());
+                }
+            }
+            if let Some(b) = &self.building {
+                ui.spinner();
+                ui.label(b);
+            }
+            if let Some(r) = &self.recording {
+                ui.label(
+                    egui::RichText::new(format!("recording {}", r.display()))
+                        .color(egui::Color32::RED),
+                );
+            }
+        });
+        for n in &self.notices {
+            let colour = if n.error {
+                egui::Color32::from_rgb(200, 30, 30)
+            } else {
+                ui.visuals().weak_text_color()
+            };
+            ui.label(egui::RichText::new(&n.text).color(colour));
+        }
+    }
+
+    fn controls_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
+        ui.heading("Flow and temperature");
+        let mut lambda = self.settings.case.aero.lambda;
+        if ui
+            .add(egui::Slider::new(&mut lambda, 0.0..=1500.0).text("lambda (dynamic pressure)"))
+            .changed()
+        {
+            self.settings.case.aero.lambda = lambda;
+            self.send(Command::SetLambda(lambda));
+        }
+        let mut ratio = self.settings.t0_ratio;
+        if ui
+            .add(egui::Slider::new(&mut ratio, 0.0..=0.95).text("T0 / T0_cr"))
+            .changed()
+        {
+            self.settings.t0_ratio = ratio;
+            self.send_t0();
+        }
+        ui.separator();
+        ui.heading("Controller");
+        let mut c = self.settings.controller.clone();
+        ui.horizontal(|ui| {
+            ui.radio_value(&mut c.kind, ControllerKind::None, "None");
+            ui.radio_value(&mut c.kind, ControllerKind::Lqr, "LQR");
+            ui.radio_value(&mut c.kind, ControllerKind::Fl, "Feedback linearisation");
+        });
+        ui.add(
+            egui::Slider::new(&mut c.r, 1e-4..=10.0)
+                .logarithmic(true)
+                .text("LQR weight R"),
+        );
+        ui.add(egui::Slider::new(&mut c.zeta, 0.05..=2.0).text("FL damping zeta"));
+        ui.add(
+            egui::Slider::new(&mut c.omega_n_scale, 0.25..=4.0)
+                .logarithmic(true)
+                .text("FL w_n / Omega"),
+        );
+        ui.add(
+            egui::Slider::new(&mut c.v_max, 10.0..=1000.0)
+                .logarithmic(true)
+                .suffix(" V")
+                .text("V_max"),
+        );
+        if c != self.settings.controller {
+            self.settings.controller = c.clone();
+            self.send(Command::SetController(c));
+        }
+        ui.separator();
+        ui.heading("Playback");
+        let mut rate = self.settings.playback;
+        if ui
+            .add(
+                egui::Slider::new(&mut rate, 1e-4..=1.0)
+                    .logarithmic(true)
+                    .text("speed (sim s / wall s)"),
+            )
+            .changed()
+        {
+            self.settings.playback = rate;
+            self.send(Command::SetPlayback(rate));
+        }
+        ui.horizontal(|ui| {
+            let paused = self.latest.as_ref().is_some_and(|s| s.paused);
+            if ui
+                .button(if paused {
+                    "Run (space)"
+                } else {
+                    "Pause (space)"
+                })
+                .clicked()
+            {
+                self.send(Command::Pause(!paused));
+            }
+            if ui.button("Reset (R)").clicked() {
+                self.diverged = None;
+                self.send(Command::Reset);
+            }
+            if ui.button("Kick (K)").clicked() {
+                self.send(Command::Kick(0.1));
+            }
+        });
+        ui.add(
+            egui::Slider::new(&mut self.settings.window_tau, 0.2..=20.0)
+                .logarithmic(true)
+                .text("plot window (tau)"),
+        );
+        ui.separator();
+        ui.heading("View");
+        ui.add(
+            egui::Slider::new(&mut self.settings.view.exaggeration, 1.0..=100.0)
+                .logarithmic(true)
+                .text("deflection x"),
+        );
+        ui.add(
+            egui::Slider::new(&mut self.settings.view.colour_range, 0.05..=5.0)
+                .logarithmic(true)
+                .text("colour range |w/h|"),
+        );
+        ui.checkbox(&mut self.settings.view.show_mesh, "mesh lines");
+        if ui.button("Reset camera").clicked() {
+            self.settings.camera = OrbitCamera::default();
+        }
+        ui.separator();
+        ui.heading("Model");
+        let case = &mut self.settings.case;
+        ui.add(egui::Slider::new(&mut case.mesh.nx, 2..=48).text("elements along x"));
+        ui.add(egui::Slider::new(&mut case.mesh.ny, 2..=24).text("elements along y"));
+        ui.add(egui::Slider::new(&mut case.modes.count, 1..=12).text("modes"));
+        ui.horizontal(|ui| {
+            ui.radio_value(
+                &mut case.modes.selection,
+                ModeSelection::Streamwise,
+                "streamwise",
+            );
+            ui.radio_value(&mut case.modes.selection, ModeSelection::Lowest, "lowest");
+        });
+        ui.checkbox(&mut case.pzt.enabled, "PZT patch bonded");
+        if ui
+            .add_enabled(self.building.is_none(), egui::Button::new("Rebuild model"))
+            .clicked()
+        {
+            self.rebuild();
+        }
+        ui.separator();
+        ui.heading("Files");
+        ui.horizontal(|ui| {
+            let label = ui.label("case file");
+            ui.text_edit_singleline(&mut self.settings.case_path)
+                .labelled_by(label.id);
+        });
+        ui.horizontal(|ui| {
+            if ui.button("Open case").clicked() {
+                self.open_case();
+            }
+            if ui.button("Save case").clicked() {
+                self.save_case();
+            }
+        });
+        ui.horizontal(|ui| {
+            if ui.button("Screenshot (F12)").clicked() {
+                self.take_screenshot(ctx);
+            }
+            #[cfg(not(target_arch = "wasm32"))]
+            {
+                let label = if self.recording.is_some() {
+                    "Stop recording"
+                } else {
+                    "Record Rerun"
+                };
+                if ui.button(label).clicked() {
+                    if self.recording.is_some() {
+                        self.send(Command::StopRecording);
+                    } else if std::fs::create_dir_all(RECORDING_DIR).is_ok() {
+                        let stamp = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map(|d| d.as_millis())
+                            .unwrap_or(0);
+                        self.send(Command::StartRecording(
+                            PathBuf::from(RECORDING_DIR).join(format!("panel-flutter-{stamp}.rrd")),
+                        ));
+                    } else {
+                        self.notice(format!("cannot create {RECORDING_DIR}/"), true);
+                    }
+                }
+            }
+        });
+        ui.label(
+            egui::RichText::new(format!(
+                "screenshots go to {SCREENSHOT_DIR}/, recordings to {RECORDING_DIR}/ (Rerun {})",
+                crate::record::RERUN_VERSION
+            ))
+            .small(),
+        );
+    }
+
+    fn rebuild(&mut self) {
+        let mut case = self.settings.case.clone();
+        case.control.controller = ControllerKind::None;
+        if let Err(e) = case.validate() {
+            self.notice(e.to_string(), true);
+            return;
+        }
+        self.send(Command::Rebuild(Box::new(case)));
+    }
+
+    fn open_case(&mut self) {
+        let path = self.settings.case_path.clone();
+        match std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| Case::from_toml(&t).map_err(|e| e.to_string()))
+        {
+            Ok(case) => {
+                self.settings.case = case;
+                self.notice(format!("opened {path}"), false);
+                self.rebuild();
+            }
+            Err(e) => self.notice(format!("cannot open {path}: {e}"), true),
+        }
+    }
+
+    fn save_case(&mut self) {
+        let path = PathBuf::from(&self.settings.case_path);
+        let mut case = self.settings.case.clone();
+        case.control.controller = self.settings.controller.kind;
+        case.control.r = self.settings.controller.r;
+        case.control.zeta = self.settings.controller.zeta;
+        case.actuator.e_max = self.settings.controller.v_max / case.pzt.thickness;
+        let result = case.to_toml().map_err(|e| e.to_string()).and_then(|text| {
+            let tmp = path.with_extension("toml.partial");
+            std::fs::write(&tmp, text)
+                .and_then(|_| std::fs::rename(&tmp, &path))
+                .map_err(|e| {
+                    let _ = std::fs::remove_file(&tmp);
+                    e.to_string()
+                })
+        });
+        match result {
+            Ok(()) => self.notice(format!("saved {}", path.display()), false),
+            Err(e) => self.notice(format!("cannot save {}: {e}", path.display()), true),
+        }
+    }
+
+    fn central_ui(&mut self, ui: &mut egui::Ui) {
+        if let Some(d) = &self.diverged {
+            ui.colored_label(
+                egui::Color32::from_rgb(200, 30, 30),
+                format!("{d} - press Reset (R)"),
+            );
+        }
+        let avail = ui.available_size();
+        let top_h = (avail.y * 0.55).max(200.0);
+        ui.horizontal(|ui| {
+            let w3d = (avail.x * 0.66).max(200.0);
+            ui.vertical(|ui| {
+                ui.set_width(w3d);
+                view3d::panel_view_ui(ui, self, egui::vec2(w3d, top_h));
+            });
+            ui.vertical(|ui| {
+                view3d::top_view_ui(
+                    ui,
+                    self,
+                    egui::vec2((avail.x - w3d - 12.0).max(120.0), top_h),
+                );
+            });
+        });
+        plots::plots_ui(
+            ui,
+            &self.history,
+            &self.settings,
+            self.latest.as_ref().map_or(0, |s| s.eta.len()),
+        );
+    }
+
+    pub(crate) fn render_available(&self) -> bool {
+        self.render_available
+    }
+
+    pub(crate) fn sampler(&self) -> Option<&Arc<SurfaceSampler>> {
+        self.sampler.as_ref()
+    }
+}

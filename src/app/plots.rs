@@ -1,0 +1,159 @@
+//! Live time histories (egui_plot): w/h at the observation point, the actuator voltage with
+//! the +-V_max limits, the modal amplitudes and the phase portrait. The history is a bounded
+//! ring buffer; each curve is decimated to about two points per pixel column (min and max of
+//! each bucket), so a long run stays smooth.
+
+use std::collections::VecDeque;
+
+use eframe::egui;
+use egui_plot::{HLine, Legend, Line, Plot};
+
+use super::worker::{HistoryPoint, MAX_PLOTTED_MODES};
+use super::AppSettings;
+
+/// Keeps the extremes of each of `buckets` equal slices, in order.
+pub fn decimate(points: &[[f64; 2]], buckets: usize) -> Vec<[f64; 2]> {
+    if points.len() <= 2 * buckets.max(1) {
+        return points.to_vec();
+    }
+    let per = points.len().div_ceil(buckets.max(1));
+    let mut out = Vec::with_capacity(2 * buckets + 2);
+    for chunk in points.chunks(per) {
+        let (mut lo, mut hi) = (0, 0);
+        for (i, p) in chunk.iter().enumerate() {
+            if p[1] < chunk[lo][1] {
+                lo = i;
+            }
+            if p[1] > chunk[hi][1] {
+                hi = i;
+            }
+        }
+        let (a, b) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+        out.push(chunk[a]);
+        if b != a {
+            out.push(chunk[b]);
+        }
+    }
+    out
+}
+
+const MODE_COLOURS: [egui::Color32; MAX_PLOTTED_MODES] = [
+    egui::Color32::from_rgb(31, 119, 180),
+    egui::Color32::from_rgb(255, 127, 14),
+    egui::Color32::from_rgb(44, 160, 44),
+    egui::Color32::from_rgb(214, 39, 40),
+    egui::Color32::from_rgb(148, 103, 189),
+    egui::Color32::from_rgb(140, 86, 75),
+    egui::Color32::from_rgb(227, 119, 194),
+    egui::Color32::from_rgb(127, 127, 127),
+];
+
+pub fn plots_ui(
+    ui: &mut egui::Ui,
+    history: &VecDeque<HistoryPoint>,
+    settings: &AppSettings,
+    modes: usize,
+) {
+    let now = history.back().map_or(0.0, |p| p.tau);
+    let from = now - settings.window_tau;
+    let start = history.partition_point(|p| p.tau < from);
+    let (a, b) = history.as_slices();
+    let window: Vec<&HistoryPoint> = a.iter().chain(b.iter()).skip(start).collect();
+    let avail = ui.available_size();
+    let (w, h) = (
+        ((avail.x - 16.0) / 2.0).max(100.0),
+        ((avail.y - 24.0) / 2.0).max(80.0),
+    );
+    let buckets = (w as usize).max(50);
+    let series = |f: &dyn Fn(&HistoryPoint) -> f64| -> Vec<[f64; 2]> {
+        decimate(
+            &window.iter().map(|p| [p.tau, f(p)]).collect::<Vec<_>>(),
+            buckets,
+        )
+    };
+    let v_max = settings.controller.v_max;
+    let fixed = |id: &str, y_label: &str| {
+        Plot::new(id)
+            .width(w)
+            .height(h)
+            .x_axis_label("tau")
+            .y_axis_label(y_label)
+            .allow_drag(false)
+            .allow_zoom(false)
+            .allow_scroll(false)
+    };
+    ui.horizontal(|ui| {
+        fixed("w_plot", "w/h at (0.75a, 0.5b)")
+            .include_y(-0.1)
+            .include_y(0.1)
+            .show(ui, |p| {
+                p.line(
+                    Line::new("w/h", series(&|q| q.w_over_h))
+                        .color(egui::Color32::from_rgb(31, 119, 180))
+                        .width(2.0),
+                );
+            });
+        fixed("v_plot", "actuator voltage (V)")
+            .include_y(-1.1 * v_max)
+            .include_y(1.1 * v_max)
+            .show(ui, |p| {
+                p.hline(HLine::new("+V_max", v_max).color(egui::Color32::from_rgb(200, 40, 40)));
+                p.hline(HLine::new("-V_max", -v_max).color(egui::Color32::from_rgb(200, 40, 40)));
+                p.line(
+                    Line::new("V", series(&|q| q.voltage_v))
+                        .color(egui::Color32::from_rgb(214, 120, 20))
+                        .width(2.0),
+                );
+            });
+    });
+    ui.horizontal(|ui| {
+        fixed("eta_plot", "modal amplitudes eta_i")
+            .legend(Legend::default())
+            .show(ui, |p| {
+                for i in 0..modes.min(MAX_PLOTTED_MODES) {
+                    p.line(
+                        Line::new(format!("eta_{}", i + 1), series(&|q| q.eta[i]))
+                            .color(MODE_COLOURS[i]),
+                    );
+                }
+            });
+        let phase: Vec<[f64; 2]> = window
+            .iter()
+            .map(|p| [p.w_over_h, p.w_dot_over_h])
+            .collect();
+        let step = phase.len().div_ceil(4 * buckets).max(1);
+        let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
+        Plot::new("phase_plot")
+            .width(w)
+            .height(h)
+            .x_axis_label("w/h")
+            .y_axis_label("d(w/h)/dtau")
+            .allow_drag(false)
+            .allow_zoom(false)
+            .allow_scroll(false)
+            .show(ui, |p| {
+                p.line(
+                    Line::new("phase portrait", phase)
+                        .color(egui::Color32::from_rgb(148, 103, 189)),
+                );
+            });
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::decimate;
+
+    #[test]
+    fn decimation_keeps_the_extremes_and_bounds_the_count() {
+        let pts: Vec<[f64; 2]> = (0..10_000)
+            .map(|i| [i as f64, (i as f64 * 0.01).sin()])
+            .collect();
+        let d = decimate(&pts, 100);
+        assert!(d.len() <= 200);
+        let max = d.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
+        let min = d.iter().map(|p| p[1]).fold(f64::MAX, f64::min);
+        assert!((max - 1.0).abs() < 1e-4 && (min + 1.0).abs() < 1e-4);
+        assert!(d.windows(2).all(|w| w[0][0] <= w[1][0]), "order kept");
+    }
+}

@@ -1,0 +1,367 @@
+//! The 3-D panel inside the egui layout (a wgpu paint callback: the scene is drawn offscreen
+//! with depth in `prepare`, then copied into egui's pass in `paint`), its colour legend, and
+//! the 2-D top view of the PZT layout and the observation point.
+
+use std::sync::Arc;
+
+use eframe::egui;
+use eframe::egui_wgpu::{self, wgpu};
+
+use super::PanelApp;
+use crate::render::scene::{build_geometry, diverging_colour, uniforms, SceneGeometry, Uniforms};
+use crate::render::{PanelRenderer, COLOUR_FORMAT};
+
+/// GPU state kept in egui-wgpu's callback resources.
+struct ViewResources {
+    renderer: PanelRenderer,
+    blit: wgpu::RenderPipeline,
+    blit_layout: wgpu::BindGroupLayout,
+    sampler: wgpu::Sampler,
+    blit_group: Option<(wgpu::BindGroup, (u32, u32))>,
+}
+
+/// Creates the pipelines once, for egui's target format.
+pub fn install(render_state: &egui_wgpu::RenderState) {
+    let device = &render_state.device;
+    let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("blit.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/blit.wgsl").into()),
+    });
+    let blit_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("blit"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                count: None,
+            },
+        ],
+    });
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("blit"),
+        bind_group_layouts: &[Some(&blit_layout)],
+        immediate_size: 0,
+    });
+    let fragment = if render_state.target_format.is_srgb() {
+        "fs_blit_linear_target"
+    } else {
+        "fs_blit_gamma_target"
+    };
+    let blit = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("blit"),
+        layout: Some(&layout),
+        vertex: wgpu::VertexState {
+            module: &shader,
+            entry_point: Some("vs_blit"),
+            compilation_options: Default::default(),
+            buffers: &[],
+        },
+        primitive: wgpu::PrimitiveState::default(),
+        depth_stencil: None,
+        multisample: wgpu::MultisampleState::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: &shader,
+            entry_point: Some(fragment),
+            compilation_options: Default::default(),
+            targets: &[Some(wgpu::ColorTargetState {
+                format: render_state.target_format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    });
+    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("blit"),
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        ..Default::default()
+    });
+    let _ = COLOUR_FORMAT;
+    let resources = ViewResources {
+        renderer: PanelRenderer::new(device),
+        blit,
+        blit_layout,
+        sampler,
+        blit_group: None,
+    };
+    render_state
+        .renderer
+        .write()
+        .callback_resources
+        .insert(resources);
+}
+
+struct PanelCallback {
+    geometry: Arc<SceneGeometry>,
+    uniforms: Uniforms,
+    size_px: (u32, u32),
+}
+
+impl egui_wgpu::CallbackTrait for PanelCallback {
+    fn prepare(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        _screen: &egui_wgpu::ScreenDescriptor,
+        encoder: &mut wgpu::CommandEncoder,
+        resources: &mut egui_wgpu::CallbackResources,
+    ) -> Vec<wgpu::CommandBuffer> {
+        let Some(res) = resources.get_mut::<ViewResources>() else {
+            return Vec::new();
+        };
+        res.renderer
+            .upload(device, queue, &self.geometry, &self.uniforms);
+        res.renderer.draw(device, encoder, self.size_px);
+        if res.blit_group.as_ref().map(|(_, s)| *s) != Some(self.size_px) {
+            if let Some(view) = res.renderer.colour_view() {
+                let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("blit"),
+                    layout: &res.blit_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: wgpu::BindingResource::TextureView(view),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::Sampler(&res.sampler),
+                        },
+                    ],
+                });
+                res.blit_group = Some((group, self.size_px));
+            }
+        }
+        Vec::new()
+    }
+
+    fn paint(
+        &self,
+        _info: egui::PaintCallbackInfo,
+        pass: &mut wgpu::RenderPass<'static>,
+        resources: &egui_wgpu::CallbackResources,
+    ) {
+        let Some(res) = resources.get::<ViewResources>() else {
+            return;
+        };
+        let Some((group, _)) = &res.blit_group else {
+            return;
+        };
+        pass.set_pipeline(&res.blit);
+        pass.set_bind_group(0, group, &[]);
+        pass.draw(0..3, 0..1);
+    }
+}
+
+/// The 3-D view: drag to orbit, scroll to zoom; the legend beside it.
+pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
+    let legend_w = 70.0;
+    ui.horizontal(|ui| {
+        let view_size = egui::vec2((size.x - legend_w).max(50.0), size.y);
+        let (rect, response) = ui.allocate_exact_size(view_size, egui::Sense::drag());
+        if response.dragged() {
+            let d = response.drag_delta();
+            app.settings.camera.orbit(-d.x * 0.01, d.y * 0.01);
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                app.settings.camera.zoom((-scroll * 0.002).exp());
+            }
+        }
+        let Some(sampler) = app.sampler().cloned() else {
+            ui.painter()
+                .rect_filled(rect, 4.0, egui::Color32::from_gray(235));
+            ui.painter().text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                "building the model...",
+                egui::FontId::proportional(18.0),
+                egui::Color32::DARK_GRAY,
+            );
+            return;
+        };
+        if !app.render_available() {
+            ui.painter().text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                "3-D view needs the wgpu renderer",
+                egui::FontId::proportional(16.0),
+                egui::Color32::DARK_GRAY,
+            );
+        } else {
+            let eta = app.latest().map(|s| s.eta.clone()).unwrap_or_default();
+            let w = sampler.deflection(&eta);
+            let view = app.settings.view;
+            let geometry = Arc::new(build_geometry(&sampler, &w, &view));
+            let voltage =
+                app.latest().map_or(0.0, |s| s.voltage_v) / app.settings.controller.v_max.max(1e-9);
+            let u = uniforms(
+                &sampler,
+                &app.settings.camera,
+                &view,
+                rect.width() / rect.height().max(1.0),
+                voltage as f32,
+            );
+            let ppp = ui.ctx().pixels_per_point();
+            let size_px = (
+                (rect.width() * ppp).round().max(1.0) as u32,
+                (rect.height() * ppp).round().max(1.0) as u32,
+            );
+            ui.painter().add(egui_wgpu::Callback::new_paint_callback(
+                rect,
+                PanelCallback {
+                    geometry,
+                    uniforms: u,
+                    size_px,
+                },
+            ));
+            ui.painter().text(
+                rect.left_top() + egui::vec2(8.0, 6.0),
+                egui::Align2::LEFT_TOP,
+                format!("deflection x{:.0}   flow ->", view.exaggeration),
+                egui::FontId::proportional(14.0),
+                egui::Color32::from_rgb(30, 60, 140),
+            );
+        }
+        legend_ui(
+            ui,
+            app.settings.view.colour_range,
+            egui::vec2(legend_w, size.y),
+        );
+    });
+}
+
+fn legend_ui(ui: &mut egui::Ui, range: f32, size: egui::Vec2) {
+    let (rect, _) = ui.allocate_exact_size(size, egui::Sense::hover());
+    let painter = ui.painter();
+    let bar = egui::Rect::from_min_size(
+        rect.left_top() + egui::vec2(6.0, 24.0),
+        egui::vec2(16.0, rect.height() - 48.0),
+    );
+    let steps = 48;
+    for k in 0..steps {
+        let t0 = k as f32 / steps as f32;
+        let t1 = (k + 1) as f32 / steps as f32;
+        let value = 1.0 - 2.0 * (t0 + t1) * 0.5;
+        let [r, g, b] = diverging_colour(value);
+        let cell = egui::Rect::from_min_max(
+            egui::pos2(bar.left(), bar.top() + t0 * bar.height()),
+            egui::pos2(bar.right(), bar.top() + t1 * bar.height()),
+        );
+        painter.rect_filled(
+            cell,
+            0.0,
+            egui::Color32::from_rgb((r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8),
+        );
+    }
+    let font = egui::FontId::proportional(13.0);
+    let text = ui.visuals().text_color();
+    painter.text(
+        egui::pos2(bar.left(), rect.top() + 4.0),
+        egui::Align2::LEFT_TOP,
+        "w/h",
+        font.clone(),
+        text,
+    );
+    for (frac, v) in [(0.0, range), (0.5, 0.0), (1.0, -range)] {
+        painter.text(
+            egui::pos2(bar.right() + 4.0, bar.top() + frac * bar.height()),
+            egui::Align2::LEFT_CENTER,
+            format!("{v:+.2}"),
+            font.clone(),
+            text,
+        );
+    }
+}
+
+/// Top view: plate, elements, PZT patches tinted by voltage, observation point, flow direction.
+pub fn top_view_ui(ui: &mut egui::Ui, app: &PanelApp, size: egui::Vec2) {
+    ui.label(egui::RichText::new("PZT layout (top view)").strong());
+    let (rect, _) = ui.allocate_exact_size(
+        egui::vec2(size.x, (size.y - 30.0).max(60.0)),
+        egui::Sense::hover(),
+    );
+    let Some(s) = app.sampler() else { return };
+    let painter = ui.painter();
+    let margin = 24.0;
+    let scale = ((rect.width() - 2.0 * margin) / 1.0)
+        .min((rect.height() - 2.0 * margin) / s.b_over_a.max(1e-3));
+    let origin = egui::pos2(rect.left() + margin, rect.bottom() - margin);
+    let to_screen = |x: f32, y: f32| egui::pos2(origin.x + x * scale, origin.y - y * scale);
+    let plate = egui::Rect::from_two_pos(to_screen(0.0, 0.0), to_screen(1.0, s.b_over_a));
+    painter.rect_filled(plate, 0.0, egui::Color32::from_rgb(225, 228, 235));
+    let grid = egui::Stroke::new(1.0, egui::Color32::from_gray(170));
+    for i in 0..=s.mesh[0] {
+        let x = i as f32 / s.mesh[0] as f32;
+        painter.line_segment([to_screen(x, 0.0), to_screen(x, s.b_over_a)], grid);
+    }
+    for j in 0..=s.mesh[1] {
+        let y = j as f32 / s.mesh[1] as f32 * s.b_over_a;
+        painter.line_segment([to_screen(0.0, y), to_screen(1.0, y)], grid);
+    }
+    let volts = app.latest().map_or(0.0, |l| l.voltage_v);
+    let frac = (volts / app.settings.controller.v_max.max(1e-9)).clamp(-1.0, 1.0) as f32;
+    let driven = if frac >= 0.0 {
+        egui::Color32::from_rgb(255, 140, 13)
+    } else {
+        egui::Color32::from_rgb(140, 64, 217)
+    };
+    let ceramic = egui::Color32::from_rgb(115, 140, 115);
+    let fill = ceramic.lerp_to_gamma(driven, frac.abs());
+    for p in &s.patches {
+        let r = egui::Rect::from_two_pos(to_screen(p[0], p[2]), to_screen(p[1], p[3]));
+        painter.rect_filled(r, 0.0, fill);
+        painter.rect_stroke(
+            r,
+            0.0,
+            egui::Stroke::new(2.0, egui::Color32::from_rgb(13, 90, 13)),
+            egui::StrokeKind::Inside,
+        );
+    }
+    let obs = to_screen(s.observation[0], s.observation[1]);
+    painter.circle_filled(obs, 5.0, egui::Color32::from_rgb(200, 20, 20));
+    let font = egui::FontId::proportional(13.0);
+    painter.text(
+        obs + egui::vec2(7.0, -7.0),
+        egui::Align2::LEFT_BOTTOM,
+        "w observed",
+        font.clone(),
+        egui::Color32::from_rgb(160, 20, 20),
+    );
+    let y_mid = rect.top() + 10.0;
+    painter.arrow(
+        egui::pos2(plate.left(), y_mid),
+        egui::vec2(plate.width() * 0.4, 0.0),
+        egui::Stroke::new(2.0, egui::Color32::from_rgb(26, 115, 242)),
+    );
+    painter.text(
+        egui::pos2(plate.left() + plate.width() * 0.42, y_mid),
+        egui::Align2::LEFT_CENTER,
+        "flow",
+        font.clone(),
+        egui::Color32::from_rgb(26, 115, 242),
+    );
+    painter.text(
+        plate.left_bottom() + egui::vec2(0.0, 4.0),
+        egui::Align2::LEFT_TOP,
+        format!(
+            "{} x {} elements, PZT {:+.0} V",
+            s.mesh[0], s.mesh[1], volts
+        ),
+        font,
+        ui.visuals().text_color(),
+    );
+}

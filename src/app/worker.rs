@@ -1,0 +1,620 @@
+//! The simulation worker: owns the model and the running [`Simulation`], takes commands and
+//! returns messages. [`WorkerCore`] is a plain state machine stepped in time slices, so the web
+//! build (no threads) can call it each frame; [`WorkerThread`] runs it on a thread natively and
+//! wakes the UI after each slice.
+
+use std::collections::VecDeque;
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::Arc;
+
+use crate::analysis::BuiltCase;
+use crate::case::{Case, ControllerKind};
+use crate::control::controller_for;
+use crate::error::PanelError;
+use crate::flutter::flutter_boundary;
+use crate::simulation::{Simulation, SimulationOptions};
+
+/// Controller choice and its design parameters, as the app's controls set them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControllerSettings {
+    pub kind: ControllerKind,
+    pub r: f64,
+    pub zeta: f64,
+    /// Target frequencies of feedback linearisation as a multiple of the open-loop ones.
+    pub omega_n_scale: f64,
+    pub v_max: f64,
+}
+
+/// What the UI asks of the worker.
+#[derive(Debug, Clone)]
+pub enum Command {
+    SetLambda(f64),
+    SetT0(f64),
+    SetController(ControllerSettings),
+    /// Simulated seconds per wall-clock second.
+    SetPlayback(f64),
+    Pause(bool),
+    Reset,
+    /// Adds this w/h at the observation point, in the first mode's shape.
+    Kick(f64),
+    /// Builds a new model (mesh, modes, plate...) and restarts on it.
+    Rebuild(Box<Case>),
+    #[cfg(not(target_arch = "wasm32"))]
+    StartRecording(std::path::PathBuf),
+    #[cfg(not(target_arch = "wasm32"))]
+    StopRecording,
+    Quit,
+}
+
+/// One kept step of the history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryPoint {
+    pub tau: f64,
+    pub w_over_h: f64,
+    pub w_dot_over_h: f64,
+    pub voltage_v: f64,
+    pub eta: [f64; MAX_PLOTTED_MODES],
+}
+
+/// Modal coordinates beyond this are simulated but not plotted.
+pub const MAX_PLOTTED_MODES: usize = 8;
+
+/// The state after a slice, with the history since the last one.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub history: Vec<HistoryPoint>,
+    pub tau: f64,
+    pub time_s: f64,
+    pub eta: Vec<f64>,
+    pub voltage_v: f64,
+    pub w_over_h: f64,
+    pub lambda: f64,
+    pub t0: f64,
+    pub controller_on: bool,
+    pub paused: bool,
+    /// How far the simulation is behind the requested playback, in wall-clock seconds.
+    pub lag_s: f64,
+    pub commands_handled: u64,
+    pub steps: u64,
+}
+
+/// A model that is ready, with its linear analyses.
+#[derive(Clone)]
+pub struct ModelInfo {
+    pub built: Arc<BuiltCase>,
+    pub lambda_cr: Option<f64>,
+    pub t0_cr: Option<f64>,
+    pub build_seconds: f64,
+}
+
+pub enum Message {
+    Building(String),
+    ModelReady(ModelInfo),
+    Snapshot(Snapshot),
+    /// lambda_max of a controller at the current V_max (computed in the background natively).
+    LambdaMax {
+        controller: ControllerKind,
+        result: Result<[f64; 2], String>,
+    },
+    /// The run stopped; the text says when and why. The worker pauses.
+    Diverged(String),
+    Error(String),
+    #[cfg(not(target_arch = "wasm32"))]
+    Recording {
+        path: Option<std::path::PathBuf>,
+        finished: Option<Result<std::path::PathBuf, String>>,
+    },
+}
+
+/// Largest slice of wall-clock time a lagging simulation tries to catch up on.
+const MAX_CATCH_UP_S: f64 = 0.25;
+/// History points per snapshot at most (the rest are decimated).
+const MAX_HISTORY_PER_SLICE: usize = 400;
+
+pub struct WorkerCore {
+    case: Case,
+    info: Option<ModelInfo>,
+    sim: Option<Simulation>,
+    controller: ControllerSettings,
+    playback: f64,
+    paused: bool,
+    /// tau the simulation should have reached.
+    target_tau: f64,
+    commands_handled: u64,
+    history: Vec<HistoryPoint>,
+    outbox: VecDeque<Message>,
+    #[cfg(not(target_arch = "wasm32"))]
+    recorder: Option<RecorderState>,
+    #[cfg(not(target_arch = "wasm32"))]
+    pending_background: Vec<Receiver<Message>>,
+    /// Wall-clock seconds one tick may spend stepping.
+    pub slice_budget_s: f64,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+struct RecorderState {
+    recorder: crate::record::Recorder,
+    sampler: crate::render::scene::SurfaceSampler,
+    last_surface_tau: f64,
+}
+
+impl WorkerCore {
+    pub fn new(case: Case, controller: ControllerSettings, playback: f64) -> WorkerCore {
+        let mut core = WorkerCore {
+            case,
+            info: None,
+            sim: None,
+            controller,
+            playback,
+            paused: false,
+            target_tau: 0.0,
+            commands_handled: 0,
+            history: Vec::new(),
+            outbox: VecDeque::new(),
+            #[cfg(not(target_arch = "wasm32"))]
+            recorder: None,
+            #[cfg(not(target_arch = "wasm32"))]
+            pending_background: Vec::new(),
+            slice_budget_s: 0.8 * SLICE_S,
+        };
+        core.rebuild();
+        core
+    }
+
+    pub fn case(&self) -> &Case {
+        &self.case
+    }
+
+    pub fn take_messages(&mut self) -> Vec<Message> {
+        self.outbox.drain(..).collect()
+    }
+
+    fn rebuild(&mut self) {
+        self.outbox.push_back(Message::Building(format!(
+            "building the {} x {} model with {} modes",
+            self.case.mesh.nx, self.case.mesh.ny, self.case.modes.count
+        )));
+        let start = web_time_now();
+        match BuiltCase::build(&self.case) {
+            Ok(built) => {
+                let lambda_cr = flutter_boundary(&built.modal, self.case.thermal.t0)
+                    .ok()
+                    .flatten()
+                    .map(|f| f.lambda_cr);
+                let t0_cr = built.model.critical_temperature().ok().flatten();
+                let info = ModelInfo {
+                    built: Arc::new(built),
+                    lambda_cr,
+                    t0_cr,
+                    build_seconds: web_time_now() - start,
+                };
+                self.info = Some(info.clone());
+                self.outbox.push_back(Message::ModelReady(info));
+                self.restart();
+                self.request_lambda_max();
+            }
+            Err(e) => self
+                .outbox
+                .push_back(Message::Error(format!("model not built: {e}"))),
+        }
+    }
+
+    fn restart(&mut self) {
+        let Some(info) = &self.info else { return };
+        let mut case = self.case.clone();
+        case.actuator.e_max = self.controller.v_max / case.pzt.thickness;
+        match Simulation::new(
+            info.built.modal.clone(),
+            &SimulationOptions::from_case(&case),
+        ) {
+            Ok(sim) => {
+                self.sim = Some(sim);
+                self.target_tau = 0.0;
+                self.apply_controller();
+            }
+            Err(e) => self
+                .outbox
+                .push_back(Message::Error(format!("simulation not started: {e}"))),
+        }
+    }
+
+    fn design_case(&self) -> Case {
+        let mut c = self.case.clone();
+        c.control.controller = self.controller.kind;
+        c.control.r = self.controller.r;
+        c.control.zeta = self.controller.zeta;
+        c.control.omega_n = match &self.info {
+            Some(info) if (self.controller.omega_n_scale - 1.0).abs() > 1e-12 => info
+                .built
+                .modal
+                .omega2
+                .iter()
+                .map(|w2| w2.sqrt() * self.controller.omega_n_scale)
+                .collect(),
+            _ => Vec::new(),
+        };
+        c.actuator.e_max = self.controller.v_max / c.pzt.thickness;
+        c
+    }
+
+    fn apply_controller(&mut self) {
+        let case = self.design_case();
+        let Some(sim) = self.sim.as_mut() else { return };
+        let result = sim
+            .set_v_max(self.controller.v_max)
+            .and_then(|_| sim.set_controller(controller_for(&case)));
+        match result {
+            Ok(()) => sim.switch_controller(self.controller.kind != ControllerKind::None),
+            Err(e) => {
+                let _ = sim.set_controller(None);
+                self.outbox
+                    .push_back(Message::Error(format!("controller not designed: {e}")));
+            }
+        }
+    }
+
+    /// Asks for lambda_max of both controllers at the current settings (background thread on
+    /// native; not computed on the web, where it would stall the page).
+    fn request_lambda_max(&mut self) {
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Some(info) = &self.info {
+            let built = info.built.clone();
+            let base = self.design_case();
+            let (tx, rx) = mpsc::channel();
+            for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+                let built = built.clone();
+                let mut case = base.clone();
+                case.control.controller = kind;
+                let tx = tx.clone();
+                std::thread::spawn(move || {
+                    let result = crate::experiment::lambda_max(&built, &case, 0.01, &|_| {})
+                        .map(|r| r.bracket)
+                        .map_err(|e| e.to_string());
+                    let _ = tx.send(Message::LambdaMax {
+                        controller: kind,
+                        result,
+                    });
+                });
+            }
+            self.pending_background.push(rx);
+        }
+    }
+
+    fn handle(&mut self, command: Command) -> bool {
+        self.commands_handled += 1;
+        match command {
+            Command::SetLambda(l) => {
+                self.case.aero.lambda = l;
+                if let Some(sim) = self.sim.as_mut() {
+                    if let Err(e) = sim.set_lambda(l) {
+                        self.outbox.push_back(Message::Error(e.to_string()));
+                    }
+                }
+            }
+            Command::SetT0(t) => {
+                self.case.thermal.t0 = t;
+                if let Some(sim) = self.sim.as_mut() {
+                    if let Err(e) = sim.set_t0(t) {
+                        self.outbox.push_back(Message::Error(e.to_string()));
+                    }
+                }
+            }
+            Command::SetController(c) => {
+                let redo_lambda_max = c.r != self.controller.r
+                    || c.zeta != self.controller.zeta
+                    || c.v_max != self.controller.v_max
+                    || c.omega_n_scale != self.controller.omega_n_scale;
+                self.controller = c;
+                self.apply_controller();
+                if redo_lambda_max {
+                    self.request_lambda_max();
+                }
+            }
+            Command::SetPlayback(p) => self.playback = p.clamp(1e-6, 10.0),
+            Command::Pause(p) => self.paused = p,
+            Command::Reset => self.restart(),
+            Command::Kick(w) => {
+                if let Some(sim) = self.sim.as_mut() {
+                    sim.perturb(w);
+                }
+            }
+            Command::Rebuild(case) => {
+                self.case = *case;
+                self.rebuild();
+            }
+            #[cfg(not(target_arch = "wasm32"))]
+            Command::StartRecording(path) => self.start_recording(&path),
+            #[cfg(not(target_arch = "wasm32"))]
+            Command::StopRecording => self.stop_recording(),
+            Command::Quit => {
+                #[cfg(not(target_arch = "wasm32"))]
+                self.stop_recording();
+                return false;
+            }
+        }
+        true
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    fn start_recording(&mut self, path: &std::path::Path) {
+        self.stop_recording();
+        let Some(info) = &self.info else { return };
+        match crate::record::Recorder::create(path) {
+            Ok(recorder) => {
+                let sampler = crate::render::scene::SurfaceSampler::new(
+                    &info.built.model,
+                    &info.built.modal,
+                    48,
+                );
+                self.recorder = Some(RecorderState {
+                    recorder,
+                    sampler,
+                    last_surface_tau: f64::NEG_INFINITY,
+                });
+                self.outbox.push_back(Message::Recording {
+                    path: Some(path.to_path_buf()),
+                    finished: None,
+                });
+            }
+            Err(e) => self.outbox.push_back(Message::Error(e.to_string())),
+        }
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    fn stop_recording(&mut self) {
+        if let Some(state) = self.recorder.take() {
+            let finished = state.recorder.finish().map_err(|e| e.to_string());
+            self.outbox.push_back(Message::Recording {
+                path: None,
+                finished: Some(finished),
+            });
+        }
+    }
+
+    /// Handles the commands, then steps for `wall_dt` seconds of playback (catching up at most
+    /// `MAX_CATCH_UP_S` behind). Returns false once asked to quit.
+    pub fn tick(&mut self, commands: impl IntoIterator<Item = Command>, wall_dt: f64) -> bool {
+        for c in commands {
+            if !self.handle(c) {
+                return false;
+            }
+        }
+        self.collect_background();
+        let Some(sim) = self.sim.as_mut() else {
+            return true;
+        };
+        let omega0 = sim.modal().omega0;
+        if !self.paused {
+            self.target_tau += wall_dt.max(0.0) * self.playback * omega0;
+            // Never let the target run away from a slow machine: drop what cannot be caught up.
+            let max_behind = MAX_CATCH_UP_S * self.playback * omega0;
+            if self.target_tau - sim.tau() > max_behind {
+                self.target_tau = sim.tau() + max_behind;
+            }
+        } else {
+            self.target_tau = sim.tau();
+        }
+        let steps_needed = ((self.target_tau - sim.tau()) / sim.dt()).max(0.0) as usize;
+        let keep_every = steps_needed.div_ceil(MAX_HISTORY_PER_SLICE).max(1);
+        let mut diverged = None;
+        let mut k = 0usize;
+        let budget_start = web_time_now();
+        while sim.tau() + 0.5 * sim.dt() < self.target_tau {
+            // Give the slice back on time; what is left shows up as lag.
+            if k % 64 == 63 && web_time_now() - budget_start > self.slice_budget_s {
+                break;
+            }
+            if let Err(e) = sim.step() {
+                diverged = Some(e);
+                break;
+            }
+            k += 1;
+            if k.is_multiple_of(keep_every) {
+                let mut eta = [0.0; MAX_PLOTTED_MODES];
+                for (d, s) in eta.iter_mut().zip(sim.eta()) {
+                    *d = *s;
+                }
+                self.history.push(HistoryPoint {
+                    tau: sim.tau(),
+                    w_over_h: sim.w_over_h(),
+                    w_dot_over_h: sim.w_dot_over_h(),
+                    voltage_v: sim.voltage(),
+                    eta,
+                });
+            }
+            #[cfg(not(target_arch = "wasm32"))]
+            if let Some(state) = self.recorder.as_mut() {
+                let controller = if sim.controller_on() {
+                    format!("{:?}", self.controller.kind).to_lowercase()
+                } else {
+                    "none".into()
+                };
+                state.recorder.log_sample(
+                    &crate::record::RecordSample {
+                        step: sim.steps(),
+                        time_s: sim.tau() / omega0,
+                        tau: sim.tau(),
+                        w_over_h: sim.w_over_h(),
+                        voltage_v: sim.voltage(),
+                        eta: sim.eta(),
+                        lambda: sim.lambda(),
+                    },
+                    &controller,
+                );
+                // The surface at about 60 frames per simulated-and-played second.
+                if sim.tau() - state.last_surface_tau
+                    >= (self.playback * omega0 / 60.0).max(sim.dt())
+                {
+                    state.last_surface_tau = sim.tau();
+                    let w = state.sampler.deflection(sim.eta());
+                    state.recorder.log_surface(
+                        &state.sampler,
+                        &w,
+                        &crate::render::scene::ViewSettings::default(),
+                    );
+                }
+            }
+        }
+        if let Some(e) = diverged {
+            self.paused = true;
+            let text = match e {
+                PanelError::Diverged { .. } => e.to_string(),
+                other => format!("simulation stopped: {other}"),
+            };
+            self.outbox.push_back(Message::Diverged(text));
+        }
+        let lag_s = ((self.target_tau - sim.tau()) / (self.playback * omega0)).max(0.0);
+        self.outbox.push_back(Message::Snapshot(Snapshot {
+            history: std::mem::take(&mut self.history),
+            tau: sim.tau(),
+            time_s: sim.tau() / omega0,
+            eta: sim.eta().to_vec(),
+            voltage_v: sim.voltage(),
+            w_over_h: sim.w_over_h(),
+            lambda: sim.lambda(),
+            t0: sim.t0(),
+            controller_on: sim.controller_on(),
+            paused: self.paused,
+            lag_s,
+            commands_handled: self.commands_handled,
+            steps: sim.steps(),
+        }));
+        true
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl WorkerCore {
+    fn collect_background(&mut self) {
+        let mut still = Vec::new();
+        for rx in self.pending_background.drain(..) {
+            let mut open = true;
+            loop {
+                match rx.try_recv() {
+                    Ok(m) => self.outbox.push_back(m),
+                    Err(mpsc::TryRecvError::Empty) => break,
+                    Err(mpsc::TryRecvError::Disconnected) => {
+                        open = false;
+                        break;
+                    }
+                }
+            }
+            if open {
+                still.push(rx);
+            }
+        }
+        self.pending_background = still;
+    }
+}
+
+#[cfg(target_arch = "wasm32")]
+impl WorkerCore {
+    fn collect_background(&mut self) {}
+}
+
+fn web_time_now() -> f64 {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use std::sync::OnceLock;
+        static START: OnceLock<std::time::Instant> = OnceLock::new();
+        START
+            .get_or_init(std::time::Instant::now)
+            .elapsed()
+            .as_secs_f64()
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        0.0
+    }
+}
+
+/// The worker on its own thread: commands in, messages out, the UI woken after each slice.
+#[cfg(not(target_arch = "wasm32"))]
+pub struct WorkerThread {
+    commands: Sender<Command>,
+    messages: Receiver<Message>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Wall-clock length of one worker slice.
+pub const SLICE_S: f64 = 1.0 / 120.0;
+
+#[cfg(not(target_arch = "wasm32"))]
+impl WorkerThread {
+    pub fn spawn(
+        case: Case,
+        controller: ControllerSettings,
+        playback: f64,
+        wake: impl Fn() + Send + 'static,
+    ) -> std::io::Result<WorkerThread> {
+        let (cmd_tx, cmd_rx) = mpsc::channel::<Command>();
+        let (msg_tx, msg_rx) = mpsc::channel::<Message>();
+        let thread = std::thread::Builder::new()
+            .name("simulation".into())
+            .spawn(move || {
+                let mut core = WorkerCore::new(case, controller, playback);
+                let mut last = std::time::Instant::now();
+                loop {
+                    let commands: Vec<Command> = cmd_rx.try_iter().collect();
+                    let now = std::time::Instant::now();
+                    let dt = (now - last).as_secs_f64();
+                    last = now;
+                    let running = core.tick(commands, dt);
+                    for m in core.take_messages() {
+                        if msg_tx.send(m).is_err() {
+                            return;
+                        }
+                    }
+                    wake();
+                    if !running {
+                        return;
+                    }
+                    let spent = now.elapsed().as_secs_f64();
+                    // Sleep the rest of the slice, or until a command arrives.
+                    match cmd_rx.recv_timeout(std::time::Duration::from_secs_f64(
+                        (SLICE_S - spent).max(0.0),
+                    )) {
+                        Ok(c) => {
+                            if !core.tick([c], 0.0) {
+                                for m in core.take_messages() {
+                                    let _ = msg_tx.send(m);
+                                }
+                                return;
+                            }
+                        }
+                        Err(mpsc::RecvTimeoutError::Timeout) => {}
+                        Err(mpsc::RecvTimeoutError::Disconnected) => return,
+                    }
+                }
+            })?;
+        Ok(WorkerThread {
+            commands: cmd_tx,
+            messages: msg_rx,
+            thread: Some(thread),
+        })
+    }
+
+    pub fn send(&self, command: Command) {
+        // A closed channel means the worker has stopped; the UI reports that from its messages.
+        let _ = self.commands.send(command);
+    }
+
+    pub fn messages(&self) -> Vec<Message> {
+        self.messages.try_iter().collect()
+    }
+
+    /// Asks the worker to stop (finishing any recording) and waits for it.
+    pub fn shutdown(&mut self) {
+        let _ = self.commands.send(Command::Quit);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+impl Drop for WorkerThread {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}

@@ -1,0 +1,197 @@
+//! Rerun recordings (.rrd) of a run: the time series (w/h, voltage, modal coordinates, lambda,
+//! controller) on the `step` and `time` timelines, and the panel surface as a mesh at a reduced
+//! rate. Written to `<file>.partial` and renamed when finished, so a failed or interrupted
+//! export never leaves a file that looks complete. Native only.
+
+use std::path::{Path, PathBuf};
+
+use crate::render::scene::{build_geometry, SurfaceSampler, ViewSettings};
+
+/// Rerun SDK version the recordings are written with; a recording opens in this viewer
+/// version or the next one.
+pub const RERUN_VERSION: &str = "0.36.3";
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot start the Rerun recording {path}: {reason}")]
+    Start { path: String, reason: String },
+    #[error("cannot finish the Rerun recording {path}: {reason}")]
+    Finish { path: String, reason: String },
+}
+
+/// One sample of the time series.
+#[derive(Debug, Clone)]
+pub struct RecordSample<'a> {
+    pub step: u64,
+    pub time_s: f64,
+    pub tau: f64,
+    pub w_over_h: f64,
+    pub voltage_v: f64,
+    pub eta: &'a [f64],
+    pub lambda: f64,
+}
+
+pub struct Recorder {
+    stream: rerun::RecordingStream,
+    partial: PathBuf,
+    target: PathBuf,
+    last_controller: Option<String>,
+}
+
+/// Entity paths, so readers and tests agree with the writer.
+pub const ENTITY_W: &str = "panel/w_over_h";
+pub const ENTITY_VOLTAGE: &str = "panel/voltage_v";
+pub const ENTITY_LAMBDA: &str = "panel/lambda";
+pub const ENTITY_CONTROLLER: &str = "panel/controller";
+pub const ENTITY_SURFACE: &str = "panel/surface";
+
+pub fn eta_entity(i: usize) -> String {
+    format!("panel/eta/{}", i + 1)
+}
+
+impl Recorder {
+    pub fn create(path: &Path) -> Result<Recorder, RecordError> {
+        let target = path.to_path_buf();
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| "recording.rrd".into());
+        let partial = path.with_file_name(format!("{name}.partial"));
+        let fail = |reason: String| RecordError::Start {
+            path: target.display().to_string(),
+            reason,
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            if !dir.is_dir() {
+                return Err(fail(format!("folder {} does not exist", dir.display())));
+            }
+        }
+        let stream = rerun::RecordingStreamBuilder::new("panel-flutter")
+            .save(&partial)
+            .map_err(|e| fail(e.to_string()))?;
+        Ok(Recorder {
+            stream,
+            partial,
+            target,
+            last_controller: None,
+        })
+    }
+
+    pub fn log_sample(&mut self, s: &RecordSample<'_>, controller: &str) {
+        let rec = &self.stream;
+        rec.set_time_sequence("step", s.step as i64);
+        rec.set_duration_secs("time", s.time_s);
+        // Logging into a file sink fails only once the sink is gone; finish() reports that.
+        let _ = rec.log(ENTITY_W, &rerun::Scalars::new([s.w_over_h]));
+        let _ = rec.log(ENTITY_VOLTAGE, &rerun::Scalars::new([s.voltage_v]));
+        let _ = rec.log(ENTITY_LAMBDA, &rerun::Scalars::new([s.lambda]));
+        for (i, e) in s.eta.iter().enumerate() {
+            let _ = rec.log(eta_entity(i), &rerun::Scalars::new([*e]));
+        }
+        if self.last_controller.as_deref() != Some(controller) {
+            let _ = rec.log(
+                ENTITY_CONTROLLER,
+                &rerun::TextLog::new(format!("controller: {controller} (tau = {:.3})", s.tau)),
+            );
+            self.last_controller = Some(controller.to_string());
+        }
+    }
+
+    /// The deflected surface (exaggerated as in the view) as a coloured triangle mesh.
+    pub fn log_surface(&mut self, sampler: &SurfaceSampler, w_over_h: &[f32], view: &ViewSettings) {
+        let g = build_geometry(
+            sampler,
+            w_over_h,
+            &ViewSettings {
+                show_mesh: false,
+                ..*view
+            },
+        );
+        let positions: Vec<[f32; 3]> = g.vertices.iter().map(|v| v.position).collect();
+        let normals: Vec<[f32; 3]> = g.vertices.iter().map(|v| v.normal).collect();
+        let colours: Vec<[u8; 4]> = g
+            .vertices
+            .iter()
+            .map(|v| {
+                let [r, g, b] = crate::render::scene::diverging_colour(
+                    v.w_over_h / view.colour_range.max(1e-6),
+                );
+                [(r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8, 255]
+            })
+            .collect();
+        let triangles: Vec<[u32; 3]> = g
+            .indices
+            .chunks_exact(3)
+            .map(|t| [t[0], t[1], t[2]])
+            .collect();
+        let _ = self.stream.log(
+            ENTITY_SURFACE,
+            &rerun::Mesh3D::new(positions)
+                .with_vertex_normals(normals)
+                .with_vertex_colors(colours)
+                .with_triangle_indices(triangles),
+        );
+    }
+
+    /// Flushes everything to disk and moves the file into place.
+    pub fn finish(self) -> Result<PathBuf, RecordError> {
+        let fail = |reason: String| RecordError::Finish {
+            path: self.target.display().to_string(),
+            reason,
+        };
+        if let Err(e) = self.stream.flush_blocking() {
+            let _ = std::fs::remove_file(&self.partial);
+            return Err(fail(e.to_string()));
+        }
+        drop(self.stream);
+        std::fs::rename(&self.partial, &self.target).map_err(|e| {
+            let _ = std::fs::remove_file(&self.partial);
+            fail(e.to_string())
+        })?;
+        Ok(self.target)
+    }
+}
+
+/// Records the rows of a finished run (time series every row, the surface at most 600 times).
+pub fn record_run(
+    built: &crate::analysis::BuiltCase,
+    rows: &[crate::experiment::Row],
+    path: &Path,
+    controller: crate::case::ControllerKind,
+    switch_on_tau: Option<f64>,
+) -> Result<PathBuf, RecordError> {
+    use crate::case::ControllerKind;
+    let mut recorder = Recorder::create(path)?;
+    let sampler = SurfaceSampler::new(&built.model, &built.modal, 48);
+    let every = rows.len().div_ceil(600).max(1);
+    let omega0 = built.model.omega0;
+    let lambda = built.model.case.aero.lambda;
+    for (i, r) in rows.iter().enumerate() {
+        let on = controller != ControllerKind::None && switch_on_tau.is_none_or(|t| r.tau >= t);
+        let name = if on {
+            format!("{controller:?}").to_lowercase()
+        } else {
+            "none".to_string()
+        };
+        recorder.log_sample(
+            &RecordSample {
+                step: i as u64,
+                time_s: r.tau / omega0,
+                tau: r.tau,
+                w_over_h: r.w_over_h,
+                voltage_v: r.voltage_v,
+                eta: &r.eta,
+                lambda,
+            },
+            &name,
+        );
+        if i % every == 0 {
+            recorder.log_surface(
+                &sampler,
+                &sampler.deflection(&r.eta),
+                &ViewSettings::default(),
+            );
+        }
+    }
+    recorder.finish()
+}

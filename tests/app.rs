@@ -1,0 +1,266 @@
+//! The app and its renderer with no GPU and no display (Mesa's lavapipe): an offscreen render
+//! against a committed reference image, the whole app driven through its accessibility tree,
+//! the worker's command handling and divergence report, and a Rerun recording read back.
+
+use std::path::PathBuf;
+
+use egui_kittest::kittest::Queryable;
+
+use panel_flutter::analysis::BuiltCase;
+use panel_flutter::app::worker::{Command, ControllerSettings, Message, WorkerCore, WorkerThread};
+use panel_flutter::app::{AppSettings, PanelApp};
+use panel_flutter::case::{Case, ControllerKind};
+use panel_flutter::experiment::{run, simulation_for, RunOptions};
+
+fn snapshot_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("snapshots")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("panel-flutter-app-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Mean absolute channel difference (0..255) and the fraction of pixels off by more than 48.
+fn image_difference(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, f64) {
+    assert_eq!(a.dimensions(), b.dimensions());
+    let mut sum = 0u64;
+    let mut bad = 0usize;
+    for (p, q) in a.pixels().zip(b.pixels()) {
+        let d: Vec<u32> = (0..3)
+            .map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs())
+            .collect();
+        sum += d.iter().map(|&x| x as u64).sum::<u64>();
+        if d.iter().any(|&x| x > 48) {
+            bad += 1;
+        }
+    }
+    let n = (a.width() * a.height()) as f64;
+    (sum as f64 / (3.0 * n), bad as f64 / n)
+}
+
+#[test]
+fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
+    let built = BuiltCase::build(&Case::paper()).unwrap();
+    // The first mode with w/h = 1.5 at the observation point, the actuator at +60 % of V_max.
+    let mut eta = vec![0.0; built.modal.n];
+    eta[0] = 1.5 / built.modal.observation[0];
+    let image = panel_flutter::render::offscreen_panel_image(&built, &eta, 0.6, 30.0, 480, 300)
+        .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
+    let reference = snapshot_dir().join("render_first_mode.png");
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        image.save(&reference).unwrap();
+    }
+    let expected = image::open(&reference)
+        .expect(
+            "reference image tests/snapshots/render_first_mode.png (UPDATE_SNAPSHOTS=1 writes it)",
+        )
+        .to_rgba8();
+    let (mean, bad) = image_difference(&image, &expected);
+    image.save(scratch("render_first_mode.png")).unwrap();
+    assert!(
+        mean < 2.0 && bad < 0.005,
+        "render differs from the reference: mean {mean:.2}/255, {:.2} % of pixels far off",
+        100.0 * bad
+    );
+    // And it is not an empty frame: the red crest of the mode is there.
+    let reddish = image
+        .pixels()
+        .filter(|p| p[0] > 150 && p[1] < 90 && p[2] < 100)
+        .count();
+    assert!(reddish > 500, "only {reddish} strongly red pixels");
+}
+
+fn settings() -> AppSettings {
+    AppSettings {
+        playback: 0.002,
+        ..AppSettings::default()
+    }
+}
+
+#[test]
+fn the_app_moves_lambda_and_switches_the_controller() {
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(eframe::egui::vec2(1280.0, 720.0))
+        .wgpu()
+        .build_eframe(|cc| PanelApp::with_settings(cc, settings()));
+    let mut steps = 0;
+    while harness.state().model().is_none() && steps < 400 {
+        harness.run_steps(1);
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        steps += 1;
+    }
+    let info = harness
+        .state()
+        .model()
+        .expect("the worker built the model")
+        .clone();
+    let lambda_cr = info.lambda_cr.expect("flutter boundary");
+    harness.run_steps(3);
+    harness.get_by_label(&format!("lambda_cr = {lambda_cr:.1}"));
+    harness
+        .get_by_role_and_label(
+            eframe::egui::accesskit::Role::Slider,
+            "lambda (dynamic pressure)",
+        )
+        .set_value_accesskit(150.0);
+    harness.run_steps(3);
+    harness.get_by_label("lambda = 150");
+    harness.get_by_label_contains("below lambda_cr: the panel is stable");
+    harness
+        .get_by_role_and_label(
+            eframe::egui::accesskit::Role::Slider,
+            "lambda (dynamic pressure)",
+        )
+        .set_value_accesskit(900.0);
+    harness.run_steps(3);
+    harness.get_by_label_contains("beyond lambda_cr: limit-cycle flutter");
+    harness.get_by_label("LQR").click();
+    harness.run_steps(3);
+    assert_eq!(
+        harness.state().settings.controller.kind,
+        ControllerKind::Lqr
+    );
+    // lambda_max of LQR arrives from the background search; 900 is inside it for the paper panel.
+    let mut waited = 0;
+    while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 1500 {
+        harness.run_steps(1);
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        waited += 1;
+    }
+    let lmax = harness
+        .state()
+        .lambda_max_of(ControllerKind::Lqr)
+        .cloned()
+        .expect("lambda_max computed")
+        .expect("lambda_max found");
+    harness.run_steps(2);
+    harness.get_by_label_contains(&format!("lambda_max = {:.0}", lmax[0]));
+    harness.get_by_label_contains("between lambda_cr and lambda_max: suppressible");
+    harness.get_by_label("Feedback linearisation").click();
+    harness.run_steps(3);
+    assert_eq!(harness.state().settings.controller.kind, ControllerKind::Fl);
+    let image = harness.render().expect("the whole UI renders on lavapipe");
+    image.save(scratch("app.png")).unwrap();
+}
+
+fn controller(kind: ControllerKind) -> ControllerSettings {
+    let c = Case::paper();
+    ControllerSettings {
+        kind,
+        r: c.control.r,
+        zeta: c.control.zeta,
+        omega_n_scale: 1.0,
+        v_max: c.v_max(),
+    }
+}
+
+#[test]
+fn the_worker_handles_every_command_keeps_up_and_reports_divergence() {
+    let mut core = WorkerCore::new(Case::paper(), controller(ControllerKind::None), 0.005);
+    core.slice_budget_s = 10.0;
+    let commands: Vec<Command> = (0..500)
+        .map(|i| Command::SetLambda(800.0 + (i % 7) as f64))
+        .collect();
+    assert!(core.tick(commands, 0.0));
+    let mut handled = 0;
+    let mut lag = f64::MAX;
+    for _ in 0..120 {
+        assert!(core.tick([Command::SetPlayback(0.005)], 1.0 / 120.0));
+        for m in core.take_messages() {
+            if let Message::Snapshot(s) = m {
+                handled = s.commands_handled;
+                lag = s.lag_s;
+            }
+        }
+    }
+    assert_eq!(handled, 500 + 120, "every command is handled exactly once");
+    assert!(
+        lag < 1e-3,
+        "one second of playback at 0.005 s/s keeps up: lag {lag} s"
+    );
+    // A panel heated far past buckling with a tight limit: the run stops with a report.
+    let mut bad = Case::paper();
+    bad.simulation.divergence_w_over_h = 0.05;
+    let mut core = WorkerCore::new(bad, controller(ControllerKind::None), 0.05);
+    core.slice_budget_s = 10.0;
+    let mut report = None;
+    for _ in 0..200 {
+        core.tick([], 1.0 / 60.0);
+        for m in core.take_messages() {
+            if let Message::Diverged(text) = m {
+                report = Some(text);
+            }
+        }
+        if report.is_some() {
+            break;
+        }
+    }
+    let report = report.expect("divergence reported");
+    assert!(
+        report.contains("diverged") && report.contains("exceeds the limit 0.05"),
+        "{report}"
+    );
+    // The thread wrapper delivers snapshots and shuts down cleanly.
+    let mut thread =
+        WorkerThread::spawn(Case::paper(), controller(ControllerKind::Lqr), 0.005, || {}).unwrap();
+    for i in 0..50 {
+        thread.send(Command::SetLambda(850.0 + i as f64));
+    }
+    let mut seen = 0;
+    let start = std::time::Instant::now();
+    while seen < 50 && start.elapsed().as_secs() < 20 {
+        for m in thread.messages() {
+            if let Message::Snapshot(s) = m {
+                seen = s.commands_handled;
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert_eq!(seen, 50);
+    thread.shutdown();
+}
+
+#[test]
+fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
+    let case = Case::paper();
+    let built = BuiltCase::build(&case).unwrap();
+    let mut sim = simulation_for(&built, &case).unwrap();
+    let (rows, _) = run(
+        &mut sim,
+        &RunOptions {
+            duration_tau: 2.0,
+            record_every: 1,
+            switch_on_tau: None,
+        },
+        |_| {},
+    )
+    .unwrap();
+    let path = scratch("run.rrd");
+    let written =
+        panel_flutter::record::record_run(&built, &rows, &path, ControllerKind::None, None)
+            .unwrap();
+    assert_eq!(written, path);
+    assert!(!scratch("run.rrd.partial").exists());
+    let reader = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
+    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for msg in re_log_encoding::DecoderApp::decode_lazy(reader) {
+        if let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg.expect("valid rrd") {
+            let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
+            *counts.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
+        }
+    }
+    let n = rows.len();
+    assert_eq!(counts.get("/panel/w_over_h"), Some(&n), "{counts:?}");
+    assert_eq!(counts.get("/panel/voltage_v"), Some(&n));
+    assert_eq!(counts.get("/panel/lambda"), Some(&n));
+    for i in 1..=built.modal.n {
+        assert_eq!(counts.get(&format!("/panel/eta/{i}")), Some(&n));
+    }
+    assert_eq!(counts.get("/panel/controller"), Some(&1));
+    let surfaces = counts.get("/panel/surface").copied().unwrap_or(0);
+    assert!(surfaces > 0 && surfaces <= 600, "{surfaces} surface meshes");
+}
