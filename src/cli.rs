@@ -60,6 +60,12 @@ enum Command {
         /// Start from the given case instead of the settings saved by the last session.
         #[arg(long)]
         fresh: bool,
+        /// Playback speed: simulated seconds per wall-clock second (slow motion below 1).
+        #[arg(long)]
+        playback: Option<f64>,
+        /// Length of the plotted history, tau.
+        #[arg(long)]
+        plot_window_tau: Option<f64>,
     },
     /// Simulate to --time-tau, then draw the panel view offscreen (no window) to a PNG.
     Render {
@@ -212,13 +218,30 @@ pub fn run() -> Result<()> {
             set: Vec::new(),
         },
         fresh: false,
+        playback: None,
+        plot_window_tau: None,
     });
     match command {
-        Command::App { case, fresh } => {
+        Command::App {
+            case,
+            fresh,
+            playback,
+            plot_window_tau,
+        } => {
             let explicit =
                 fresh || case.case.is_some() || !case.set.is_empty() || case.preset != "paper";
             let case = case.resolve()?;
-            run_app(explicit.then_some(case))
+            if let Some(p) = playback {
+                if !(p.is_finite() && p > 0.0 && p <= 10.0) {
+                    bail!("--playback = {p}: expected a number in (0, 10]");
+                }
+            }
+            if let Some(w) = plot_window_tau {
+                if !(w.is_finite() && w > 0.0) {
+                    bail!("--plot-window-tau = {w}: expected a number > 0");
+                }
+            }
+            run_app(explicit.then_some(case), playback, plot_window_tau)
         }
         Command::Render {
             case,
@@ -600,7 +623,7 @@ pub fn run() -> Result<()> {
     }
 }
 
-fn run_app(case: Option<Case>) -> Result<()> {
+fn run_app(case: Option<Case>, playback: Option<f64>, plot_window_tau: Option<f64>) -> Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
             .with_inner_size([1280.0, 800.0])
@@ -612,17 +635,25 @@ fn run_app(case: Option<Case>) -> Result<()> {
         "panel-flutter",
         options,
         Box::new(move |cc| {
-            let app = match case {
+            let mut settings = match case {
                 Some(case) => {
                     let mut settings = panel_flutter::app::AppSettings::default();
                     settings.controller.v_max = case.v_max();
                     settings.controller.r = case.control.r;
                     settings.controller.zeta = case.control.zeta;
+                    settings.controller.kind = case.control.controller;
                     settings.case = case;
-                    panel_flutter::app::PanelApp::with_settings(cc, settings)
+                    settings
                 }
-                None => panel_flutter::app::PanelApp::new(cc),
+                None => panel_flutter::app::PanelApp::stored_settings(cc),
             };
+            if let Some(p) = playback {
+                settings.playback = p;
+            }
+            if let Some(w) = plot_window_tau {
+                settings.window_tau = w;
+            }
+            let app = panel_flutter::app::PanelApp::with_settings(cc, settings);
             Ok(Box::new(app))
         }),
     )

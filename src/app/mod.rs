@@ -113,9 +113,18 @@ pub struct PanelApp {
     render_available: bool,
     /// Wall-clock seconds between frames (for the lag and frame-time readouts).
     frame_dt: f64,
+    /// CPU time of the last frame's UI code, as eframe measures it.
+    cpu_frame_s: Option<f64>,
 }
 
 impl PanelApp {
+    /// The settings saved by the last session, or the defaults.
+    pub fn stored_settings(cc: &eframe::CreationContext<'_>) -> AppSettings {
+        cc.storage
+            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .unwrap_or_default()
+    }
+
     pub fn new(cc: &eframe::CreationContext<'_>) -> PanelApp {
         let settings: AppSettings = cc
             .storage
@@ -181,6 +190,7 @@ impl PanelApp {
             screenshot_result: Arc::new(Mutex::new(None)),
             render_available,
             frame_dt: 0.0,
+            cpu_frame_s: None,
         }
     }
 
@@ -400,7 +410,8 @@ pub fn regime_text(
 }
 
 impl eframe::App for PanelApp {
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
+        self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
         self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
         self.pump();
@@ -533,7 +544,12 @@ impl PanelApp {
                     egui::RichText::new(format!("lag behind playback {:.0} ms", 1000.0 * s.lag_s))
                         .color(lag_colour),
                 );
-                ui.label(format!("frame {:.1} ms", 1000.0 * self.frame_dt));
+                ui.label(format!(
+                    "frame {:.1} ms (UI CPU {} ms)",
+                    1000.0 * self.frame_dt,
+                    self.cpu_frame_s
+                        .map_or("-".into(), |c| format!("{:.1}", 1000.0 * c))
+                ));
                 if s.paused {
                     ui.label(egui::RichText::new("PAUSED").strong());
                 }

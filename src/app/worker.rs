@@ -244,7 +244,11 @@ impl WorkerCore {
             .set_v_max(self.controller.v_max)
             .and_then(|_| sim.set_controller(controller_for(&case)));
         match result {
-            Ok(()) => sim.switch_controller(self.controller.kind != ControllerKind::None),
+            Ok(()) => {
+                // The note's experiment: with control.switch_on_tau set, open loop until then.
+                let due = self.case.control.switch_on_tau <= sim.tau();
+                sim.switch_controller(self.controller.kind != ControllerKind::None && due);
+            }
             Err(e) => {
                 let _ = sim.set_controller(None);
                 self.outbox
@@ -399,7 +403,12 @@ impl WorkerCore {
         let mut diverged = None;
         let mut k = 0usize;
         let budget_start = web_time_now();
+        let switch_on = self.case.control.switch_on_tau;
+        let wants_controller = self.controller.kind != ControllerKind::None;
         while sim.tau() + 0.5 * sim.dt() < self.target_tau {
+            if wants_controller && !sim.controller_on() && sim.tau() >= switch_on {
+                sim.switch_controller(true);
+            }
             // Give the slice back on time; what is left shows up as lag.
             if k % 64 == 63 && web_time_now() - budget_start > self.slice_budget_s {
                 break;
