@@ -5,7 +5,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use panel_flutter::analysis::BuiltCase;
-use panel_flutter::case::{Case, IntegratorKind};
+use panel_flutter::case::{Case, ControllerKind, IntegratorKind};
 use panel_flutter::experiment::simulation_for;
 
 fn build(c: &mut Criterion) {
@@ -47,21 +47,24 @@ fn integrate(c: &mut Criterion) {
         let mut case = Case::paper();
         case.simulation.integrator = integrator;
         let built = BuiltCase::build(&case).expect("build");
-        // Settle into the limit cycle first, then time one second of physical time.
-        let mut settled = simulation_for(&built, &case).expect("sim");
-        settled.advance_to(60.0).expect("settle");
+        // Settle into the limit cycle first (setup, not timed), then time one second of
+        // physical time from there.
         let one_second_tau = built.model.omega0;
         group.bench_function(
             format!("default panel, lambda 900, 1 s of limit cycle, {integrator:?}"),
             |b| {
                 b.iter_batched(
-                    || simulation_for(&built, &case).map(|_| ()).expect("sim"),
-                    |_| {
+                    || {
                         let mut sim = simulation_for(&built, &case).expect("sim");
-                        sim.advance_to(one_second_tau).expect("run");
+                        sim.advance_to(60.0).expect("settle");
+                        sim
+                    },
+                    |mut sim| {
+                        let end = sim.tau() + one_second_tau;
+                        sim.advance_to(end).expect("run");
                         black_box(sim.w_over_h())
                     },
-                    criterion::BatchSize::SmallInput,
+                    criterion::BatchSize::LargeInput,
                 )
             },
         );
@@ -86,5 +89,25 @@ fn integrate(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, build, force, integrate);
+fn lambda_max_search(c: &mut Criterion) {
+    let mut group = c.benchmark_group("control");
+    group.sample_size(10);
+    for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+        let mut case = Case::paper();
+        case.control.controller = kind;
+        let built = BuiltCase::build(&case).expect("build");
+        group.bench_function(format!("lambda_max search, {kind:?}, default panel"), |b| {
+            b.iter(|| {
+                black_box(
+                    panel_flutter::experiment::lambda_max(&built, &case, 0.005, &|_| {})
+                        .expect("search")
+                        .lambda_max,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, build, force, integrate, lambda_max_search);
 criterion_main!(benches);

@@ -302,8 +302,11 @@ pub fn bifurcation(
                 |_| {},
             )?;
             progress();
-            // Below flutter the perturbation decays: the limit cycle has zero amplitude.
-            let amp = if s.lco_amplitude_w_over_h < 1e-4 {
+            // Below flutter the perturbation decays (or, undamped at lambda = 0, merely persists):
+            // a limit cycle is a response that grew well beyond its start.
+            let grown =
+                s.lco_amplitude_w_over_h > (2.0 * c.simulation.initial_w_over_h.abs()).max(1e-4);
+            let amp = if !grown {
                 0.0
             } else {
                 s.lco_amplitude_w_over_h

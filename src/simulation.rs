@@ -10,15 +10,18 @@ use crate::error::{PanelError, Result};
 use crate::modal::{CubicWork, ModalModel};
 
 /// Steps per period of the least-damped linear root (the one that grows into the limit cycle),
-/// when the case does not set dt_tau. 80 keeps the limit-cycle amplitude within 0.2 % of the
-/// converged one for both presets.
+/// when the case does not set dt_tau: 80 for Newmark (second order) and 40 for RK4 (fourth
+/// order) keep the limit-cycle amplitude within 0.5 % of the converged one for both presets.
 pub const STEPS_PER_REFERENCE_PERIOD: f64 = 80.0;
+pub const STEPS_PER_REFERENCE_PERIOD_RK4: f64 = 40.0;
 /// And at least this many steps per period of the highest linear frequency (RK4 stability).
 pub const STEPS_PER_SHORTEST_PERIOD: f64 = 8.0;
 const NEWTON_MAX_ITERATIONS: usize = 30;
 const NEWTON_TOLERANCE: f64 = 1e-9;
-/// Modified-Newton iterations before the tangent is re-evaluated.
+/// Modified-Newton iterations before the tangent is re-evaluated within a step.
 const TANGENT_REFRESH: usize = 4;
+/// Steps a factorised Newmark Jacobian is reused for.
+const TANGENT_MAX_AGE: usize = 8;
 
 /// LU with partial pivoting of a small row-major matrix, in place (the time loop does not allocate).
 fn lu_in_place(a: &mut [f64], pivots: &mut [usize], n: usize) -> bool {
@@ -116,6 +119,8 @@ pub struct Simulation {
     tangent: Vec<f64>,
     jac: Vec<f64>,
     pivots: Vec<usize>,
+    /// Steps since the Newmark Jacobian was factorised (usize::MAX: must be refreshed).
+    jacobian_age: usize,
     stage: [Vec<f64>; 9],
     newmark: [Vec<f64>; 5],
 }
@@ -147,9 +152,19 @@ impl SimulationOptions {
     }
 }
 
-/// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` per period of the
-/// least-damped root, and `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
-pub fn default_time_step(modal: &ModalModel, lambda: f64, t0: f64) -> Result<f64> {
+/// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
+/// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
+/// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
+pub fn default_time_step(
+    modal: &ModalModel,
+    integrator: IntegratorKind,
+    lambda: f64,
+    t0: f64,
+) -> Result<f64> {
+    let per_period = match integrator {
+        IntegratorKind::Newmark => STEPS_PER_REFERENCE_PERIOD,
+        IntegratorKind::Rk4 => STEPS_PER_REFERENCE_PERIOD_RK4,
+    };
     let eig = crate::flutter::eigenvalues(&modal.state_matrix(lambda, t0), "time step")?;
     let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
     let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
@@ -164,8 +179,7 @@ pub fn default_time_step(modal: &ModalModel, lambda: f64, t0: f64) -> Result<f64
         modal.omega2[0].sqrt()
     };
     let two_pi = 2.0 * std::f64::consts::PI;
-    Ok((two_pi / reference / STEPS_PER_REFERENCE_PERIOD)
-        .min(two_pi / rho / STEPS_PER_SHORTEST_PERIOD))
+    Ok((two_pi / reference / per_period).min(two_pi / rho / STEPS_PER_SHORTEST_PERIOD))
 }
 
 impl Simulation {
@@ -174,7 +188,7 @@ impl Simulation {
         let dt = if options.dt_tau > 0.0 {
             options.dt_tau
         } else {
-            default_time_step(&modal, options.lambda, options.t0)?
+            default_time_step(&modal, options.integrator, options.lambda, options.t0)?
         };
         let work = modal.cubic.work();
         let mut sim = Simulation {
@@ -200,6 +214,7 @@ impl Simulation {
             tangent: vec![0.0; n * n],
             jac: vec![0.0; n * n],
             pivots: vec![0; n],
+            jacobian_age: usize::MAX,
             stage: std::array::from_fn(|_| vec![0.0; n]),
             newmark: std::array::from_fn(|_| vec![0.0; n]),
             modal,
@@ -210,6 +225,7 @@ impl Simulation {
     }
 
     fn update_operators(&mut self) {
+        self.jacobian_age = usize::MAX;
         self.k = flatten(&self.modal.stiffness(self.lambda, self.t0));
         self.c = flatten(&self.modal.damping(self.lambda));
         self.load = self.modal.thermal.iter().map(|v| v * self.t0).collect();
@@ -502,48 +518,30 @@ impl Simulation {
             pred[i] = self.eta[i] + h * self.vel[i] + 0.25 * h * h * self.acc[i];
             new_eta[i] = pred[i];
         }
-        // Modified Newton: the exact tangent at the predictor, factorised once per step.
-        self.modal.cubic.force_and_tangent(
-            &new_eta,
-            &mut self.f,
-            &mut self.tangent,
-            &mut self.work,
-        );
-        for i in 0..n {
-            for j in 0..n {
-                self.jac[i * n + j] =
-                    self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
-            }
-            self.jac[i * n + i] += a0;
+        // Modified Newton on the exact tangent: the factorised Jacobian is reused from step to
+        // step (the mass term 4/h^2 dominates it) and re-evaluated at the current iterate when
+        // it is older than `TANGENT_MAX_AGE` steps or when convergence slows.
+        if self.jacobian_fresh_enough() {
+            self.modal
+                .cubic
+                .force(&new_eta, &mut self.f, &mut self.work);
+        } else if !self.refactor_jacobian(&new_eta, a0, a1) {
+            self.newmark = [pred, new_eta, new_vel, new_acc, delta];
+            return Err(self.diverged("singular Newmark iteration matrix".into()));
         }
-        let factored = lu_in_place(&mut self.jac, &mut self.pivots, n);
         let mut converged = false;
         for iteration in 0..NEWTON_MAX_ITERATIONS {
-            if !factored {
-                break;
-            }
             if iteration > 0 && iteration % TANGENT_REFRESH == 0 {
-                // Slow convergence: refresh the tangent at the current iterate (full Newton).
-                self.modal.cubic.force_and_tangent(
-                    &new_eta,
-                    &mut self.f,
-                    &mut self.tangent,
-                    &mut self.work,
-                );
-                for i in 0..n {
-                    for j in 0..n {
-                        self.jac[i * n + j] =
-                            self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
-                    }
-                    self.jac[i * n + i] += a0;
-                }
-                if !lu_in_place(&mut self.jac, &mut self.pivots, n) {
+                if !self.refactor_jacobian(&new_eta, a0, a1) {
                     break;
                 }
             } else if iteration > 0 {
                 self.modal
                     .cubic
                     .force(&new_eta, &mut self.f, &mut self.work);
+            }
+            if iteration >= 3 {
+                self.jacobian_age = usize::MAX;
             }
             let mut scale = 0.0f64;
             for j in 0..n {
@@ -588,6 +586,28 @@ impl Simulation {
         std::mem::swap(&mut self.vel, &mut new_vel);
         std::mem::swap(&mut self.acc, &mut new_acc);
         self.newmark = [pred, new_eta, new_vel, new_acc, delta];
+        self.jacobian_age = self.jacobian_age.saturating_add(1);
         Ok(())
+    }
+
+    fn jacobian_fresh_enough(&self) -> bool {
+        self.jacobian_age < TANGENT_MAX_AGE
+    }
+
+    /// Tangent and force at eta; Jacobian 4/h^2 I + 2/h C + K + K_t(eta), factorised.
+    fn refactor_jacobian(&mut self, eta: &[f64], a0: f64, a1: f64) -> bool {
+        let n = self.modal.n;
+        self.modal
+            .cubic
+            .force_and_tangent(eta, &mut self.f, &mut self.tangent, &mut self.work);
+        for i in 0..n {
+            for j in 0..n {
+                self.jac[i * n + j] =
+                    self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
+            }
+            self.jac[i * n + i] += a0;
+        }
+        self.jacobian_age = 0;
+        lu_in_place(&mut self.jac, &mut self.pivots, n)
     }
 }
