@@ -2,6 +2,7 @@
 //! and frequency, voltages, suppression), bifurcation sweeps over lambda and the lambda_max
 //! search. Definitions (windows, thresholds) are the constants below.
 
+#[cfg(not(target_arch = "wasm32"))]
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -286,7 +287,7 @@ pub fn bifurcation(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<BifurcationPoint>> {
     lambdas
-        .par_iter()
+        .par_iter_or_iter()
         .map(|&lambda| {
             let mut c = case.clone();
             c.aero.lambda = lambda;
@@ -434,4 +435,23 @@ pub fn lambda_max(
         trials,
         tolerance,
     })
+}
+
+/// Parallel over lambda natively; sequential on the web, which has no threads.
+trait ParIterOrIter<T: Sync> {
+    #[cfg(not(target_arch = "wasm32"))]
+    fn par_iter_or_iter(&self) -> rayon::slice::Iter<'_, T>;
+    #[cfg(target_arch = "wasm32")]
+    fn par_iter_or_iter(&self) -> std::slice::Iter<'_, T>;
+}
+
+impl<T: Sync> ParIterOrIter<T> for [T] {
+    #[cfg(not(target_arch = "wasm32"))]
+    fn par_iter_or_iter(&self) -> rayon::slice::Iter<'_, T> {
+        self.par_iter()
+    }
+    #[cfg(target_arch = "wasm32")]
+    fn par_iter_or_iter(&self) -> std::slice::Iter<'_, T> {
+        self.iter()
+    }
 }

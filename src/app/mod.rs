@@ -319,6 +319,7 @@ impl PanelApp {
         }
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     fn take_screenshot(&self, ctx: &egui::Context) {
         let result = self.screenshot_result.clone();
         let ctx2 = ctx.clone();
@@ -332,6 +333,7 @@ impl PanelApp {
     }
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn save_screenshot(image: &egui::ColorImage) -> Result<PathBuf, String> {
     std::fs::create_dir_all(SCREENSHOT_DIR)
         .map_err(|e| format!("cannot create {SCREENSHOT_DIR}/: {e}"))?;
@@ -456,9 +458,12 @@ impl PanelApp {
                 i.key_pressed(egui::Key::R),
             )
         });
+        #[cfg(not(target_arch = "wasm32"))]
         if shot {
             self.take_screenshot(ctx);
         }
+        #[cfg(target_arch = "wasm32")]
+        let _ = shot;
         if pause {
             let paused = self.latest.as_ref().is_some_and(|s| s.paused);
             self.send(Command::Pause(!paused));
@@ -698,6 +703,14 @@ impl PanelApp {
         {
             self.rebuild();
         }
+        #[cfg(not(target_arch = "wasm32"))]
+        self.files_ui(ui, ctx);
+        #[cfg(target_arch = "wasm32")]
+        let _ = ctx;
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    fn files_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         ui.separator();
         ui.heading("Files");
         ui.horizontal(|ui| {
@@ -760,6 +773,7 @@ impl PanelApp {
         self.send(Command::Rebuild(Box::new(case)));
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     fn open_case(&mut self) {
         let path = self.settings.case_path.clone();
         match std::fs::read_to_string(&path)
@@ -775,6 +789,7 @@ impl PanelApp {
         }
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     fn save_case(&mut self) {
         let path = PathBuf::from(&self.settings.case_path);
         let mut case = self.settings.case.clone();
