@@ -268,6 +268,17 @@ fn summarise(
     }
 }
 
+/// Runs open loop (or with the installed controller from the start) for `duration_tau` and
+/// returns the summary alone.
+pub fn run_summary(sim: &mut Simulation, duration_tau: f64) -> Result<RunSummary> {
+    let options = RunOptions {
+        duration_tau,
+        record_every: usize::MAX,
+        switch_on_tau: None,
+    };
+    Ok(run(sim, &options, |_| {})?.1)
+}
+
 /// One point of a bifurcation diagram.
 #[derive(Debug, Clone, Serialize)]
 pub struct BifurcationPoint {
@@ -293,15 +304,7 @@ pub fn bifurcation(
             c.aero.lambda = lambda;
             c.control.controller = crate::case::ControllerKind::None;
             let mut sim = simulation_for(built, &c)?;
-            let (_, s) = run(
-                &mut sim,
-                &RunOptions {
-                    duration_tau,
-                    record_every: usize::MAX,
-                    switch_on_tau: None,
-                },
-                |_| {},
-            )?;
+            let s = run_summary(&mut sim, duration_tau)?;
             progress();
             // Below flutter the perturbation decays (or, undamped at lambda = 0, merely persists):
             // a limit cycle is a response that grew well beyond its start.

@@ -7,7 +7,7 @@ use std::f64::consts::PI;
 use nalgebra::DMatrix;
 use panel_flutter::analysis::{analyze, BuiltCase};
 use panel_flutter::case::{Case, IntegratorKind};
-use panel_flutter::experiment::{crossing_frequency, run, simulation_for, RunOptions};
+use panel_flutter::experiment::{crossing_frequency, run, run_summary, simulation_for, RunOptions};
 use panel_flutter::flutter::flutter_boundary;
 use panel_flutter::laminate::bare_laminate;
 use panel_flutter::PanelError;
@@ -252,16 +252,7 @@ fn isotropic_limit_cycle_at_lambda_800_matches_the_reference() {
     ]);
     let c = b.model.case.clone();
     let mut sim = simulation_for(&b, &c).unwrap();
-    let (_, s) = run(
-        &mut sim,
-        &RunOptions {
-            duration_tau: 100.0,
-            record_every: usize::MAX,
-            switch_on_tau: None,
-        },
-        |_| {},
-    )
-    .unwrap();
+    let s = run_summary(&mut sim, 100.0).unwrap();
     assert!(s.settled);
     assert!(
         rel(s.lco_amplitude_w_over_h, 1.055) < 0.03,
@@ -280,16 +271,7 @@ fn perturbations_decay_below_the_flutter_boundary_and_grow_above_it() {
         let mut c = b.model.case.clone();
         c.aero.lambda = factor * lcr;
         let mut sim = simulation_for(&b, &c).unwrap();
-        let (_, s) = run(
-            &mut sim,
-            &RunOptions {
-                duration_tau: 200.0,
-                record_every: usize::MAX,
-                switch_on_tau: None,
-            },
-            |_| {},
-        )
-        .unwrap();
+        let s = run_summary(&mut sim, 200.0).unwrap();
         let start = c.simulation.initial_w_over_h;
         if grows {
             assert!(
@@ -341,18 +323,7 @@ fn both_integrators_converge_to_the_same_limit_cycle() {
         c.simulation.integrator = integrator;
         c.simulation.dt_tau = dt;
         let mut sim = simulation_for(&b, &c).unwrap();
-        run(
-            &mut sim,
-            &RunOptions {
-                duration_tau: 60.0,
-                record_every: usize::MAX,
-                switch_on_tau: None,
-            },
-            |_| {},
-        )
-        .unwrap()
-        .1
-        .lco_amplitude_w_over_h
+        run_summary(&mut sim, 60.0).unwrap().lco_amplitude_w_over_h
     };
     let coarse =
         (amplitude(IntegratorKind::Newmark, 2e-3) - amplitude(IntegratorKind::Rk4, 2e-3)).abs();
@@ -403,16 +374,7 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
     let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
     assert!(lcr < 900.0, "the note: lambda_cr < 900, got {lcr}");
     let mut sim = simulation_for(&b, &b.model.case).unwrap();
-    let (_, s) = run(
-        &mut sim,
-        &RunOptions {
-            duration_tau: 100.0,
-            record_every: usize::MAX,
-            switch_on_tau: None,
-        },
-        |_| {},
-    )
-    .unwrap();
+    let s = run_summary(&mut sim, 100.0).unwrap();
     assert!(s.settled && s.lco_amplitude_w_over_h > 0.5, "{s:?}");
 }
 

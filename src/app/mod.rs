@@ -514,6 +514,7 @@ impl PanelApp {
                 Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
                 Some(Err(_)) => "lambda_max = n/a".into(),
                 None if kind == ControllerKind::None => "lambda_max: choose a controller".into(),
+                None if cfg!(target_arch = "wasm32") => "lambda_max: desktop app only".into(),
                 None => "lambda_max = ...".into(),
             };
             ui.label(lmax_text);

@@ -4,6 +4,7 @@
 //! wakes the UI after each slice.
 
 use std::collections::VecDeque;
+#[cfg(not(target_arch = "wasm32"))]
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::Arc;
 

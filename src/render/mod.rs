@@ -66,6 +66,65 @@ fn buffer(
     })
 }
 
+/// What differs between the surface and the line pipelines.
+struct PipelineKind<'a> {
+    label: &'a str,
+    vertex_entry: &'a str,
+    fragment_entry: &'a str,
+    stride: u64,
+    attributes: &'a [wgpu::VertexAttribute],
+    topology: wgpu::PrimitiveTopology,
+    depth_write: bool,
+}
+
+fn pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    shader: &wgpu::ShaderModule,
+    kind: PipelineKind<'_>,
+) -> wgpu::RenderPipeline {
+    let targets = [Some(wgpu::ColorTargetState {
+        format: COLOUR_FORMAT,
+        blend: Some(wgpu::BlendState::ALPHA_BLENDING),
+        write_mask: wgpu::ColorWrites::ALL,
+    })];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(kind.label),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some(kind.vertex_entry),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: kind.stride,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: kind.attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: kind.topology,
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(kind.depth_write),
+            depth_compare: Some(wgpu::CompareFunction::LessEqual),
+            stencil: wgpu::StencilState::default(),
+            bias: wgpu::DepthBiasState::default(),
+        }),
+        multisample: wgpu::MultisampleState::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some(kind.fragment_entry),
+            compilation_options: Default::default(),
+            targets: &targets,
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 impl PanelRenderer {
     pub fn new(device: &wgpu::Device) -> PanelRenderer {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -107,75 +166,34 @@ impl PanelRenderer {
         let surface_attributes =
             wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32, 3 => Float32];
         let line_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4];
-        let depth = |write: bool| wgpu::DepthStencilState {
-            format: DEPTH_FORMAT,
-            depth_write_enabled: Some(write),
-            depth_compare: Some(wgpu::CompareFunction::LessEqual),
-            stencil: wgpu::StencilState::default(),
-            bias: wgpu::DepthBiasState::default(),
-        };
-        let targets = [Some(wgpu::ColorTargetState {
-            format: COLOUR_FORMAT,
-            blend: Some(wgpu::BlendState::ALPHA_BLENDING),
-            write_mask: wgpu::ColorWrites::ALL,
-        })];
-        let surface_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("panel surface"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_surface"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<SurfaceVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &surface_attributes,
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
+        let surface_pipeline = pipeline(
+            device,
+            &layout,
+            &shader,
+            PipelineKind {
+                label: "panel surface",
+                vertex_entry: "vs_surface",
+                fragment_entry: "fs_surface",
+                stride: std::mem::size_of::<SurfaceVertex>() as u64,
+                attributes: &surface_attributes,
                 topology: wgpu::PrimitiveTopology::TriangleList,
-                cull_mode: None,
-                ..Default::default()
+                depth_write: true,
             },
-            depth_stencil: Some(depth(true)),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_surface"),
-                compilation_options: Default::default(),
-                targets: &targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("panel lines"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_line"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<LineVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &line_attributes,
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
+        );
+        let line_pipeline = pipeline(
+            device,
+            &layout,
+            &shader,
+            PipelineKind {
+                label: "panel lines",
+                vertex_entry: "vs_line",
+                fragment_entry: "fs_line",
+                stride: std::mem::size_of::<LineVertex>() as u64,
+                attributes: &line_attributes,
                 topology: wgpu::PrimitiveTopology::LineList,
-                ..Default::default()
+                depth_write: false,
             },
-            depth_stencil: Some(depth(false)),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_line"),
-                compilation_options: Default::default(),
-                targets: &targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        );
         PanelRenderer {
             surface_pipeline,
             line_pipeline,

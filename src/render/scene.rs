@@ -286,31 +286,40 @@ pub fn build_geometry(
     }
     let mut lines = Vec::new();
     let point = |i: usize, j: usize| [sampler.xs[i], sampler.ys[j], z(i, j)];
+    let mut segment = |a: [f32; 3], b: [f32; 3], colour: [f32; 4]| {
+        lines.push(LineVertex {
+            position: a,
+            colour,
+        });
+        lines.push(LineVertex {
+            position: b,
+            colour,
+        });
+    };
+    // Grid lines from (i0, j0) to (i1, j1) along the surface, one grid interval at a time.
+    let along = |i0: usize,
+                     j0: usize,
+                     i1: usize,
+                     j1: usize,
+                     colour: [f32; 4],
+                     segment: &mut dyn FnMut([f32; 3], [f32; 3], [f32; 4])| {
+        if j0 == j1 {
+            for i in i0..i1 {
+                segment(point(i, j0), point(i + 1, j0), colour);
+            }
+        } else {
+            for j in j0..j1 {
+                segment(point(i0, j), point(i0, j + 1), colour);
+            }
+        }
+    };
     if view.show_mesh {
         let step = sampler.per_element;
         for j in (0..nr).step_by(step) {
-            for i in 0..nc - 1 {
-                lines.push(LineVertex {
-                    position: point(i, j),
-                    colour: MESH_COLOUR,
-                });
-                lines.push(LineVertex {
-                    position: point(i + 1, j),
-                    colour: MESH_COLOUR,
-                });
-            }
+            along(0, j, nc - 1, j, MESH_COLOUR, &mut segment);
         }
         for i in (0..nc).step_by(step) {
-            for j in 0..nr - 1 {
-                lines.push(LineVertex {
-                    position: point(i, j),
-                    colour: MESH_COLOUR,
-                });
-                lines.push(LineVertex {
-                    position: point(i, j + 1),
-                    colour: MESH_COLOUR,
-                });
-            }
+            along(i, 0, i, nr - 1, MESH_COLOUR, &mut segment);
         }
     }
     // Patch outlines follow the surface along the grid.
@@ -325,30 +334,10 @@ pub fn build_geometry(
     for p in &sampler.patches {
         let (i0, i1) = (index_of(p[0], &sampler.xs), index_of(p[1], &sampler.xs));
         let (j0, j1) = (index_of(p[2], &sampler.ys), index_of(p[3], &sampler.ys));
-        for i in i0..i1 {
-            for j in [j0, j1] {
-                lines.push(LineVertex {
-                    position: point(i, j),
-                    colour: PATCH_COLOUR,
-                });
-                lines.push(LineVertex {
-                    position: point(i + 1, j),
-                    colour: PATCH_COLOUR,
-                });
-            }
-        }
-        for j in j0..j1 {
-            for i in [i0, i1] {
-                lines.push(LineVertex {
-                    position: point(i, j),
-                    colour: PATCH_COLOUR,
-                });
-                lines.push(LineVertex {
-                    position: point(i, j + 1),
-                    colour: PATCH_COLOUR,
-                });
-            }
-        }
+        along(i0, j0, i1, j0, PATCH_COLOUR, &mut segment);
+        along(i0, j1, i1, j1, PATCH_COLOUR, &mut segment);
+        along(i0, j0, i0, j1, PATCH_COLOUR, &mut segment);
+        along(i1, j0, i1, j1, PATCH_COLOUR, &mut segment);
     }
     // Flow arrow upstream of the leading edge, along +x.
     let yc = 0.5 * sampler.b_over_a;
@@ -358,14 +347,7 @@ pub fn build_geometry(
         ([-0.06, yc, 0.0], [-0.12, yc - 0.04, 0.0]),
     ];
     for (a, b) in arrow {
-        lines.push(LineVertex {
-            position: a,
-            colour: FLOW_COLOUR,
-        });
-        lines.push(LineVertex {
-            position: b,
-            colour: FLOW_COLOUR,
-        });
+        segment(a, b, FLOW_COLOUR);
     }
     SceneGeometry {
         vertices,

@@ -5,7 +5,6 @@
 #[cfg(target_arch = "wasm32")]
 mod entry {
     use wasm_bindgen::prelude::*;
-    use wasm_bindgen::JsCast as _;
 
     /// Called by the generated JavaScript when the module loads.
     #[wasm_bindgen(start)]
