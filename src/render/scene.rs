@@ -298,11 +298,11 @@ pub fn build_geometry(
     };
     // Grid lines from (i0, j0) to (i1, j1) along the surface, one grid interval at a time.
     let along = |i0: usize,
-                     j0: usize,
-                     i1: usize,
-                     j1: usize,
-                     colour: [f32; 4],
-                     segment: &mut dyn FnMut([f32; 3], [f32; 3], [f32; 4])| {
+                 j0: usize,
+                 i1: usize,
+                 j1: usize,
+                 colour: [f32; 4],
+                 segment: &mut dyn FnMut([f32; 3], [f32; 3], [f32; 4])| {
         if j0 == j1 {
             for i in i0..i1 {
                 segment(point(i, j0), point(i + 1, j0), colour);
