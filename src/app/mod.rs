@@ -266,6 +266,7 @@ impl PanelApp {
                         ..s
                     });
                 }
+                Message::LambdaMaxPending => self.lambda_max = [None, None],
                 Message::LambdaMax { controller, result } => {
                     let slot = if controller == ControllerKind::Lqr {
                         0

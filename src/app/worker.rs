@@ -92,6 +92,8 @@ pub enum Message {
     Building(String),
     ModelReady(ModelInfo),
     Snapshot(Snapshot),
+    /// The settings changed: earlier lambda_max results no longer hold.
+    LambdaMaxPending,
     /// lambda_max of a controller at the current V_max (computed in the background natively).
     LambdaMax {
         controller: ControllerKind,
@@ -107,6 +109,8 @@ pub enum Message {
     },
 }
 
+/// Quiet time after a settings change before lambda_max is searched again.
+const LAMBDA_MAX_DEBOUNCE_S: f64 = 0.6;
 /// Largest slice of wall-clock time a lagging simulation tries to catch up on.
 const MAX_CATCH_UP_S: f64 = 0.25;
 /// History points per snapshot at most (the rest are decimated).
@@ -130,6 +134,8 @@ pub struct WorkerCore {
     pending_background: Vec<Receiver<Message>>,
     /// Wall-clock seconds one tick may spend stepping.
     pub slice_budget_s: f64,
+    /// When a debounced lambda_max search is due (wall-clock seconds).
+    lambda_max_due: Option<f64>,
 }
 
 #[cfg(not(target_arch = "wasm32"))]
@@ -157,6 +163,7 @@ impl WorkerCore {
             #[cfg(not(target_arch = "wasm32"))]
             pending_background: Vec::new(),
             slice_budget_s: 0.8 * SLICE_S,
+            lambda_max_due: None,
         };
         core.rebuild();
         core
@@ -260,9 +267,19 @@ impl WorkerCore {
 
     /// Asks for lambda_max of both controllers at the current settings (background thread on
     /// native; not computed on the web, where it would stall the page).
+    /// Starts the search once the settings have been still for `LAMBDA_MAX_DEBOUNCE_S`, so
+    /// dragging a slider does not start one search per frame.
+    fn schedule_lambda_max(&mut self) {
+        self.lambda_max_due = Some(web_time_now() + LAMBDA_MAX_DEBOUNCE_S);
+    }
+
     fn request_lambda_max(&mut self) {
+        self.lambda_max_due = None;
+        self.outbox.push_back(Message::LambdaMaxPending);
         #[cfg(not(target_arch = "wasm32"))]
         if let Some(info) = &self.info {
+            // Results of superseded searches are dropped with their channels.
+            self.pending_background.clear();
             let built = info.built.clone();
             let base = self.design_case();
             let (tx, rx) = mpsc::channel();
@@ -297,6 +314,9 @@ impl WorkerCore {
                 }
             }
             Command::SetT0(t) => {
+                if t != self.case.thermal.t0 {
+                    self.schedule_lambda_max();
+                }
                 self.case.thermal.t0 = t;
                 if let Some(sim) = self.sim.as_mut() {
                     if let Err(e) = sim.set_t0(t) {
@@ -312,7 +332,7 @@ impl WorkerCore {
                 self.controller = c;
                 self.apply_controller();
                 if redo_lambda_max {
-                    self.request_lambda_max();
+                    self.schedule_lambda_max();
                 }
             }
             Command::SetPlayback(p) => self.playback = p.clamp(1e-6, 10.0),
@@ -383,6 +403,9 @@ impl WorkerCore {
             if !self.handle(c) {
                 return false;
             }
+        }
+        if self.lambda_max_due.is_some_and(|t| web_time_now() >= t) {
+            self.request_lambda_max();
         }
         self.collect_background();
         let Some(sim) = self.sim.as_mut() else {
