@@ -303,9 +303,9 @@ impl Case {
                 thickness: 0.5e-3,
                 patches: vec![Patch {
                     x0: 0.0,
-                    x1: PAPER_PATCH_ELEMENTS_X as f64 * dx,
-                    y0: PAPER_PATCH_ELEMENTS_Y.0 as f64 * dy,
-                    y1: PAPER_PATCH_ELEMENTS_Y.1 as f64 * dy,
+                    x1: round_to_micrometre(PAPER_PATCH_ELEMENTS_X as f64 * dx),
+                    y0: round_to_micrometre(PAPER_PATCH_ELEMENTS_Y.0 as f64 * dy),
+                    y1: round_to_micrometre(PAPER_PATCH_ELEMENTS_Y.1 as f64 * dy),
                 }],
             },
             boundary: Boundary {
@@ -609,6 +609,12 @@ fn validate_material(name: &str, m: &Material) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Keeps printed case files readable (0.05, not 0.049999999999999996); patches cover whole
+/// elements by their centres, so a micrometre changes nothing.
+fn round_to_micrometre(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
 }
 
 fn positive(key: &str, v: f64) -> Result<()> {

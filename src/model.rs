@@ -140,7 +140,12 @@ impl PanelModel {
         if case.pzt.enabled && !patched_elements.iter().any(|&p| p) {
             return Err(PanelError::field(
                 "pzt.patches",
-                format!("{:?}", case.pzt.patches),
+                case.pzt
+                    .patches
+                    .iter()
+                    .map(|p| format!("[x {}..{} m, y {}..{} m]", p.x0, p.x1, p.y0, p.y1))
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 format!(
                     "patches that contain at least one element centre of the {} x {} mesh",
                     mesh.nx, mesh.ny
