@@ -433,17 +433,7 @@ pub fn fl_linear_closed_loop(
         n,
         omega_n.iter().map(|w| 2.0 * zeta * w),
     ));
-    let stiff = &q * &k + &p * &bm;
-    let damp = &q * &c + &p * &am;
-    let mut a = DMatrix::zeros(2 * n, 2 * n);
-    for i in 0..n {
-        a[(i, n + i)] = 1.0;
-        for j in 0..n {
-            a[(n + i, j)] = -stiff[(i, j)];
-            a[(n + i, n + j)] = -damp[(i, j)];
-        }
-    }
-    a
+    crate::modal::first_order_matrix(&(&q * &k + &p * &bm), &(&q * &c + &p * &am))
 }
 
 #[derive(Debug, Clone, serde::Serialize)]

@@ -206,18 +206,7 @@ impl ModalModel {
 
     /// The first-order system matrix of the linear model, state [eta, eta'].
     pub fn state_matrix(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
-        let n = self.n;
-        let k = self.stiffness(lambda, t0);
-        let c = self.damping(lambda);
-        let mut a = DMatrix::zeros(2 * n, 2 * n);
-        for i in 0..n {
-            a[(i, n + i)] = 1.0;
-            for j in 0..n {
-                a[(n + i, j)] = -k[(i, j)];
-                a[(n + i, n + j)] = -c[(i, j)];
-            }
-        }
-        a
+        first_order_matrix(&self.stiffness(lambda, t0), &self.damping(lambda))
     }
 
     /// w/h anywhere on the plate for the modal coordinates eta.
@@ -227,6 +216,20 @@ impl ModalModel {
             .map(|(e, s)| e * model.deflection_at(s, x, y))
             .sum()
     }
+}
+
+/// [[0, I], [-K, -C]]: eta'' + C eta' + K eta = 0 as a first-order system in [eta, eta'].
+pub fn first_order_matrix(k: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = k.nrows();
+    let mut a = DMatrix::zeros(2 * n, 2 * n);
+    for i in 0..n {
+        a[(i, n + i)] = 1.0;
+        for j in 0..n {
+            a[(n + i, j)] = -k[(i, j)];
+            a[(n + i, n + j)] = -c[(i, j)];
+        }
+    }
+    a
 }
 
 /// Dominant (m, n) of a mode from its sine-series coefficients on a sample grid.

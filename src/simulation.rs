@@ -278,20 +278,19 @@ impl Simulation {
 
     /// w/h at the observation point.
     pub fn w_over_h(&self) -> f64 {
-        self.modal
-            .observation
-            .iter()
-            .zip(&self.eta)
-            .map(|(o, e)| o * e)
-            .sum()
+        self.observed(&self.eta)
     }
 
     /// d(w/h)/dtau at the observation point.
     pub fn w_dot_over_h(&self) -> f64 {
+        self.observed(&self.vel)
+    }
+
+    fn observed(&self, modal_values: &[f64]) -> f64 {
         self.modal
             .observation
             .iter()
-            .zip(&self.vel)
+            .zip(modal_values)
             .map(|(o, e)| o * e)
             .sum()
     }
