@@ -49,6 +49,15 @@ impl CaseArgs {
         };
         Ok(base.with_overrides(&self.set)?)
     }
+
+    /// The resolved case with `--controller` (none, lqr or fl) applied when given.
+    fn resolve_with_controller(&self, controller: Option<&str>) -> Result<Case> {
+        let mut case = self.resolve()?;
+        if let Some(c) = controller {
+            case.control.controller = parse_controller(c)?;
+        }
+        Ok(case)
+    }
 }
 
 #[derive(Subcommand)]
@@ -252,10 +261,7 @@ pub fn run() -> Result<()> {
             controller,
             exaggeration,
         } => {
-            let mut case = case.resolve()?;
-            if let Some(c) = controller {
-                case.control.controller = parse_controller(&c)?;
-            }
+            let case = case.resolve_with_controller(controller.as_deref())?;
             if !(time_tau.is_finite() && time_tau >= 0.0) {
                 bail!("--time-tau = {time_tau}: expected a finite number >= 0");
             }
@@ -344,10 +350,7 @@ pub fn run() -> Result<()> {
             json,
             rrd,
         } => {
-            let mut case = case.resolve()?;
-            if let Some(c) = controller {
-                case.control.controller = parse_controller(&c)?;
-            }
+            let case = case.resolve_with_controller(controller.as_deref())?;
             let switch_on_tau = switch_on_tau
                 .or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
             if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
@@ -520,12 +523,10 @@ pub fn run() -> Result<()> {
             tolerance,
             json,
         } => {
-            let mut case = case.resolve()?;
-            case.control.controller = match controller {
-                Some(c) => parse_controller(&c)?,
-                None if case.control.controller == ControllerKind::None => ControllerKind::Lqr,
-                None => case.control.controller,
-            };
+            let mut case = case.resolve_with_controller(controller.as_deref())?;
+            if controller.is_none() && case.control.controller == ControllerKind::None {
+                case.control.controller = ControllerKind::Lqr;
+            }
             if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 0.5) {
                 bail!("--tolerance = {tolerance}: expected a number between 0 and 0.5");
             }
