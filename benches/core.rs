@@ -96,15 +96,20 @@ fn lambda_max_search(c: &mut Criterion) {
         let mut case = Case::paper();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
-        group.bench_function(format!("lambda_max search, {kind:?}, default panel"), |b| {
-            b.iter(|| {
-                black_box(
-                    panel_flutter::experiment::lambda_max(&built, &case, 0.005, &|_| {})
-                        .expect("search")
-                        .lambda_max,
-                )
-            })
-        });
+        // The full-interval scan of `lambda-max`: lambda_cr to 1500 at 1 % of lambda_cr.
+        let options = panel_flutter::experiment::LambdaMaxOptions::default();
+        group.bench_function(
+            format!("lambda-max scan to 1500, {kind:?}, default panel"),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        panel_flutter::experiment::lambda_max(&built, &case, &options, &|_| {})
+                            .expect("search")
+                            .lambda_max,
+                    )
+                })
+            },
+        );
     }
     group.finish();
 }

@@ -131,6 +131,7 @@ pub fn patch_study(case: &Case, max_columns: usize) -> Result<Vec<PatchStudyRow>
                 x1: columns as f64 * dx,
                 y0,
                 y1: y0 + span as f64 * dy,
+                channel: 0,
             }];
             let built = BuiltCase::build(&c)?;
             let t_cr = built.model.critical_temperature()?;

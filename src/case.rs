@@ -68,6 +68,10 @@ pub struct Patch {
     pub x1: f64,
     pub y0: f64,
     pub y1: f64,
+    /// Actuator channel: patches on one channel share one voltage. Channels are numbered
+    /// 0..m-1, each with at least one patch.
+    #[serde(default)]
+    pub channel: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -203,6 +207,11 @@ pub struct Control {
     pub omega_n: Vec<f64>,
     /// Open-loop time (tau) before the controller is switched on.
     pub switch_on_tau: f64,
+    /// 0: continuous control (the voltage is evaluated wherever the integrator evaluates the
+    /// equations of motion). Above 0: a digital controller sampling at this rate (Hz of
+    /// physical time) with a zero-order hold between samples.
+    #[serde(default)]
+    pub sample_rate_hz: f64,
 }
 
 /// The whole model: everything an analysis or a simulation needs.
@@ -226,7 +235,7 @@ pub struct Case {
     pub control: Control,
 }
 
-pub const PRESET_NAMES: [&str; 2] = ["paper", "isotropic-square"];
+pub const PRESET_NAMES: [&str; 3] = ["paper", "paper-6ch", "isotropic-square"];
 
 /// The graphite/epoxy ply of physics.md section 1 (the Mei-group set).
 pub fn graphite_epoxy() -> Material {
@@ -275,6 +284,10 @@ fn material_library() -> BTreeMap<String, Material> {
 /// middle two thirds of the span). See README ("The PZT patch") for how it was chosen.
 pub const PAPER_PATCH_ELEMENTS_X: usize = 3;
 pub const PAPER_PATCH_ELEMENTS_Y: (usize, usize) = (1, 5);
+/// The `paper-6ch` strips: one element column each, every other column of the 12 x 6 mesh
+/// from the leading edge (columns 0, 2, ..., 10), over element rows `PAPER_6CH_ROWS`.
+pub const PAPER_6CH_COLUMN_PITCH: usize = 2;
+pub const PAPER_6CH_ROWS: (usize, usize) = (2, 4);
 
 impl Case {
     /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
@@ -306,6 +319,7 @@ impl Case {
                     x1: round_to_micrometre(PAPER_PATCH_ELEMENTS_X as f64 * dx),
                     y0: round_to_micrometre(PAPER_PATCH_ELEMENTS_Y.0 as f64 * dy),
                     y1: round_to_micrometre(PAPER_PATCH_ELEMENTS_Y.1 as f64 * dy),
+                    channel: 0,
                 }],
             },
             boundary: Boundary {
@@ -341,6 +355,7 @@ impl Case {
                 zeta: 0.707,
                 omega_n: Vec::new(),
                 switch_on_tau: 0.0,
+                sample_rate_hz: 0.0,
             },
         }
     }
@@ -363,9 +378,46 @@ impl Case {
         case
     }
 
+    /// The note's laminate with six independently driven PZT patches: six spanwise strips one
+    /// element column wide (of the 12 x 6 mesh), on every other column from the leading edge,
+    /// over the middle element rows `PAPER_6CH_ROWS`; channel k drives strip k. Together they
+    /// cover 12 elements, as the `paper` patch does; spread over the chord they give every
+    /// streamwise mode (m = 1..6) its own lever, so the 6 x 6 modal input is well conditioned
+    /// (condition number 16.6; README, "Actuator channels").
+    pub fn paper_six_channels() -> Case {
+        let mut case = Case::paper();
+        case.name = "paper-6ch".to_string();
+        let dx = case.plate.a / 12.0;
+        let dy = case.plate.b / 6.0;
+        case.pzt.patches = (0..6)
+            .map(|k| Patch {
+                x0: round_to_micrometre((k * PAPER_6CH_COLUMN_PITCH) as f64 * dx),
+                x1: round_to_micrometre((k * PAPER_6CH_COLUMN_PITCH + 1) as f64 * dx),
+                y0: round_to_micrometre(PAPER_6CH_ROWS.0 as f64 * dy),
+                y1: round_to_micrometre(PAPER_6CH_ROWS.1 as f64 * dy),
+                channel: k,
+            })
+            .collect();
+        case
+    }
+
+    /// Number of actuator channels: one more than the highest channel index (0 without PZT).
+    pub fn channel_count(&self) -> usize {
+        if !self.pzt.enabled {
+            return 0;
+        }
+        self.pzt
+            .patches
+            .iter()
+            .map(|p| p.channel + 1)
+            .max()
+            .unwrap_or(0)
+    }
+
     pub fn preset(name: &str) -> Result<Case> {
         match name {
             "paper" => Ok(Case::paper()),
+            "paper-6ch" => Ok(Case::paper_six_channels()),
             "isotropic-square" => Ok(Case::isotropic_square()),
             other => Err(PanelError::field(
                 "preset",
@@ -493,6 +545,7 @@ impl Case {
         positive("control.r", self.control.r)?;
         positive("control.zeta", self.control.zeta)?;
         non_negative("control.switch_on_tau", self.control.switch_on_tau)?;
+        non_negative("control.sample_rate_hz", self.control.sample_rate_hz)?;
         for (i, w) in self.control.omega_n.iter().enumerate() {
             positive(&format!("control.omega_n[{i}]"), *w)?;
         }
@@ -546,6 +599,39 @@ impl Case {
                         format!("0 <= y0 < y1 <= plate.b = {}", self.plate.b),
                     ));
                 }
+            }
+            let channels = self.channel_count();
+            if channels > MAX_CHANNELS {
+                let (i, p) = self
+                    .pzt
+                    .patches
+                    .iter()
+                    .enumerate()
+                    .max_by_key(|(_, p)| p.channel)
+                    .ok_or_else(|| PanelError::field("pzt.patches", "[]", "at least one patch"))?;
+                return Err(PanelError::field(
+                    &format!("pzt.patches[{i}].channel"),
+                    p.channel,
+                    format!("a channel index from 0 to {}", MAX_CHANNELS - 1),
+                ));
+            }
+            if let Some(missing) =
+                (0..channels).find(|c| !self.pzt.patches.iter().any(|p| p.channel == *c))
+            {
+                let (i, p) = self
+                    .pzt
+                    .patches
+                    .iter()
+                    .enumerate()
+                    .max_by_key(|(_, p)| p.channel)
+                    .ok_or_else(|| PanelError::field("pzt.patches", "[]", "at least one patch"))?;
+                return Err(PanelError::field(
+                    &format!("pzt.patches[{i}].channel"),
+                    p.channel,
+                    format!(
+                        "channels numbered 0..m-1 with at least one patch each; channel {missing} has no patch"
+                    ),
+                ));
             }
         }
         Ok(())
@@ -611,6 +697,9 @@ fn validate_material(name: &str, m: &Material) -> Result<()> {
     Ok(())
 }
 
+/// Most actuator channels a case may have.
+pub const MAX_CHANNELS: usize = 16;
+
 /// Keeps printed case files readable (0.05, not 0.049999999999999996); patches cover whole
 /// elements by their centres, so a micrometre changes nothing.
 fn round_to_micrometre(v: f64) -> f64 {
@@ -659,10 +748,28 @@ fn parse_override_value(raw: &str) -> toml::Value {
     }
 }
 
+/// Splits `patches[2]` into ("patches", Some(2)); a plain part has no index.
+fn split_index(key: &str, part: &str) -> Result<(String, Option<usize>)> {
+    let Some((name, rest)) = part.split_once('[') else {
+        return Ok((part.to_string(), None));
+    };
+    let index = rest
+        .strip_suffix(']')
+        .and_then(|i| i.trim().parse::<usize>().ok())
+        .ok_or_else(|| PanelError::UnknownKey {
+            key: key.to_string(),
+            known: format!(
+                "`{part}`: an array element is written name[index], e.g. pzt.patches[0].channel"
+            ),
+        })?;
+    Ok((name.to_string(), Some(index)))
+}
+
 fn set_dotted(doc: &mut toml::Value, key: &str, value: toml::Value) -> Result<()> {
     let parts: Vec<&str> = key.split('.').collect();
     let mut node = &mut *doc;
     for (depth, part) in parts.iter().enumerate() {
+        let (name, index) = split_index(key, part)?;
         let known = known_keys(node);
         let toml::Value::Table(table) = node else {
             return Err(PanelError::UnknownKey {
@@ -670,12 +777,32 @@ fn set_dotted(doc: &mut toml::Value, key: &str, value: toml::Value) -> Result<()
                 known: format!("`{}` is a value, not a table", parts[..depth].join(".")),
             });
         };
-        let Some(child) = table.get_mut(*part) else {
+        let Some(mut child) = table.get_mut(&name) else {
             return Err(PanelError::UnknownKey {
                 key: key.to_string(),
                 known: known.unwrap_or_default(),
             });
         };
+        if let Some(i) = index {
+            let toml::Value::Array(items) = child else {
+                return Err(PanelError::UnknownKey {
+                    key: key.to_string(),
+                    known: format!("`{name}` is not an array"),
+                });
+            };
+            let len = items.len();
+            let Some(item) = items.get_mut(i) else {
+                return Err(PanelError::field(
+                    key,
+                    format!("index {i}"),
+                    format!(
+                        "an index from 0 to {} ({name} has {len} entries)",
+                        len.max(1) - 1
+                    ),
+                ));
+            };
+            child = item;
+        }
         if depth + 1 == parts.len() {
             let value = coerce_like(child, value);
             if std::mem::discriminant(child) != std::mem::discriminant(&value) {

@@ -26,7 +26,7 @@ struct Cli {
 
 #[derive(Args, Clone)]
 struct CaseArgs {
-    /// Built-in case: paper (default) or isotropic-square.
+    /// Built-in case: paper (default), paper-6ch (six actuator channels) or isotropic-square.
     #[arg(long, default_value = "paper")]
     preset: String,
     /// A case file (TOML); replaces the preset.
@@ -52,9 +52,21 @@ impl CaseArgs {
 
     /// The resolved case with `--controller` (none, lqr or fl) applied when given.
     fn resolve_with_controller(&self, controller: Option<&str>) -> Result<Case> {
+        self.resolve_with(controller, None)
+    }
+
+    /// The resolved case with `--controller` and `--sample-rate-hz` applied when given (the
+    /// flags win over the case file and `--set`).
+    fn resolve_with(&self, controller: Option<&str>, sample_rate_hz: Option<f64>) -> Result<Case> {
         let mut case = self.resolve()?;
         if let Some(c) = controller {
             case.control.controller = parse_controller(c)?;
+        }
+        if let Some(rate) = sample_rate_hz {
+            if !(rate.is_finite() && rate >= 0.0) {
+                bail!("--sample-rate-hz = {rate}: expected a finite number >= 0 (0: continuous control)");
+            }
+            case.control.sample_rate_hz = rate;
         }
         Ok(case)
     }
@@ -140,16 +152,47 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// The largest lambda at which the saturated controller suppresses the settled limit cycle.
+    /// Every interval of lambda in which the saturated controller suppresses the settled limit
+    /// cycle, scanned from lambda_cr; lambda_max is the top of the interval that starts there.
     LambdaMax {
         #[command(flatten)]
         case: CaseArgs,
         /// lqr or fl (default: the case's control.controller, else lqr).
         #[arg(long)]
         controller: Option<String>,
-        /// Stop when the bracket is narrower than this fraction of lambda_max.
-        #[arg(long, default_value_t = 0.005)]
+        /// Upper end of the scan.
+        #[arg(long, default_value_t = panel_flutter::experiment::LMAX_SCAN_TO)]
+        lambda_to: f64,
+        /// Grid step of the scan in lambda (default: 1 % of lambda_cr).
+        #[arg(long)]
+        resolution: Option<f64>,
+        /// Bisect each boundary until its bracket is narrower than this fraction of it.
+        #[arg(long, default_value_t = panel_flutter::experiment::LMAX_TOLERANCE)]
         tolerance: f64,
+        /// Switch-on phases per lambda (spread over one limit-cycle period); a lambda counts as
+        /// suppressed when every phase is.
+        #[arg(long, default_value_t = 1)]
+        phases: usize,
+        /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+        #[arg(long)]
+        sample_rate_hz: Option<f64>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The note's experiment at one lambda for none / LQR / FL (and every channel count of the
+    /// case), over switch-on phases spread across one limit-cycle period.
+    Compare {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// lambda of the experiment (default: the case's aero.lambda).
+        #[arg(long)]
+        lambda: Option<f64>,
+        /// Switch-on phases spread over one limit-cycle period.
+        #[arg(long, default_value_t = panel_flutter::experiment::DEFAULT_PHASES)]
+        phases: usize,
+        /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+        #[arg(long)]
+        sample_rate_hz: Option<f64>,
         #[arg(long)]
         json: bool,
     },
@@ -160,12 +203,16 @@ enum Command {
         /// Length of the run in tau = omega0 t.
         #[arg(long, default_value_t = 100.0)]
         duration_tau: f64,
-        /// Controller: none, lqr or fl (default: the case's control.controller).
+        /// Controller: none, lqr or fl (default: the case's control.controller). It acts from
+        /// tau = 0 unless --switch-on-tau (or control.switch_on_tau) says later.
         #[arg(long)]
         controller: Option<String>,
         /// Run open loop until this tau, then switch the controller on (the note's experiment).
         #[arg(long)]
         switch_on_tau: Option<f64>,
+        /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+        #[arg(long)]
+        sample_rate_hz: Option<f64>,
         /// Time history to CSV: tau, t_s, w_over_h, voltage_v, eta_1..eta_N.
         #[arg(long)]
         csv: Option<PathBuf>,
@@ -345,12 +392,13 @@ pub fn run() -> Result<()> {
             duration_tau,
             controller,
             switch_on_tau,
+            sample_rate_hz,
             csv,
             csv_every,
             json,
             rrd,
         } => {
-            let case = case.resolve_with_controller(controller.as_deref())?;
+            let case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
             let switch_on_tau = switch_on_tau
                 .or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
             if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
@@ -360,9 +408,9 @@ pub fn run() -> Result<()> {
             let mut sim = experiment::simulation_for(&built, &case)?;
             let bar = progress_bar(100, "simulate");
             let options = RunOptions {
-                duration_tau,
                 record_every: csv_every.max(1),
                 switch_on_tau,
+                ..RunOptions::new(duration_tau)
             };
             let (rows, mut summary) =
                 experiment::run(&mut sim, &options, |f| bar.set_position((f * 100.0) as u64))?;
@@ -382,10 +430,20 @@ pub fn run() -> Result<()> {
                 );
             }
             summary.controller = format!("{:?}", case.control.controller).to_lowercase();
+            for w in &summary.warnings {
+                eprintln!("warning: {w}");
+            }
             if let Some(path) = csv {
                 let omega0 = built.model.omega0;
                 let n = built.modal.n;
+                // One voltage column per channel when there are several.
+                let per_channel = built.modal.channels() > 1;
                 let mut text = String::from("tau,t_s,w_over_h,voltage_v");
+                if per_channel {
+                    for c in 0..built.modal.channels() {
+                        text.push_str(&format!(",voltage_ch{c}_v"));
+                    }
+                }
                 for i in 1..=n {
                     text.push_str(&format!(",eta_{i}"));
                 }
@@ -398,6 +456,11 @@ pub fn run() -> Result<()> {
                         r.w_over_h,
                         r.voltage_v
                     ));
+                    if per_channel {
+                        for v in &r.voltages_v {
+                            text.push_str(&format!(",{v:.9e}"));
+                        }
+                    }
                     for e in &r.eta {
                         text.push_str(&format!(",{e:.9e}"));
                     }
@@ -506,6 +569,18 @@ pub fn run() -> Result<()> {
         Command::Model { case, json: _ } => {
             let case = case.resolve()?;
             let built = BuiltCase::build(&case)?;
+            // The stability scan of the linearised FL loop covers lambda-max's default range.
+            let lambda_cr =
+                panel_flutter::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+                    .map(|f| f.lambda_cr);
+            let from = lambda_cr.unwrap_or(0.0);
+            let stable_scan = panel_flutter::scan::ScanRange {
+                from,
+                to: panel_flutter::experiment::LMAX_SCAN_TO.max(from),
+                resolution: panel_flutter::experiment::LMAX_RESOLUTION_OF_LAMBDA_CR
+                    * lambda_cr.unwrap_or(panel_flutter::experiment::LMAX_SCAN_TO),
+                tolerance: panel_flutter::experiment::LMAX_TOLERANCE,
+            };
             let report = panel_flutter::control::ModelReport::new(
                 &built.modal,
                 case.aero.lambda,
@@ -513,6 +588,7 @@ pub fn run() -> Result<()> {
                 case.control.r,
                 case.control.zeta,
                 &case.control.omega_n,
+                stable_scan,
             )?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
@@ -520,19 +596,30 @@ pub fn run() -> Result<()> {
         Command::LambdaMax {
             case,
             controller,
+            lambda_to,
+            resolution,
             tolerance,
+            phases,
+            sample_rate_hz,
             json,
         } => {
-            let mut case = case.resolve_with_controller(controller.as_deref())?;
+            let mut case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
             if controller.is_none() && case.control.controller == ControllerKind::None {
                 case.control.controller = ControllerKind::Lqr;
             }
-            if !(tolerance.is_finite() && tolerance > 0.0 && tolerance < 0.5) {
-                bail!("--tolerance = {tolerance}: expected a number between 0 and 0.5");
+            if phases == 0 {
+                bail!("--phases = 0: expected an integer >= 1");
             }
             let built = BuiltCase::build(&case)?;
+            let options = experiment::LambdaMaxOptions {
+                lambda_to,
+                resolution,
+                tolerance,
+                phases,
+                ..Default::default()
+            };
             let bar = indicatif::ProgressBar::new_spinner();
-            let result = experiment::lambda_max(&built, &case, tolerance, &|t| {
+            let result = experiment::lambda_max(&built, &case, &options, &|t| {
                 bar.set_message(format!(
                     "lambda {:.1}: {}",
                     t.lambda,
@@ -548,20 +635,30 @@ pub fn run() -> Result<()> {
             if json {
                 println!("{}", serde_json::to_string_pretty(&result)?);
             } else {
-                println!(
-                    "controller {}  V_max {:.1} V  lambda_cr {:.2}",
-                    result.controller, result.v_max_v, result.lambda_cr
-                );
-                println!(
-                    "lambda_max = {:.2}   bracket [{:.2}, {:.2}]  ({} trials)",
-                    result.lambda_max,
-                    result.bracket[0],
-                    result.bracket[1],
-                    result.trials.len()
-                );
-                for t in &result.trials {
-                    println!("  lambda {:>9.2}  LCO {:>7.4}  {:<15} peak {:>6.1} V  rms {:>6.1} V  saturated {:>5.1} %", t.lambda, t.lco_amplitude_w_over_h, if t.suppressed { "suppressed" } else { "not suppressed" }, t.summary.peak_voltage_v, t.summary.rms_voltage_v, 100.0 * t.summary.saturated_fraction);
-                }
+                print_lambda_max(&result);
+            }
+            Ok(())
+        }
+        Command::Compare {
+            case,
+            lambda,
+            phases,
+            sample_rate_hz,
+            json,
+        } => {
+            let case = case.resolve_with(None, sample_rate_hz)?;
+            if phases == 0 {
+                bail!("--phases = 0: expected an integer >= 1");
+            }
+            let lambda = lambda.unwrap_or(case.aero.lambda);
+            if !(lambda.is_finite() && lambda >= 0.0) {
+                bail!("--lambda = {lambda}: expected a finite number >= 0");
+            }
+            let result = experiment::compare(&case, lambda, phases)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                print_comparison(&result);
             }
             Ok(())
         }
@@ -661,6 +758,92 @@ fn run_app(case: Option<Case>, playback: Option<f64>, plot_window_tau: Option<f6
     .map_err(|e| anyhow::anyhow!("the app could not start: {e}"))
 }
 
+fn print_lambda_max(r: &experiment::LambdaMax) {
+    println!(
+        "controller {}  channels {}  control {}  V_max {:.1} V  lambda_cr {:.2}",
+        r.controller, r.channels, r.control, r.v_max_v, r.lambda_cr
+    );
+    println!(
+        "scan [{:.2}, {:.1}] step {:.3}, boundaries to {:.2} %, {} switch-on phase(s), {} trials",
+        r.lambda_cr,
+        r.lambda_to,
+        r.resolution,
+        100.0 * r.tolerance,
+        r.phases,
+        r.trials.len()
+    );
+    match (r.lambda_max, r.bracket) {
+        (Some(l), Some(b)) => println!("lambda_max = {l:.2}   bracket [{:.2}, {:.2}]", b[0], b[1]),
+        _ => println!("lambda_max = none"),
+    }
+    println!("suppressible intervals:");
+    if r.interval_brackets.is_empty() {
+        println!("  none");
+    }
+    for i in &r.interval_brackets {
+        println!(
+            "  [{:.2}, {:.2}]   lower end in [{:.2}, {:.2}], upper end in [{:.2}, {:.2}]",
+            i.lo,
+            i.hi,
+            i.lower_bracket[0],
+            i.lower_bracket[1],
+            i.upper_bracket[0],
+            i.upper_bracket[1]
+        );
+    }
+    if let Some(m) = &r.message {
+        println!("note: {m}");
+    }
+}
+
+fn spread(s: Option<experiment::Spread>, digits: usize) -> String {
+    s.map_or_else(
+        || "-".to_string(),
+        |s| {
+            format!(
+                "{:.digits$} / {:.digits$} / {:.digits$}",
+                s.min, s.median, s.max
+            )
+        },
+    )
+}
+
+fn print_comparison(c: &experiment::Comparison) {
+    println!(
+        "lambda {}  T0 {} C  V_max {:.1} V  lambda_cr {}  {} switch-on phases over one limit-cycle period",
+        c.lambda,
+        c.t0_c,
+        c.v_max_v,
+        opt(c.lambda_cr, 2),
+        c.phases
+    );
+    println!("| controller | channels | suppressed | peak V min / median / max | demand V | RMS V | saturated | settling tau | linear growth |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &c.rows {
+        println!(
+            "| {} | {} | {:.0} % | {} | {} | {} | {} | {} | {:+.3} |",
+            r.controller,
+            r.channels,
+            100.0 * r.suppressed_fraction,
+            spread(r.peak_voltage_v, 1),
+            opt(r.demand_peak_v, 1),
+            opt(r.rms_voltage_v, 1),
+            r.saturated_fraction
+                .map_or("-".into(), |f| format!("{:.1} %", 100.0 * f)),
+            opt(r.settling_tau, 2),
+            r.linear_growth_rate
+        );
+    }
+    for r in &c.rows {
+        for w in &r.experiment.warnings {
+            println!("warning ({} on {} channels): {w}", r.controller, r.channels);
+        }
+        if let Some(d) = &r.experiment.open_loop_diverged {
+            println!("note: the open loop diverged before switch-on: {d}");
+        }
+    }
+}
+
 fn print_summary(s: &experiment::RunSummary) {
     println!(
         "lambda {}  T0 {} C  controller {}  {} steps of dtau {:.3e} ({:.2} tau, {:.4} s)",
@@ -679,8 +862,22 @@ fn print_summary(s: &experiment::RunSummary) {
         s.final_amplitude_w_over_h
     );
     if let Some(sup) = s.suppressed {
-        println!("  suppressed              {sup}");
+        println!("  suppressed              {sup}  (control {})", s.control);
+        if let Some(t) = s.settling_tau {
+            println!("  settling                {t:.3} tau after switch-on");
+        }
         println!("  peak / rms voltage      {:.1} V / {:.1} V  (V_max {:.1} V, saturated {:.1} % of steps)", s.peak_voltage_v, s.rms_voltage_v, s.v_max_v, 100.0 * s.saturated_fraction);
+        if s.channels > 1 {
+            let per: Vec<String> = s
+                .peak_voltage_per_channel_v
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect();
+            println!("  peak voltage per channel {} V", per.join(", "));
+        }
+    }
+    if let Some(e) = &s.stopped_early {
+        println!("  stopped early: {e}");
     }
     if let Some(d) = &s.diverged {
         println!("  stopped: {d}");

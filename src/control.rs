@@ -8,13 +8,66 @@ use nalgebra::{DMatrix, DVector};
 use crate::error::{PanelError, Result};
 use crate::modal::{CubicWork, ModalModel};
 
-/// A state-feedback law: designed at (lambda, T0), then asked for a voltage each step.
-pub trait Controller: Send {
+/// A state-feedback law: designed at (lambda, T0), then asked for the actuator voltages.
+pub trait Controller: Send + Sync {
     fn name(&self) -> &'static str;
     /// (Re)designs the law for the current flow and temperature.
     fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()>;
-    /// The commanded actuator voltage (V) before saturation.
-    fn voltage(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64;
+    /// The commanded voltage of each channel (V) before saturation, into `out` (one per
+    /// column of the modal input).
+    fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]);
+    /// A copy with the same design, so a running simulation can be forked.
+    fn boxed_clone(&self) -> Box<dyn Controller>;
+}
+
+/// The controller's law linearised about rest, m x 2N: V = V(0) + G [eta; eta'] + O(|x|^2).
+/// Central differences: exact for LQR; for feedback linearisation the cubic terms have zero
+/// slope at rest, so this is its linearisation too.
+pub fn linearised_gain(controller: &mut dyn Controller, modal: &ModalModel) -> DMatrix<f64> {
+    let n = modal.n;
+    let m = modal.channels();
+    let mut gain = DMatrix::zeros(m, 2 * n);
+    let (mut plus, mut minus) = (vec![0.0; m], vec![0.0; m]);
+    let step = 1e-6;
+    let mut eta = vec![0.0; n];
+    let mut vel = vec![0.0; n];
+    for j in 0..2 * n {
+        let slot = |eta: &mut Vec<f64>, vel: &mut Vec<f64>, v: f64| {
+            if j < n {
+                eta[j] = v
+            } else {
+                vel[j - n] = v
+            }
+        };
+        slot(&mut eta, &mut vel, step);
+        controller.voltages(modal, &eta, &vel, &mut plus);
+        slot(&mut eta, &mut vel, -step);
+        controller.voltages(modal, &eta, &vel, &mut minus);
+        slot(&mut eta, &mut vel, 0.0);
+        for c in 0..m {
+            gain[(c, j)] = (plus[c] - minus[c]) / (2.0 * step);
+        }
+    }
+    gain
+}
+
+/// A + B G: the linear modal model closed by a linearised law `gain` (m x 2N), no saturation.
+pub fn closed_loop_matrix(
+    modal: &ModalModel,
+    lambda: f64,
+    t0: f64,
+    gain: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let (a, b) = linear_design_model(modal, lambda, t0);
+    a + b * gain
+}
+
+/// Largest real part of the eigenvalues of a state matrix (omega0 units): > 0 grows.
+pub fn growth_rate(a: &DMatrix<f64>, stage: &'static str) -> Result<f64> {
+    Ok(crate::flutter::eigenvalues(a, stage)?
+        .iter()
+        .map(|z| z.re)
+        .fold(f64::NEG_INFINITY, f64::max))
 }
 
 /// Solution of A^T X + X A - X G X + Q = 0 with G = B R^-1 B^T.
@@ -171,7 +224,7 @@ pub fn structural_stiffness(modal: &ModalModel, t0: f64) -> DMatrix<f64> {
     }
 }
 
-/// The linear design model at (lambda, T0): A (2N x 2N) and B (2N x 1).
+/// The linear design model at (lambda, T0): A (2N x 2N) and B (2N x m).
 pub fn linear_design_model(
     modal: &ModalModel,
     lambda: f64,
@@ -179,18 +232,28 @@ pub fn linear_design_model(
 ) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = modal.n;
     let a = modal.state_matrix(lambda, t0);
-    let mut b = DMatrix::zeros(2 * n, 1);
-    for i in 0..n {
-        b[(n + i, 0)] = modal.input[i];
-    }
+    let mut b = DMatrix::zeros(2 * n, modal.channels());
+    b.view_mut((n, 0), (n, modal.channels()))
+        .copy_from(&modal.input);
     (a, b)
 }
 
-/// LQR on the linear modal model, J = int E^T Q E + R V^2 dtau, Q = blockdiag(K_s, I).
+fn require_actuator(modal: &ModalModel) -> Result<()> {
+    if modal.channels() == 0 || modal.input.norm() == 0.0 {
+        return Err(PanelError::Model(
+            "the panel has no actuator (pzt.enabled = false or zero modal input)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// LQR on the linear modal model, J = int E^T Q E + R |V|^2 dtau, Q = blockdiag(K_s, I),
+/// R = r I over the m channels.
 #[derive(Debug, Clone)]
 pub struct Lqr {
     pub r: f64,
-    pub gain: DVector<f64>,
+    /// m x 2N: V = -gain [eta; eta'].
+    pub gain: DMatrix<f64>,
     pub q: DMatrix<f64>,
     pub relative_residual: f64,
 }
@@ -199,7 +262,7 @@ impl Lqr {
     pub fn new(r: f64) -> Lqr {
         Lqr {
             r,
-            gain: DVector::zeros(0),
+            gain: DMatrix::zeros(0, 0),
             q: DMatrix::zeros(0, 0),
             relative_residual: f64::NAN,
         }
@@ -219,7 +282,7 @@ impl Lqr {
         t0: f64,
     ) -> Result<Vec<nalgebra::Complex<f64>>> {
         let (a, b) = linear_design_model(modal, lambda, t0);
-        let acl = a - &b * self.gain.transpose();
+        let acl = a - &b * &self.gain;
         crate::flutter::eigenvalues(&acl, "LQR closed loop")
     }
 }
@@ -230,6 +293,7 @@ impl Controller for Lqr {
     }
 
     fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()> {
+        require_actuator(modal)?;
         let n = modal.n;
         let (a, b) = linear_design_model(modal, lambda, t0);
         let mut q = DMatrix::zeros(2 * n, 2 * n);
@@ -238,25 +302,31 @@ impl Controller for Lqr {
         for i in 0..n {
             q[(n + i, n + i)] = 1.0;
         }
-        let r = DMatrix::from_element(1, 1, self.r);
+        let m = modal.channels();
+        let r = DMatrix::identity(m, m) * self.r;
         let sol = solve_care(&a, &b, &q, &r)?;
-        self.gain =
-            DVector::from_iterator(2 * n, (b.transpose() * &sol.x / self.r).iter().copied());
+        self.gain = b.transpose() * &sol.x / self.r;
         self.q = q;
         self.relative_residual = sol.relative_residual;
         Ok(())
     }
 
-    fn voltage(&mut self, _modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64 {
+    fn voltages(&mut self, _modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]) {
         let n = eta.len();
-        -(0..n)
-            .map(|i| self.gain[i] * eta[i] + self.gain[n + i] * eta_dot[i])
-            .sum::<f64>()
+        for (c, v) in out.iter_mut().enumerate() {
+            *v = -(0..n)
+                .map(|i| self.gain[(c, i)] * eta[i] + self.gain[(c, n + i)] * eta_dot[i])
+                .sum::<f64>();
+        }
+    }
+
+    fn boxed_clone(&self) -> Box<dyn Controller> {
+        Box::new(self.clone())
     }
 }
 
 /// Feedback linearisation with the pseudoinverse of the modal input (Eqs. 15-20), for any
-/// number of actuators m (columns of `input`); one actuator in the panel.
+/// number of actuator channels m (columns of `input`); with m = N it is exact.
 #[derive(Debug, Clone)]
 pub struct FeedbackLinearisation {
     pub zeta: f64,
@@ -294,7 +364,7 @@ impl FeedbackLinearisation {
         }
     }
 
-    /// Designs with an explicit input matrix (N x m): the panel passes its one column; tests
+    /// Designs with an explicit input matrix (N x m): the panel passes its channels; tests
     /// pass a fully actuated one.
     pub fn design_with_input(
         &mut self,
@@ -338,7 +408,7 @@ impl FeedbackLinearisation {
     }
 
     /// Actuator commands V = B^+ (-F_T + u), u = (K + K1 + K2) eta + C eta' - A_m eta' - B_m eta.
-    pub fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> &DVector<f64> {
+    pub fn commands(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> &DVector<f64> {
         let n = eta.len();
         let Some(work) = self.work.as_mut() else {
             return &self.out;
@@ -363,17 +433,19 @@ impl Controller for FeedbackLinearisation {
     }
 
     fn design(&mut self, modal: &ModalModel, lambda: f64, t0: f64) -> Result<()> {
-        let input = DMatrix::from_column_slice(modal.n, 1, modal.input.as_slice());
-        if modal.input.norm() == 0.0 {
-            return Err(PanelError::Model(
-                "the panel has no actuator (pzt.enabled = false or zero modal input)".into(),
-            ));
-        }
-        self.design_with_input(modal, input, lambda, t0)
+        require_actuator(modal)?;
+        self.design_with_input(modal, modal.input.clone(), lambda, t0)
     }
 
-    fn voltage(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> f64 {
-        self.voltages(modal, eta, eta_dot)[0]
+    fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]) {
+        let v = self.commands(modal, eta, eta_dot);
+        for (o, v) in out.iter_mut().zip(v.iter()) {
+            *o = *v;
+        }
+    }
+
+    fn boxed_clone(&self) -> Box<dyn Controller> {
+        Box::new(self.clone())
     }
 }
 
@@ -397,14 +469,20 @@ pub struct ModelReport {
     pub units: &'static str,
     pub stiffness: Vec<Vec<f64>>,
     pub damping: Vec<Vec<f64>>,
-    pub input: Vec<f64>,
+    /// N x m: row i is mode i, column c is channel c (modal load per volt).
+    pub input: Vec<Vec<f64>>,
+    pub channels: usize,
+    /// sigma_max / sigma_min of the modal input.
+    pub input_condition_number: f64,
     pub observation: Vec<f64>,
+    /// Largest real part of the open-loop eigenvalues (omega0 units).
+    pub open_loop_growth_rate: f64,
     pub lqr: LqrReport,
     pub fl: FlReport,
 }
 
 /// The feedback-linearisation loop linearised about rest, without saturation:
-/// eta'' = P(-A_m eta' - B_m eta) + (I - P)(-C eta' - K eta), P = b b^T / (b^T b).
+/// eta'' = P(-A_m eta' - B_m eta) + (I - P)(-C eta' - K eta), P = B (B^T B)^-1 B^T.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FlReport {
     pub zeta: f64,
@@ -412,8 +490,11 @@ pub struct FlReport {
     pub closed_loop_eigenvalues: Vec<[f64; 2]>,
     /// Largest real part: positive means the partially linearised loop is unstable.
     pub max_growth_rate: f64,
+    /// The lambda intervals of the scanned range in which this linearised loop is stable.
+    pub stable_intervals: Vec<[f64; 2]>,
+    /// The range and grid of that scan.
+    pub stable_scan: crate::scan::ScanRange,
 }
-
 /// Closed-loop matrix of the linearised feedback-linearisation loop (see [`FlReport`]).
 pub fn fl_linear_closed_loop(
     modal: &ModalModel,
@@ -424,7 +505,10 @@ pub fn fl_linear_closed_loop(
 ) -> DMatrix<f64> {
     let n = modal.n;
     let b = &modal.input;
-    let p = b * b.transpose() / b.dot(b).max(1e-300);
+    let p = (b.transpose() * b)
+        .try_inverse()
+        .map(|inv| b * inv * b.transpose())
+        .unwrap_or_else(|| DMatrix::zeros(n, n));
     let q = DMatrix::identity(n, n) - &p;
     let k = modal.stiffness(lambda, t0);
     let c = modal.damping(lambda);
@@ -440,8 +524,10 @@ pub fn fl_linear_closed_loop(
 pub struct LqrReport {
     pub q: Vec<Vec<f64>>,
     pub r: f64,
-    pub gain: Vec<f64>,
+    /// m x 2N: V = -gain [eta; eta'].
+    pub gain: Vec<Vec<f64>>,
     pub closed_loop_eigenvalues: Vec<[f64; 2]>,
+    pub max_growth_rate: f64,
     pub riccati_relative_residual: f64,
 }
 
@@ -449,6 +535,34 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()
+}
+
+/// The lambda intervals of `range` in which the linearised feedback-linearisation loop is
+/// stable (largest real part < 0).
+pub fn fl_stable_intervals(
+    modal: &ModalModel,
+    t0: f64,
+    zeta: f64,
+    omega_n: &[f64],
+    range: crate::scan::ScanRange,
+) -> Result<Vec<[f64; 2]>> {
+    let result = crate::scan::scan(range, false, |lambda| {
+        let a = fl_linear_closed_loop(modal, lambda, t0, zeta, omega_n);
+        Ok((
+            growth_rate(&a, "feedback-linearisation closed loop")? < 0.0,
+            (),
+        ))
+    })?;
+    Ok(result.intervals.iter().map(|i| [i.lo, i.hi]).collect())
+}
+
+/// The target frequencies of feedback linearisation: the case's, or the open-loop modal ones.
+pub fn fl_target_frequencies(modal: &ModalModel, omega_n: &[f64]) -> Vec<f64> {
+    if omega_n.is_empty() {
+        modal.omega2.iter().map(|v| v.sqrt()).collect()
+    } else {
+        omega_n.to_vec()
+    }
 }
 
 impl ModelReport {
@@ -459,37 +573,42 @@ impl ModelReport {
         r: f64,
         zeta: f64,
         omega_n: &[f64],
+        stable_scan: crate::scan::ScanRange,
     ) -> Result<ModelReport> {
         let lqr = Lqr::designed(modal, lambda, t0, r)?;
         let eig = lqr.closed_loop_eigenvalues(modal, lambda, t0)?;
-        let omega_n: Vec<f64> = if omega_n.is_empty() {
-            modal.omega2.iter().map(|v| v.sqrt()).collect()
-        } else {
-            omega_n.to_vec()
-        };
+        let omega_n = fl_target_frequencies(modal, omega_n);
         let fl_eig = crate::flutter::eigenvalues(
             &fl_linear_closed_loop(modal, lambda, t0, zeta, &omega_n),
             "feedback-linearisation closed loop",
         )?;
+        let max_re =
+            |e: &[nalgebra::Complex<f64>]| e.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
         Ok(ModelReport {
             lambda,
             t0_c: t0,
-            units: "eta'' + damping eta' + stiffness eta = input V (+ cubic terms), tau = omega0 t, eta = q/h, V in volts; w/h at the observation point = observation . eta",
+            units: "eta'' + damping eta' + stiffness eta = input V (+ cubic terms), tau = omega0 t, eta = q/h, V in volts (one per channel); w/h at the observation point = observation . eta",
             stiffness: rows(&modal.stiffness(lambda, t0)),
             damping: rows(&modal.damping(lambda)),
-            input: modal.input.iter().copied().collect(),
+            input: rows(&modal.input),
+            channels: modal.channels(),
+            input_condition_number: modal.input_condition_number(),
             observation: modal.observation.iter().copied().collect(),
+            open_loop_growth_rate: growth_rate(&modal.state_matrix(lambda, t0), "open loop")?,
             lqr: LqrReport {
                 q: rows(&lqr.q),
                 r,
-                gain: lqr.gain.iter().copied().collect(),
+                gain: rows(&lqr.gain),
+                max_growth_rate: max_re(&eig),
                 closed_loop_eigenvalues: eig.iter().map(|z| [z.re, z.im]).collect(),
                 riccati_relative_residual: lqr.relative_residual,
             },
             fl: FlReport {
                 zeta,
-                max_growth_rate: fl_eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max),
+                max_growth_rate: max_re(&fl_eig),
                 closed_loop_eigenvalues: fl_eig.iter().map(|z| [z.re, z.im]).collect(),
+                stable_intervals: fl_stable_intervals(modal, t0, zeta, &omega_n, stable_scan)?,
+                stable_scan,
                 omega_n,
             },
         })

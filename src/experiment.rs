@@ -1,16 +1,16 @@
 //! Experiments built on the simulation: a recorded run with its summary (limit-cycle amplitude
-//! and frequency, voltages, suppression), bifurcation sweeps over lambda and the lambda_max
-//! search. Definitions (windows, thresholds) are the constants below.
+//! and frequency, voltages, suppression), bifurcation sweeps over lambda, the note's
+//! experiment over switch-on phases, the suppressible intervals of lambda (lambda_max) and the
+//! controller comparison. Definitions (windows, thresholds) are the constants below.
 
-#[cfg(not(target_arch = "wasm32"))]
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::analysis::BuiltCase;
 use crate::case::Case;
 use crate::control::controller_for;
 use crate::error::{PanelError, Result};
-use crate::simulation::{Simulation, SimulationOptions};
+use crate::scan::{par_map, scan, Interval, ScanRange};
+use crate::simulation::{ControlTiming, Simulation, SimulationOptions};
 
 /// The limit-cycle amplitude and frequency are read over this last fraction of a run.
 pub const SETTLED_WINDOW_FRACTION: f64 = 0.2;
@@ -25,13 +25,26 @@ pub const SUPPRESSION_CHECK_TAU: f64 = 10.0;
 /// lambda_max experiment: open loop for `LMAX_SETTLE_TAU`, then closed loop for `LMAX_CONTROL_TAU`.
 pub const LMAX_SETTLE_TAU: f64 = 60.0;
 pub const LMAX_CONTROL_TAU: f64 = 40.0;
+/// A continuous closed loop whose linearisation is stable and whose modal state (every eta
+/// and eta') is below this has decided its outcome: it only decays from there, so a run that
+/// may stop early stops (the voltages then are below 1e-6 of any limit).
+pub const DECIDED_STATE_NORM: f64 = 1e-6;
+/// The default end of the lambda_max scan and its grid step as a fraction of lambda_cr.
+pub const LMAX_SCAN_TO: f64 = 1500.0;
+pub const LMAX_RESOLUTION_OF_LAMBDA_CR: f64 = 0.01;
+pub const LMAX_TOLERANCE: f64 = 0.005;
+/// Switch-on phases of `compare` when not given.
+pub const DEFAULT_PHASES: usize = 8;
 
 /// One recorded step.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
     pub tau: f64,
     pub w_over_h: f64,
+    /// The channel voltage of largest magnitude, V.
     pub voltage_v: f64,
+    /// Every channel's voltage, V.
+    pub voltages_v: Vec<f64>,
     pub eta: Vec<f64>,
 }
 
@@ -40,6 +53,8 @@ pub struct RunSummary {
     pub lco_amplitude_w_over_h: f64,
     pub lco_omega_over_omega0: Option<f64>,
     pub final_amplitude_w_over_h: f64,
+    /// Peak |w/h| over the last `SUPPRESSION_CHECK_TAU` of the run.
+    pub last_check_peak_w_over_h: f64,
     pub settled: bool,
     pub duration_tau: f64,
     pub duration_s: f64,
@@ -48,17 +63,31 @@ pub struct RunSummary {
     pub lambda: f64,
     pub t0_c: f64,
     pub controller: String,
+    /// "continuous", or "sampled at F Hz" (zero-order hold).
+    pub control: String,
+    pub channels: usize,
     pub switch_on_tau: Option<f64>,
+    /// Largest |V| over the channels and the controlled steps.
     pub peak_voltage_v: f64,
+    pub peak_voltage_per_channel_v: Vec<f64>,
+    /// RMS over the controlled steps, pooled over the channels.
     pub rms_voltage_v: f64,
+    /// Fraction of the controlled steps at which some channel is at V_max.
     pub saturated_fraction: f64,
     pub suppressed: Option<bool>,
+    /// Time from switch-on until |w/h| stays below the suppression threshold, when suppressed.
+    pub settling_tau: Option<f64>,
     /// Peak |w/h| over the `SUPPRESSION_CHECK_TAU` before the controller came on, when it came
     /// on during the run.
     pub open_loop_amplitude_w_over_h: Option<f64>,
     pub v_max_v: f64,
     /// Set when the run stopped early; the summary then covers what ran.
     pub diverged: Option<String>,
+    /// Set when the run stopped because its outcome was decided (see `DECIDED_STATE_NORM`);
+    /// voltage statistics count the remaining steps as 0 V.
+    pub stopped_early: Option<String>,
+    /// Settings that make the answer doubtful (see [`warnings`]).
+    pub warnings: Vec<String>,
 }
 
 #[derive(Debug, Clone)]
@@ -66,17 +95,93 @@ pub struct RunOptions {
     pub duration_tau: f64,
     /// Keep every k-th step in the returned rows (the summary uses every step).
     pub record_every: usize,
-    /// Controller switched on at this tau; None: open loop unless the case has a controller,
-    /// which then acts from the start.
+    /// Controller switched on at this tau; None: an installed controller acts from the start.
     pub switch_on_tau: Option<f64>,
+    /// Stop once a continuous closed loop is decided (see `DECIDED_STATE_NORM`).
+    pub stop_when_decided: bool,
 }
 
-/// Builds the simulation of a case, with its controller installed and switched on at tau = 0
-/// unless `switch_on_tau` says later.
+impl RunOptions {
+    /// A run of `duration_tau`, every step recorded, controller (if any) from the start.
+    pub fn new(duration_tau: f64) -> RunOptions {
+        RunOptions {
+            duration_tau,
+            record_every: 1,
+            switch_on_tau: None,
+            stop_when_decided: false,
+        }
+    }
+}
+
+/// Builds the simulation of a case, with its controller installed (it acts from tau = 0 in
+/// `run` unless a switch-on time is given).
 pub fn simulation_for(built: &BuiltCase, case: &Case) -> Result<Simulation> {
     let mut sim = Simulation::new(built.modal.clone(), &SimulationOptions::from_case(case))?;
     sim.set_controller(controller_for(case))?;
     Ok(sim)
+}
+
+/// How the controller of a simulation reaches its actuator, in words.
+pub fn timing_label(sim: &Simulation) -> String {
+    match sim.timing() {
+        ControlTiming::Continuous => "continuous".into(),
+        ControlTiming::Sampled { period_tau } => {
+            format!("sampled at {:.6} Hz", sim.modal().omega0 / period_tau)
+        }
+    }
+}
+
+/// Warnings about settings the user chose that make the answer doubtful: a digital controller
+/// sampling below twice the frequency of the fastest closed-loop pole (it cannot represent
+/// that pole, and the hold alone can destabilise the loop).
+pub fn warnings(sim: &mut Simulation) -> Vec<String> {
+    let mut out = Vec::new();
+    if let ControlTiming::Sampled { period_tau } = sim.timing() {
+        if let Some(a) = sim.closed_loop_matrix() {
+            if let Ok(eig) = crate::flutter::eigenvalues(&a, "closed-loop bandwidth") {
+                let fastest = eig.iter().map(|z| z.norm()).fold(0.0, f64::max);
+                let omega0 = sim.modal().omega0;
+                let pole_hz = fastest * omega0 / (2.0 * std::f64::consts::PI);
+                let rate_hz = omega0 / period_tau;
+                if rate_hz < 2.0 * pole_hz {
+                    out.push(format!(
+                        "control.sample_rate_hz = {rate_hz:.1} Hz is below twice the fastest closed-loop pole ({pole_hz:.1} Hz): the sample-and-hold may change or destabilise the loop; 0 = continuous control"
+                    ));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Online statistics of the controlled voltages.
+struct VoltageStats {
+    peak: Vec<f64>,
+    sum_sq: f64,
+    count: u64,
+    saturated: u64,
+}
+
+impl VoltageStats {
+    fn new(channels: usize) -> VoltageStats {
+        VoltageStats {
+            peak: vec![0.0; channels],
+            sum_sq: 0.0,
+            count: 0,
+            saturated: 0,
+        }
+    }
+
+    fn add(&mut self, voltages: &[f64], v_max: f64) {
+        let mut at_limit = false;
+        for (p, v) in self.peak.iter_mut().zip(voltages) {
+            *p = p.max(v.abs());
+            self.sum_sq += v * v;
+            at_limit |= v.abs() >= v_max * (1.0 - 1e-12);
+        }
+        self.count += 1;
+        self.saturated += u64::from(at_limit);
+    }
 }
 
 /// Runs and records. A divergence ends the run and is reported in the summary, not lost.
@@ -94,29 +199,37 @@ pub fn run(
         ));
     }
     let every = options.record_every.max(1);
-    let has_controller = sim.controller_on() || options.switch_on_tau.is_some();
-    let switch_on = options.switch_on_tau;
+    let has_controller = sim.has_controller();
+    let switch_on = options.switch_on_tau.filter(|_| has_controller);
     if switch_on.is_none() && has_controller {
         sim.switch_controller(true);
     }
+    let may_decide = options.stop_when_decided
+        && has_controller
+        && sim.timing() == ControlTiming::Continuous
+        && sim.linear_growth_rate()? < 0.0;
     let start_tau = sim.tau();
+    let channels = sim.voltages().len();
+    let mut stats = VoltageStats::new(channels);
     let mut taus = Vec::new();
     let mut ws = Vec::new();
-    let mut vs = Vec::new();
     let mut rows = Vec::new();
     let record = |sim: &Simulation, rows: &mut Vec<Row>| {
         rows.push(Row {
             tau: sim.tau(),
             w_over_h: sim.w_over_h(),
             voltage_v: sim.voltage(),
+            voltages_v: sim.voltages().to_vec(),
             eta: sim.eta().to_vec(),
         })
     };
-    record(sim, &mut rows);
+    if every != usize::MAX {
+        record(sim, &mut rows);
+    }
     taus.push(sim.tau());
     ws.push(sim.w_over_h());
-    vs.push(0.0);
     let mut diverged = None;
+    let mut stopped_early = None;
     let end = start_tau + duration;
     let mut last_report = start_tau;
     while sim.tau() + 0.5 * sim.dt() < end {
@@ -136,7 +249,9 @@ pub fn run(
         }
         taus.push(sim.tau());
         ws.push(sim.w_over_h());
-        vs.push(sim.voltage());
+        if sim.controller_on() {
+            stats.add(sim.voltages(), sim.v_max());
+        }
         if sim.steps().is_multiple_of(every as u64) {
             record(sim, &mut rows);
         }
@@ -144,16 +259,37 @@ pub fn run(
             last_report = sim.tau();
             progress((sim.tau() - start_tau) / duration);
         }
+        if may_decide
+            && sim.controller_on()
+            && sim
+                .eta()
+                .iter()
+                .chain(sim.eta_dot())
+                .all(|v| v.abs() < DECIDED_STATE_NORM)
+        {
+            stopped_early = Some(format!(
+                "suppressed at tau = {:.3}: every modal coordinate and rate below {DECIDED_STATE_NORM:e} with a stable linearised closed loop, so the remaining {:.3} tau only decay",
+                sim.tau(),
+                end - sim.tau()
+            ));
+            break;
+        }
     }
     let controlled_from = switch_on.unwrap_or(start_tau);
+    // An early stop counts the steps it did not take as 0 V.
+    if stopped_early.is_some() {
+        let remaining = ((end - sim.tau()) / sim.dt()).round().max(0.0) as u64;
+        stats.count += remaining;
+    }
     let summary = summarise(
         &taus,
         &ws,
-        &vs,
+        &stats,
         sim,
         controlled_from,
         has_controller,
         diverged,
+        stopped_early,
     );
     Ok((rows, summary))
 }
@@ -191,11 +327,12 @@ pub fn crossing_frequency(taus: &[f64], ws: &[f64], from: f64) -> Option<f64> {
 fn summarise(
     taus: &[f64],
     ws: &[f64],
-    vs: &[f64],
-    sim: &Simulation,
+    stats: &VoltageStats,
+    sim: &mut Simulation,
     controlled_from: f64,
     has_controller: bool,
     diverged: Option<String>,
+    stopped_early: Option<String>,
 ) -> RunSummary {
     let t_start = taus[0];
     let t_end = *taus.last().unwrap_or(&t_start);
@@ -213,35 +350,35 @@ fn summarise(
         None
     };
     let final_amplitude = window_peak(taus, ws, t_end - (0.05 * span).max(sim.dt()), t_end);
-    let controlled: Vec<f64> = taus
-        .iter()
-        .zip(vs)
-        .filter(|(t, _)| **t > controlled_from)
-        .map(|(_, v)| *v)
-        .collect();
+    let last_check = window_peak(taus, ws, t_end - SUPPRESSION_CHECK_TAU, t_end);
     let v_max = sim.v_max();
-    let (peak, rms, sat) = if has_controller && !controlled.is_empty() {
-        let peak = controlled.iter().map(|v| v.abs()).fold(0.0, f64::max);
-        let rms = (controlled.iter().map(|v| v * v).sum::<f64>() / controlled.len() as f64).sqrt();
-        let sat = controlled
-            .iter()
-            .filter(|v| v.abs() >= v_max * (1.0 - 1e-12))
-            .count() as f64
-            / controlled.len() as f64;
-        (peak, rms, sat)
-    } else {
-        (0.0, 0.0, 0.0)
-    };
+    let controlled = has_controller && stats.count > 0;
+    let count = stats.count.max(1) as f64;
+    let channels = stats.peak.len().max(1) as f64;
     let suppressed = has_controller.then(|| {
         diverged.is_none()
-            && t_end - controlled_from > SUPPRESSION_CHECK_TAU
-            && window_peak(taus, ws, t_end - SUPPRESSION_CHECK_TAU, t_end)
-                < SUPPRESSION_THRESHOLD_W_OVER_H
+            && (stopped_early.is_some()
+                || (t_end - controlled_from > SUPPRESSION_CHECK_TAU
+                    && last_check < SUPPRESSION_THRESHOLD_W_OVER_H))
     });
+    // Settling: the first instant after which |w/h| stays below the threshold.
+    let settling_tau = (suppressed == Some(true)).then(|| {
+        let last_above = taus
+            .iter()
+            .zip(ws)
+            .rposition(|(t, w)| *t >= controlled_from && w.abs() >= SUPPRESSION_THRESHOLD_W_OVER_H);
+        match last_above {
+            Some(i) => taus.get(i + 1).copied().unwrap_or(t_end) - controlled_from,
+            None => 0.0,
+        }
+    });
+    let control = timing_label(sim);
+    let warnings = warnings(sim);
     RunSummary {
         lco_amplitude_w_over_h: lco_amplitude,
         lco_omega_over_omega0: omega,
         final_amplitude_w_over_h: final_amplitude,
+        last_check_peak_w_over_h: last_check,
         settled,
         duration_tau: span,
         duration_s: span / sim.modal().omega0,
@@ -250,11 +387,31 @@ fn summarise(
         lambda: sim.lambda(),
         t0_c: sim.t0(),
         controller: String::new(),
+        control,
+        channels: stats.peak.len(),
         switch_on_tau: has_controller.then_some(controlled_from),
-        peak_voltage_v: peak,
-        rms_voltage_v: rms,
-        saturated_fraction: sat,
+        peak_voltage_v: if controlled {
+            stats.peak.iter().copied().fold(0.0, f64::max)
+        } else {
+            0.0
+        },
+        peak_voltage_per_channel_v: if controlled {
+            stats.peak.clone()
+        } else {
+            vec![0.0; stats.peak.len()]
+        },
+        rms_voltage_v: if controlled {
+            (stats.sum_sq / (count * channels)).sqrt()
+        } else {
+            0.0
+        },
+        saturated_fraction: if controlled {
+            stats.saturated as f64 / count
+        } else {
+            0.0
+        },
         suppressed,
+        settling_tau,
         open_loop_amplitude_w_over_h: (has_controller && controlled_from > t_start).then(|| {
             window_peak(
                 taus,
@@ -265,6 +422,8 @@ fn summarise(
         }),
         v_max_v: v_max,
         diverged,
+        stopped_early,
+        warnings,
     }
 }
 
@@ -272,9 +431,8 @@ fn summarise(
 /// returns the summary alone.
 pub fn run_summary(sim: &mut Simulation, duration_tau: f64) -> Result<RunSummary> {
     let options = RunOptions {
-        duration_tau,
         record_every: usize::MAX,
-        switch_on_tau: None,
+        ..RunOptions::new(duration_tau)
     };
     Ok(run(sim, &options, |_| {})?.1)
 }
@@ -297,91 +455,348 @@ pub fn bifurcation(
     duration_tau: f64,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<BifurcationPoint>> {
-    lambdas
-        .par_iter_or_iter()
-        .map(|&lambda| {
-            let mut c = case.clone();
-            c.aero.lambda = lambda;
-            c.control.controller = crate::case::ControllerKind::None;
-            let mut sim = simulation_for(built, &c)?;
-            let s = run_summary(&mut sim, duration_tau)?;
-            progress();
-            // Below flutter the perturbation decays (or, undamped at lambda = 0, merely persists):
-            // a limit cycle is a response that grew well beyond its start.
-            let grown =
-                s.lco_amplitude_w_over_h > (2.0 * c.simulation.initial_w_over_h.abs()).max(1e-4);
-            let amp = if !grown {
-                0.0
+    par_map(lambdas, &|&lambda| {
+        let mut c = case.clone();
+        c.aero.lambda = lambda;
+        c.control.controller = crate::case::ControllerKind::None;
+        let mut sim = simulation_for(built, &c)?;
+        let s = run_summary(&mut sim, duration_tau)?;
+        progress();
+        // Below flutter the perturbation decays (or, undamped at lambda = 0, merely persists):
+        // a limit cycle is a response that grew well beyond its start.
+        let grown =
+            s.lco_amplitude_w_over_h > (2.0 * c.simulation.initial_w_over_h.abs()).max(1e-4);
+        let amp = if !grown {
+            0.0
+        } else {
+            s.lco_amplitude_w_over_h
+        };
+        Ok(BifurcationPoint {
+            lambda,
+            lco_amplitude_w_over_h: amp,
+            lco_omega_over_omega0: if amp > 0.0 {
+                s.lco_omega_over_omega0
             } else {
-                s.lco_amplitude_w_over_h
-            };
-            Ok(BifurcationPoint {
-                lambda,
-                lco_amplitude_w_over_h: amp,
-                lco_omega_over_omega0: if amp > 0.0 {
-                    s.lco_omega_over_omega0
-                } else {
-                    None
-                },
-                settled: s.settled,
-                diverged: s.diverged,
-            })
+                None
+            },
+            settled: s.settled,
+            diverged: s.diverged,
         })
-        .collect()
+    })
 }
 
-/// The outcome of one closed-loop trial of the lambda_max experiment.
+/// min / median / max of a set of values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    pub min: f64,
+    pub median: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    /// None for an empty set.
+    pub fn of(values: &[f64]) -> Option<Spread> {
+        let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let mid = v.len() / 2;
+        let median = if v.len() % 2 == 1 {
+            v[mid]
+        } else {
+            0.5 * (v[mid - 1] + v[mid])
+        };
+        Some(Spread {
+            min: v[0],
+            median,
+            max: v[v.len() - 1],
+        })
+    }
+}
+
+/// One switch-on of the note's experiment.
 #[derive(Debug, Clone, Serialize)]
-pub struct SuppressionTrial {
-    pub lambda: f64,
+pub struct PhaseTrial {
+    pub switch_on_tau: f64,
+    /// Where in the limit-cycle period the controller came on, 0..1.
+    pub phase: f64,
     pub suppressed: bool,
-    /// Peak |w/h| of the open-loop limit cycle when the controller came on.
-    pub lco_amplitude_w_over_h: f64,
-    pub summary: RunSummary,
+    pub peak_voltage_v: f64,
+    pub peak_voltage_per_channel_v: Vec<f64>,
+    pub rms_voltage_v: f64,
+    pub saturated_fraction: f64,
+    pub settling_tau: Option<f64>,
+    pub final_amplitude_w_over_h: f64,
+    pub diverged: Option<String>,
+    pub stopped_early: bool,
 }
 
 /// The note's experiment at one lambda: open loop for `LMAX_SETTLE_TAU`, then the saturated
-/// controller (designed at this lambda) for `LMAX_CONTROL_TAU`; suppressed when the peak |w/h|
-/// of the last `SUPPRESSION_CHECK_TAU` is below `SUPPRESSION_THRESHOLD_W_OVER_H`.
-pub fn suppression_trial(built: &BuiltCase, case: &Case, lambda: f64) -> Result<SuppressionTrial> {
+/// controller (designed at this lambda) switched on at `phases` instants spread over one
+/// limit-cycle period, each run for `LMAX_CONTROL_TAU`.
+#[derive(Debug, Clone, Serialize)]
+pub struct NoteExperiment {
+    pub lambda: f64,
+    pub controller: String,
+    pub channels: usize,
+    pub control: String,
+    pub v_max_v: f64,
+    pub dt_tau: f64,
+    /// Peak |w/h| over the last `SUPPRESSION_CHECK_TAU` of the open-loop phase.
+    pub open_loop_amplitude_w_over_h: f64,
+    /// Period the switch-on phases are spread over: the limit cycle's, or (without one) that of
+    /// the least-damped linear root.
+    pub period_tau: Option<f64>,
+    /// Largest unsaturated command over one period of the open-loop limit cycle, V.
+    pub demand_peak_v: Option<f64>,
+    /// Largest real part of the linearised loop (closed with the controller), omega0 units.
+    pub linear_growth_rate: f64,
+    pub suppressed_fraction: f64,
+    pub peak_voltage_v: Option<Spread>,
+    pub rms_voltage_v: Option<Spread>,
+    pub saturated_fraction: Option<Spread>,
+    /// Over the suppressed switch-ons.
+    pub settling_tau: Option<Spread>,
+    /// Set when the open-loop phase itself diverged (no switch-on happened).
+    pub open_loop_diverged: Option<String>,
+    pub trials: Vec<PhaseTrial>,
+    pub warnings: Vec<String>,
+}
+
+/// Runs the note's experiment at `lambda` with `phases` switch-on instants (see
+/// [`NoteExperiment`]); `with_demand` also follows one open-loop period for the demand.
+pub fn note_experiment(
+    built: &BuiltCase,
+    case: &Case,
+    lambda: f64,
+    phases: usize,
+    with_demand: bool,
+) -> Result<NoteExperiment> {
+    if phases == 0 {
+        return Err(PanelError::field("--phases", 0, "an integer >= 1"));
+    }
     let mut c = case.clone();
     c.aero.lambda = lambda;
     let mut sim = simulation_for(built, &c)?;
-    let options = RunOptions {
-        duration_tau: LMAX_SETTLE_TAU + LMAX_CONTROL_TAU,
-        record_every: usize::MAX,
-        switch_on_tau: Some(LMAX_SETTLE_TAU),
-    };
-    let (_, summary) = run(&mut sim, &options, |_| {})?;
-    let lco = summary.open_loop_amplitude_w_over_h.unwrap_or(0.0);
-    Ok(SuppressionTrial {
+    let has_controller = sim.has_controller();
+    let linear_growth_rate = sim.linear_growth_rate()?;
+    let warnings = warnings(&mut sim);
+    let controller = format!("{:?}", c.control.controller).to_lowercase();
+    let channels = sim.voltages().len();
+    // Open loop to the settled limit cycle, keeping its last stretch for the period.
+    let mut taus = Vec::new();
+    let mut ws = Vec::new();
+    let record_from = LMAX_SETTLE_TAU - 2.0 * SUPPRESSION_CHECK_TAU;
+    let mut open_loop_diverged = None;
+    while sim.tau() + 0.5 * sim.dt() < LMAX_SETTLE_TAU {
+        if let Err(e) = sim.step() {
+            match e {
+                PanelError::Diverged { .. } => {
+                    open_loop_diverged = Some(e.to_string());
+                    break;
+                }
+                other => return Err(other),
+            }
+        }
+        if sim.tau() >= record_from {
+            taus.push(sim.tau());
+            ws.push(sim.w_over_h());
+        }
+    }
+    let open_loop_amplitude = window_peak(
+        &taus,
+        &ws,
+        LMAX_SETTLE_TAU - SUPPRESSION_CHECK_TAU,
+        f64::INFINITY,
+    );
+    let base = NoteExperiment {
         lambda,
-        suppressed: summary.suppressed.unwrap_or(false),
-        lco_amplitude_w_over_h: lco,
-        summary,
+        controller,
+        channels,
+        control: timing_label(&sim),
+        v_max_v: sim.v_max(),
+        dt_tau: sim.dt(),
+        open_loop_amplitude_w_over_h: open_loop_amplitude,
+        period_tau: None,
+        demand_peak_v: None,
+        linear_growth_rate,
+        suppressed_fraction: 0.0,
+        peak_voltage_v: None,
+        rms_voltage_v: None,
+        saturated_fraction: None,
+        settling_tau: None,
+        open_loop_diverged: None,
+        trials: Vec::new(),
+        warnings,
+    };
+    if let Some(reason) = open_loop_diverged {
+        return Ok(NoteExperiment {
+            open_loop_diverged: Some(reason),
+            ..base
+        });
+    }
+    let period_tau = if open_loop_amplitude > 1e-6 {
+        crossing_frequency(&taus, &ws, record_from)
+    } else {
+        None
+    }
+    .or_else(|| least_damped_frequency(&sim))
+    .map(|omega| 2.0 * std::f64::consts::PI / omega);
+    // Switch-on instants over one period; the demand over the same period, open loop.
+    let settle = sim.tau();
+    let span = period_tau.unwrap_or(0.0);
+    let offsets: Vec<f64> = (0..phases)
+        .map(|k| span * k as f64 / phases as f64)
+        .collect();
+    let mut forks = Vec::with_capacity(phases);
+    let mut demand = 0.0f64;
+    let mut command = vec![0.0; channels];
+    let follow_to = if with_demand {
+        settle + span
+    } else {
+        settle + offsets[phases - 1]
+    };
+    let mut next = 0;
+    loop {
+        while next < phases && sim.tau() + 0.5 * sim.dt() >= settle + offsets[next] {
+            forks.push((offsets[next], sim.clone()));
+            next += 1;
+        }
+        if with_demand && has_controller {
+            sim.commanded_voltages(&mut command);
+            demand = command.iter().fold(demand, |d, v| d.max(v.abs()));
+        }
+        if next >= phases && sim.tau() + 0.5 * sim.dt() >= follow_to {
+            break;
+        }
+        if sim.step().is_err() {
+            break;
+        }
+    }
+    let trials: Vec<PhaseTrial> = par_map(&forks, &|(offset, fork)| {
+        let mut fork = fork.clone();
+        let switch_on_tau = fork.tau();
+        let options = RunOptions {
+            record_every: usize::MAX,
+            stop_when_decided: true,
+            ..RunOptions::new(LMAX_CONTROL_TAU)
+        };
+        let (_, s) = run(&mut fork, &options, |_| {})?;
+        let suppressed = s.suppressed.unwrap_or(
+            s.diverged.is_none() && s.last_check_peak_w_over_h < SUPPRESSION_THRESHOLD_W_OVER_H,
+        );
+        Ok(PhaseTrial {
+            switch_on_tau,
+            phase: if span > 0.0 { offset / span } else { 0.0 },
+            suppressed,
+            peak_voltage_v: s.peak_voltage_v,
+            peak_voltage_per_channel_v: s.peak_voltage_per_channel_v,
+            rms_voltage_v: s.rms_voltage_v,
+            saturated_fraction: s.saturated_fraction,
+            settling_tau: s.settling_tau,
+            final_amplitude_w_over_h: s.final_amplitude_w_over_h,
+            diverged: s.diverged,
+            stopped_early: s.stopped_early.is_some(),
+        })
+    })?;
+    let of = |f: &dyn Fn(&PhaseTrial) -> Option<f64>| {
+        Spread::of(&trials.iter().filter_map(f).collect::<Vec<f64>>())
+    };
+    Ok(NoteExperiment {
+        period_tau,
+        demand_peak_v: (with_demand && has_controller).then_some(demand),
+        suppressed_fraction: trials.iter().filter(|t| t.suppressed).count() as f64
+            / trials.len().max(1) as f64,
+        peak_voltage_v: of(&|t| Some(t.peak_voltage_v)),
+        rms_voltage_v: of(&|t| Some(t.rms_voltage_v)),
+        saturated_fraction: of(&|t| Some(t.saturated_fraction)),
+        settling_tau: of(&|t| t.settling_tau),
+        trials,
+        ..base
     })
+}
+
+/// |Im| of the open-loop root with the largest real part, when it oscillates.
+fn least_damped_frequency(sim: &Simulation) -> Option<f64> {
+    let a = sim.modal().state_matrix(sim.lambda(), sim.t0());
+    let eig = crate::flutter::eigenvalues(&a, "least-damped root").ok()?;
+    let top = eig.iter().max_by(|a, b| a.re.total_cmp(&b.re))?;
+    (top.im.abs() > 1e-9).then_some(top.im.abs())
+}
+
+/// One lambda of the scan, compactly.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialPoint {
+    pub lambda: f64,
+    pub suppressed: bool,
+    pub suppressed_fraction: f64,
+    pub open_loop_amplitude_w_over_h: f64,
+    /// Largest peak voltage over the switch-on phases.
+    pub peak_voltage_v: f64,
+    pub diverged: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct LambdaMaxOptions {
+    /// Upper end of the scan.
+    pub lambda_to: f64,
+    /// Grid step of the scan; None: `resolution_of_lambda_cr` times lambda_cr.
+    pub resolution: Option<f64>,
+    /// The default grid step as a fraction of lambda_cr (`LMAX_RESOLUTION_OF_LAMBDA_CR`).
+    pub resolution_of_lambda_cr: f64,
+    /// Each boundary is bisected until its bracket is narrower than this fraction.
+    pub tolerance: f64,
+    /// A lambda counts as suppressed when every one of this many switch-on phases is.
+    pub phases: usize,
+    /// Stop at the first unsuppressed grid point (the app's readout needs only lambda_max).
+    pub first_interval_only: bool,
+}
+
+impl Default for LambdaMaxOptions {
+    fn default() -> Self {
+        LambdaMaxOptions {
+            lambda_to: LMAX_SCAN_TO,
+            resolution: None,
+            resolution_of_lambda_cr: LMAX_RESOLUTION_OF_LAMBDA_CR,
+            tolerance: LMAX_TOLERANCE,
+            phases: 1,
+            first_interval_only: false,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct LambdaMax {
     pub controller: String,
-    pub lambda_max: f64,
-    /// [highest lambda suppressed, lowest lambda found not suppressed above it].
-    pub bracket: [f64; 2],
+    pub channels: usize,
+    pub control: String,
     pub lambda_cr: f64,
-    pub v_max_v: f64,
-    pub trials: Vec<SuppressionTrial>,
-    /// Relative width of the bracket the search stops at.
+    /// Upper end of the suppressible interval that starts at lambda_cr; None when there is none.
+    pub lambda_max: Option<f64>,
+    /// [highest lambda suppressed, lowest lambda not suppressed above it] of that interval.
+    pub bracket: Option<[f64; 2]>,
+    /// Every suppressible interval of the scanned range, [lo, hi].
+    pub intervals: Vec<[f64; 2]>,
+    pub interval_brackets: Vec<Interval>,
+    /// Grid step of the scan (absolute, lambda).
+    pub resolution: f64,
+    pub lambda_to: f64,
     pub tolerance: f64,
+    pub phases: usize,
+    pub v_max_v: f64,
+    /// A plain sentence when lambda_max is None or the scan stopped early.
+    pub message: Option<String>,
+    pub trials: Vec<TrialPoint>,
 }
 
-/// Brackets the largest suppressible lambda upward from lambda_cr (steps of 25 %), then
-/// bisects until the bracket is narrower than `tolerance` of its lower end.
+/// The suppressible intervals of lambda over [lambda_cr, lambda_to]: the note's experiment
+/// (`note_experiment`) at every point of a grid, each boundary bisected to the tolerance.
 pub fn lambda_max(
     built: &BuiltCase,
     case: &Case,
-    tolerance: f64,
-    progress: &dyn Fn(&SuppressionTrial),
+    options: &LambdaMaxOptions,
+    progress: &(dyn Fn(&TrialPoint) + Sync),
 ) -> Result<LambdaMax> {
     if case.control.controller == crate::case::ControllerKind::None {
         return Err(PanelError::field(
@@ -390,71 +805,175 @@ pub fn lambda_max(
             "lqr or fl for a lambda_max search",
         ));
     }
+    if options.phases == 0 {
+        return Err(PanelError::field("--phases", 0, "an integer >= 1"));
+    }
     let lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
         .ok_or_else(|| {
             PanelError::Model("the panel does not flutter: no lambda_max to search".into())
         })?
         .lambda_cr;
-    let mut trials = Vec::new();
-    let trial = |lambda: f64, trials: &mut Vec<SuppressionTrial>| -> Result<bool> {
-        let t = suppression_trial(built, case, lambda)?;
-        progress(&t);
-        let ok = t.suppressed;
-        trials.push(t);
-        Ok(ok)
+    let resolution = options
+        .resolution
+        .unwrap_or(options.resolution_of_lambda_cr * lambda_cr);
+    let range = ScanRange {
+        from: lambda_cr,
+        to: options.lambda_to,
+        resolution,
+        tolerance: options.tolerance,
     };
-    let mut lo = lambda_cr;
-    let mut hi = None;
-    let mut lambda = lambda_cr * 1.25;
-    while lambda <= crate::flutter::SCAN_LIMIT {
-        if trial(lambda, &mut trials)? {
-            lo = lambda;
-            lambda *= 1.25;
-        } else {
-            hi = Some(lambda);
-            break;
-        }
-    }
-    let Some(mut hi) = hi else {
-        return Err(PanelError::Model(format!(
-            "suppressed up to lambda = {lo:.1}; no upper end below {}",
-            crate::flutter::SCAN_LIMIT
-        )));
+    let result = scan(range, options.first_interval_only, |lambda| {
+        let e = note_experiment(built, case, lambda, options.phases, false)?;
+        let point = TrialPoint {
+            lambda,
+            suppressed: e.suppressed_fraction >= 1.0,
+            suppressed_fraction: e.suppressed_fraction,
+            open_loop_amplitude_w_over_h: e.open_loop_amplitude_w_over_h,
+            peak_voltage_v: e.peak_voltage_v.map_or(0.0, |s| s.max),
+            diverged: e.open_loop_diverged.is_some()
+                || e.trials.iter().any(|t| t.diverged.is_some()),
+        };
+        progress(&point);
+        Ok((point.suppressed, point))
+    })?;
+    let first = result
+        .intervals
+        .first()
+        .filter(|i| i.lower_bracket[0] == lambda_cr && i.lo == lambda_cr);
+    let lambda_max = first.map(|i| i.hi);
+    let bracket = first.map(|i| i.upper_bracket);
+    let message = match (first, result.intervals.is_empty()) {
+        (Some(i), _) if i.upper_bracket[0] == i.upper_bracket[1] => Some(format!(
+            "suppressed up to the end of the scan, lambda = {:.1}: raise --lambda-to to find lambda_max",
+            i.hi
+        )),
+        (Some(_), _) => None,
+        (None, true) => Some(format!(
+            "no lambda in [{lambda_cr:.2}, {:.1}] is suppressed: there is no lambda_max",
+            options.lambda_to
+        )),
+        (None, false) => Some(format!(
+            "lambda just above lambda_cr = {lambda_cr:.2} is not suppressed, so there is no lambda_max; suppressible intervals further up are listed"
+        )),
     };
-    while hi - lo > tolerance * lo {
-        let mid = 0.5 * (lo + hi);
-        if trial(mid, &mut trials)? {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
+    let controller = format!("{:?}", case.control.controller).to_lowercase();
+    let sim = Simulation::new(built.modal.clone(), &SimulationOptions::from_case(case))?;
     Ok(LambdaMax {
-        controller: format!("{:?}", case.control.controller).to_lowercase(),
-        lambda_max: lo,
-        bracket: [lo, hi],
+        controller,
+        channels: built.modal.channels(),
+        control: timing_label(&sim),
         lambda_cr,
+        lambda_max,
+        bracket,
+        intervals: result.intervals.iter().map(|i| [i.lo, i.hi]).collect(),
+        interval_brackets: result.intervals.clone(),
+        resolution,
+        lambda_to: options.lambda_to,
+        tolerance: options.tolerance,
+        phases: options.phases,
         v_max_v: case.v_max(),
-        trials,
-        tolerance,
+        message: if options.first_interval_only && lambda_max.is_some() {
+            message.or(Some(
+                "the scan stopped at the first unsuppressed lambda; higher intervals were not searched".into(),
+            ))
+        } else {
+            message
+        },
+        trials: result.points.into_iter().map(|p| p.detail).collect(),
     })
 }
 
-/// Parallel over lambda natively; sequential on the web, which has no threads.
-trait ParIterOrIter<T: Sync> {
-    #[cfg(not(target_arch = "wasm32"))]
-    fn par_iter_or_iter(&self) -> rayon::slice::Iter<'_, T>;
-    #[cfg(target_arch = "wasm32")]
-    fn par_iter_or_iter(&self) -> std::slice::Iter<'_, T>;
+/// One row of `compare`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompareRow {
+    pub controller: String,
+    pub channels: usize,
+    pub suppressed_fraction: f64,
+    pub peak_voltage_v: Option<Spread>,
+    pub demand_peak_v: Option<f64>,
+    /// Median over the switch-on phases.
+    pub rms_voltage_v: Option<f64>,
+    pub saturated_fraction: Option<f64>,
+    /// Median over the suppressed switch-ons.
+    pub settling_tau: Option<f64>,
+    pub linear_growth_rate: f64,
+    pub open_loop_amplitude_w_over_h: f64,
+    pub experiment: NoteExperiment,
 }
 
-impl<T: Sync> ParIterOrIter<T> for [T] {
-    #[cfg(not(target_arch = "wasm32"))]
-    fn par_iter_or_iter(&self) -> rayon::slice::Iter<'_, T> {
-        self.par_iter()
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub lambda: f64,
+    pub t0_c: f64,
+    pub v_max_v: f64,
+    pub phases: usize,
+    pub lambda_cr: Option<f64>,
+    pub rows: Vec<CompareRow>,
+}
+
+/// The case with every patch on channel 0 (one shared voltage).
+pub fn single_channel(case: &Case) -> Case {
+    let mut c = case.clone();
+    for p in &mut c.pzt.patches {
+        p.channel = 0;
     }
-    #[cfg(target_arch = "wasm32")]
-    fn par_iter_or_iter(&self) -> std::slice::Iter<'_, T> {
-        self.iter()
+    c
+}
+
+/// The note's experiment at one lambda for none / LQR / FL, on one channel and (when the case
+/// has more) on all of the case's channels.
+pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
+    use crate::case::ControllerKind;
+    if phases == 0 {
+        return Err(PanelError::field("--phases", 0, "an integer >= 1"));
     }
+    let m = case.channel_count();
+    let mut variants = vec![single_channel(case)];
+    if m > 1 {
+        variants.push(case.clone());
+    }
+    let mut rows = Vec::new();
+    let mut lambda_cr = None;
+    for (v, variant) in variants.iter().enumerate() {
+        let built = BuiltCase::build(variant)?;
+        if v == 0 {
+            lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+                .map(|f| f.lambda_cr);
+        }
+        let kinds: &[ControllerKind] = if v == 0 {
+            &[
+                ControllerKind::None,
+                ControllerKind::Lqr,
+                ControllerKind::Fl,
+            ]
+        } else {
+            &[ControllerKind::Lqr, ControllerKind::Fl]
+        };
+        for &kind in kinds {
+            let mut c = variant.clone();
+            c.control.controller = kind;
+            let e = note_experiment(&built, &c, lambda, phases, true)?;
+            rows.push(CompareRow {
+                controller: e.controller.clone(),
+                channels: built.modal.channels(),
+                suppressed_fraction: e.suppressed_fraction,
+                peak_voltage_v: e.peak_voltage_v,
+                demand_peak_v: e.demand_peak_v,
+                rms_voltage_v: e.rms_voltage_v.map(|s| s.median),
+                saturated_fraction: e.saturated_fraction.map(|s| s.median),
+                settling_tau: e.settling_tau.map(|s| s.median),
+                linear_growth_rate: e.linear_growth_rate,
+                open_loop_amplitude_w_over_h: e.open_loop_amplitude_w_over_h,
+                experiment: e,
+            });
+        }
+    }
+    Ok(Comparison {
+        lambda,
+        t0_c: case.thermal.t0,
+        v_max_v: case.v_max(),
+        phases,
+        lambda_cr,
+        rows,
+    })
 }

@@ -19,6 +19,7 @@ pub mod model;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod record;
 pub mod render;
+pub mod scan;
 pub mod simulation;
 
 pub use error::{PanelError, Result};

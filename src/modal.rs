@@ -176,8 +176,8 @@ pub struct ModalModel {
     pub ka: DMatrix<f64>,
     /// Phi^T (rho h G) Phi / (rho h a b), the damping matrix for g_a = 1.
     pub g: DMatrix<f64>,
-    /// Modal load per volt.
-    pub input: DVector<f64>,
+    /// Modal load per volt, N x m: column c is the load of channel c at 1 V.
+    pub input: DMatrix<f64>,
     /// Modal thermal load for T0 = 1 C.
     pub thermal: DVector<f64>,
     pub cubic: CubicTensor,
@@ -207,6 +207,29 @@ impl ModalModel {
     /// The first-order system matrix of the linear model, state [eta, eta'].
     pub fn state_matrix(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
         first_order_matrix(&self.stiffness(lambda, t0), &self.damping(lambda))
+    }
+
+    /// Number of actuator channels (columns of the modal input).
+    pub fn channels(&self) -> usize {
+        self.input.ncols()
+    }
+
+    /// sigma_max / sigma_min of the modal input (infinite when it loses rank, 0 columns: NaN).
+    pub fn input_condition_number(&self) -> f64 {
+        if self.input.ncols() == 0 {
+            return f64::NAN;
+        }
+        let Some(svd) = self.input.clone().try_svd(false, false, 1e-14, 1000) else {
+            return f64::INFINITY;
+        };
+        let s = &svd.singular_values;
+        let max = s.iter().copied().fold(0.0, f64::max);
+        let min = s.iter().copied().fold(f64::INFINITY, f64::min);
+        if min > 0.0 {
+            max / min
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// w/h anywhere on the plate for the modal coordinates eta.
@@ -455,10 +478,10 @@ pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
     let ka = ka * (model.d110 / a3) * scale;
     // Piston-theory damping g_a D110/(omega0 a^4) w_t = g_a rho h omega0 w_t, and d/dt = omega0 d/dtau.
     let g = g * (model.rho_h * omega0 * omega0 * scale);
-    let input = DVector::from_iterator(
-        n,
-        shapes_m.iter().map(|s| dot(s, &model.piezo_load) * scale),
-    );
+    let channels = model.piezo_load.len();
+    let input = DMatrix::from_fn(n, channels, |i, c| {
+        dot(&shapes_m[i], &model.piezo_load[c]) * scale
+    });
     let thermal = DVector::from_iterator(
         n,
         shapes_m.iter().map(|s| dot(s, &model.thermal_load) * scale),

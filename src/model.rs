@@ -30,6 +30,8 @@ pub struct PanelModel {
     pub patched: Option<Laminate>,
     /// One flag per element: covered by the PZT patch.
     pub patched_elements: Vec<bool>,
+    /// The actuator channel of each patched element (None: bare).
+    pub element_channel: Vec<Option<usize>>,
     /// D110 of physics.md section 2, N m.
     pub d110: f64,
     /// Reference frequency omega0 = sqrt(D110 / (rho h a^4)), rad/s (bare laminate density).
@@ -48,8 +50,8 @@ pub struct PanelModel {
     pub prestress_per_t0: Vec<Vector3<f64>>,
     /// Bending load of the thermal moment for T0 = 1 C, over all bending dofs.
     pub thermal_load: Vec<f64>,
-    /// Bending load of the actuator for 1 V, over all bending dofs.
-    pub piezo_load: Vec<f64>,
+    /// Bending load of each actuator channel for 1 V, over all bending dofs.
+    pub piezo_load: Vec<Vec<f64>>,
 }
 
 fn curvature_row(sh: &Shape, d: usize) -> Vector3<f64> {
@@ -126,17 +128,32 @@ impl PanelModel {
         } else {
             None
         };
-        let patched_elements: Vec<bool> = (0..mesh.element_count())
-            .map(|e| {
+        // Each element takes the channel of the patches whose rectangle holds its centre;
+        // patches of two channels over one element would wire one PZT to two amplifiers.
+        let mut element_channel: Vec<Option<usize>> = vec![None; mesh.element_count()];
+        if case.pzt.enabled {
+            for (e, slot) in element_channel.iter_mut().enumerate() {
                 let (x, y) = mesh.element_centre(e);
-                case.pzt.enabled
-                    && case
-                        .pzt
-                        .patches
-                        .iter()
-                        .any(|p| x > p.x0 && x < p.x1 && y > p.y0 && y < p.y1)
-            })
-            .collect();
+                for (i, p) in case.pzt.patches.iter().enumerate() {
+                    if !(x > p.x0 && x < p.x1 && y > p.y0 && y < p.y1) {
+                        continue;
+                    }
+                    match *slot {
+                        Some(c) if c != p.channel => {
+                            return Err(PanelError::field(
+                                &format!("pzt.patches[{i}].channel"),
+                                p.channel,
+                                format!(
+                                    "channel {c}: the patch overlaps a patch of channel {c} on the element at ({x:.4}, {y:.4}) m"
+                                ),
+                            ))
+                        }
+                        _ => *slot = Some(p.channel),
+                    }
+                }
+            }
+        }
+        let patched_elements: Vec<bool> = element_channel.iter().map(Option::is_some).collect();
         if case.pzt.enabled && !patched_elements.iter().any(|&p| p) {
             return Err(PanelError::field(
                 "pzt.patches",
@@ -148,6 +165,23 @@ impl PanelModel {
                     .join(", "),
                 format!(
                     "patches that contain at least one element centre of the {} x {} mesh",
+                    mesh.nx, mesh.ny
+                ),
+            ));
+        }
+        let channels = case.channel_count();
+        if let Some(empty) = (0..channels).find(|c| !element_channel.contains(&Some(*c))) {
+            let i = case
+                .pzt
+                .patches
+                .iter()
+                .position(|p| p.channel == empty)
+                .unwrap_or(0);
+            return Err(PanelError::field(
+                &format!("pzt.patches[{i}].channel"),
+                empty,
+                format!(
+                    "a channel whose patches contain at least one element centre of the {} x {} mesh (channel {empty} drives no element)",
                     mesh.nx, mesh.ny
                 ),
             ));
@@ -232,7 +266,7 @@ impl PanelModel {
         };
         let mut p_thermal = vec![0.0; inplane_map.full_count()];
         let mut thermal_load = vec![0.0; bending_map.full_count()];
-        let mut piezo_load = vec![0.0; bending_map.full_count()];
+        let mut piezo_load = vec![vec![0.0; bending_map.full_count()]; channels];
         for e in elements.clone() {
             let lam = laminate_of(e);
             let mdofs = mesh.inplane_dofs(e);
@@ -245,8 +279,8 @@ impl PanelModel {
                 for (i, &d) in bdofs.iter().enumerate() {
                     let row = curvature_row(&q.shape, i);
                     thermal_load[d] += q.weight * th * row.dot(&lam.m_thermal);
-                    if pick(e) {
-                        piezo_load[d] += q.weight * row.dot(&lam.m_piezo);
+                    if let (true, Some(ch)) = (pick(e), element_channel[e]) {
+                        piezo_load[ch][d] += q.weight * row.dot(&lam.m_piezo);
                     }
                 }
             }
@@ -293,6 +327,7 @@ impl PanelModel {
             bare,
             patched,
             patched_elements,
+            element_channel,
             d110,
             omega0,
             rho_h,

@@ -1,6 +1,11 @@
 //! Time integration of the reduced nonlinear model (Eq. 12) in tau, and the simulation API
 //! that every front end shares: step, read the observation-point deflection, change lambda and
 //! T0 or the controller while running, and stop with a typed error when a run diverges.
+//!
+//! Control is continuous by default: the saturated voltages are evaluated wherever the
+//! integrator evaluates the equations of motion (every RK4 stage, every Newton iterate of
+//! Newmark). With `control.sample_rate_hz` > 0 the controller is digital: it samples the state
+//! at that rate and holds its voltages in between.
 
 use nalgebra::DMatrix;
 
@@ -14,8 +19,13 @@ use crate::modal::{CubicWork, ModalModel};
 /// order) keep the limit-cycle amplitude within 0.5 % of the converged one for both presets.
 pub const STEPS_PER_REFERENCE_PERIOD: f64 = 80.0;
 pub const STEPS_PER_REFERENCE_PERIOD_RK4: f64 = 40.0;
-/// And at least this many steps per period of the highest linear frequency (RK4 stability).
+/// And at least this many steps per period of the highest linear frequency (RK4 stability),
+/// open loop and, with a controller installed, closed loop.
 pub const STEPS_PER_SHORTEST_PERIOD: f64 = 8.0;
+/// State components smaller than this (eta and its rates are of order one in a limit cycle)
+/// are set to zero after each step: a decayed state would otherwise reach subnormal numbers,
+/// on which every operation is many times slower.
+pub const FLUSH_TO_ZERO_BELOW: f64 = 1e-60;
 const NEWTON_MAX_ITERATIONS: usize = 30;
 const NEWTON_TOLERANCE: f64 = 1e-9;
 /// Modified-Newton iterations before the tangent is re-evaluated within a step.
@@ -87,9 +97,19 @@ fn flatten(m: &DMatrix<f64>) -> Vec<f64> {
 pub struct Sample {
     pub tau: f64,
     pub w_over_h: f64,
+    /// The channel voltage of largest magnitude, V.
     pub voltage: f64,
     pub eta: Vec<f64>,
     pub eta_dot: Vec<f64>,
+}
+
+/// How the controller reaches the actuator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControlTiming {
+    /// Evaluated wherever the integrator evaluates the equations of motion.
+    Continuous,
+    /// Sampled every `period_tau` and held in between (zero-order hold).
+    Sampled { period_tau: f64 },
 }
 
 /// A running simulation of one reduced model.
@@ -97,15 +117,24 @@ pub struct Simulation {
     modal: ModalModel,
     integrator: IntegratorKind,
     dt: f64,
+    /// The step follows the model (open and closed loop) instead of the case's dt_tau.
+    dt_auto: bool,
     lambda: f64,
     t0: f64,
     divergence_w_over_h: f64,
     v_max: f64,
     controller: Option<Box<dyn Controller>>,
     controller_on: bool,
+    timing: ControlTiming,
+    next_sample_tau: f64,
     tau: f64,
     steps: u64,
-    voltage: f64,
+    /// What each channel received at the current state (after saturation), V.
+    voltages: Vec<f64>,
+    /// Held voltages of a sampled controller.
+    held: Vec<f64>,
+    /// Voltages at the point the integrator is evaluating.
+    acting: Vec<f64>,
     eta: Vec<f64>,
     vel: Vec<f64>,
     acc: Vec<f64>,
@@ -125,17 +154,58 @@ pub struct Simulation {
     newmark: [Vec<f64>; 5],
 }
 
+impl Clone for Simulation {
+    fn clone(&self) -> Simulation {
+        Simulation {
+            modal: self.modal.clone(),
+            integrator: self.integrator,
+            dt: self.dt,
+            dt_auto: self.dt_auto,
+            lambda: self.lambda,
+            t0: self.t0,
+            divergence_w_over_h: self.divergence_w_over_h,
+            v_max: self.v_max,
+            controller: self.controller.as_ref().map(|c| c.boxed_clone()),
+            controller_on: self.controller_on,
+            timing: self.timing,
+            next_sample_tau: self.next_sample_tau,
+            tau: self.tau,
+            steps: self.steps,
+            voltages: self.voltages.clone(),
+            held: self.held.clone(),
+            acting: self.acting.clone(),
+            eta: self.eta.clone(),
+            vel: self.vel.clone(),
+            acc: self.acc.clone(),
+            k: self.k.clone(),
+            c: self.c.clone(),
+            load: self.load.clone(),
+            work: self.work.clone(),
+            f: self.f.clone(),
+            tangent: self.tangent.clone(),
+            jac: self.jac.clone(),
+            pivots: self.pivots.clone(),
+            jacobian_age: self.jacobian_age,
+            stage: self.stage.clone(),
+            newmark: self.newmark.clone(),
+        }
+    }
+}
+
 /// Settings of a simulation that do not belong to the model.
 #[derive(Debug, Clone)]
 pub struct SimulationOptions {
     pub integrator: IntegratorKind,
-    /// 0 derives the step from the highest frequency of the linear model.
+    /// 0 derives the step from the linear model (open loop, and closed loop once a controller
+    /// is installed).
     pub dt_tau: f64,
     pub lambda: f64,
     pub t0: f64,
     pub initial_w_over_h: f64,
     pub divergence_w_over_h: f64,
     pub v_max: f64,
+    /// 0: continuous control; above 0: sample-and-hold at this rate (Hz of physical time).
+    pub sample_rate_hz: f64,
 }
 
 impl SimulationOptions {
@@ -148,24 +218,15 @@ impl SimulationOptions {
             initial_w_over_h: case.simulation.initial_w_over_h,
             divergence_w_over_h: case.simulation.divergence_w_over_h,
             v_max: case.v_max(),
+            sample_rate_hz: case.control.sample_rate_hz,
         }
     }
 }
 
-/// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
-/// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
-/// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
-pub fn default_time_step(
-    modal: &ModalModel,
-    integrator: IntegratorKind,
-    lambda: f64,
-    t0: f64,
-) -> Result<f64> {
-    let per_period = match integrator {
-        IntegratorKind::Newmark => STEPS_PER_REFERENCE_PERIOD,
-        IntegratorKind::Rk4 => STEPS_PER_REFERENCE_PERIOD_RK4,
-    };
-    let eig = crate::flutter::eigenvalues(&modal.state_matrix(lambda, t0), "time step")?;
+/// The step rule applied to one linear state matrix: `per_period` steps per period of the
+/// least-damped root and `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
+fn step_for_matrix(a: &DMatrix<f64>, per_period: f64, fallback_omega: f64) -> Result<f64> {
+    let eig = crate::flutter::eigenvalues(a, "time step")?;
     let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
     let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
     let reference = eig
@@ -176,33 +237,90 @@ pub fn default_time_step(
     let reference = if reference > 1e-3 * rho {
         reference
     } else {
-        modal.omega2[0].sqrt()
+        fallback_omega
     };
     let two_pi = 2.0 * std::f64::consts::PI;
     Ok((two_pi / reference / per_period).min(two_pi / rho / STEPS_PER_SHORTEST_PERIOD))
 }
 
+/// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
+/// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
+/// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one, for the open loop and, when
+/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins).
+pub fn default_time_step(
+    modal: &ModalModel,
+    integrator: IntegratorKind,
+    lambda: f64,
+    t0: f64,
+    closed_loop: Option<&DMatrix<f64>>,
+) -> Result<f64> {
+    let per_period = match integrator {
+        IntegratorKind::Newmark => STEPS_PER_REFERENCE_PERIOD,
+        IntegratorKind::Rk4 => STEPS_PER_REFERENCE_PERIOD_RK4,
+    };
+    let fallback = modal.omega2[0].sqrt();
+    let open = step_for_matrix(&modal.state_matrix(lambda, t0), per_period, fallback)?;
+    match closed_loop {
+        Some(a) => Ok(open.min(step_for_matrix(a, per_period, fallback)?)),
+        None => Ok(open),
+    }
+}
+
+/// Clamps every channel to [-v_max, v_max]; a non-finite command gives 0 V.
+fn saturate(voltages: &mut [f64], v_max: f64) {
+    for v in voltages {
+        *v = if v.is_finite() {
+            v.clamp(-v_max, v_max)
+        } else {
+            0.0
+        };
+    }
+}
+
+fn flush_tiny(values: &mut [f64]) {
+    for v in values {
+        if v.abs() < FLUSH_TO_ZERO_BELOW {
+            *v = 0.0;
+        }
+    }
+}
+
 impl Simulation {
     pub fn new(modal: ModalModel, options: &SimulationOptions) -> Result<Simulation> {
         let n = modal.n;
-        let dt = if options.dt_tau > 0.0 {
-            options.dt_tau
+        let m = modal.channels();
+        if !(options.sample_rate_hz.is_finite() && options.sample_rate_hz >= 0.0) {
+            return Err(PanelError::field(
+                "control.sample_rate_hz",
+                options.sample_rate_hz,
+                "a finite number >= 0 (0: continuous control)",
+            ));
+        }
+        let timing = if options.sample_rate_hz > 0.0 {
+            ControlTiming::Sampled {
+                period_tau: modal.omega0 / options.sample_rate_hz,
+            }
         } else {
-            default_time_step(&modal, options.integrator, options.lambda, options.t0)?
+            ControlTiming::Continuous
         };
         let work = modal.cubic.work();
         let mut sim = Simulation {
             integrator: options.integrator,
-            dt,
+            dt: options.dt_tau,
+            dt_auto: options.dt_tau <= 0.0,
             lambda: options.lambda,
             t0: options.t0,
             divergence_w_over_h: options.divergence_w_over_h,
             v_max: options.v_max,
             controller: None,
             controller_on: false,
+            timing,
+            next_sample_tau: 0.0,
             tau: 0.0,
             steps: 0,
-            voltage: 0.0,
+            voltages: vec![0.0; m],
+            held: vec![0.0; m],
+            acting: vec![0.0; m],
             eta: vec![0.0; n],
             vel: vec![0.0; n],
             acc: vec![0.0; n],
@@ -220,6 +338,7 @@ impl Simulation {
             modal,
         };
         sim.update_operators();
+        sim.update_time_step()?;
         sim.perturb(options.initial_w_over_h);
         Ok(sim)
     }
@@ -231,12 +350,64 @@ impl Simulation {
         self.load = self.modal.thermal.iter().map(|v| v * self.t0).collect();
     }
 
+    /// The linearised closed loop A + B G of the installed controller (None without one).
+    pub fn closed_loop_matrix(&mut self) -> Option<DMatrix<f64>> {
+        let c = self.controller.as_mut()?;
+        let gain = crate::control::linearised_gain(c.as_mut(), &self.modal);
+        Some(crate::control::closed_loop_matrix(
+            &self.modal,
+            self.lambda,
+            self.t0,
+            &gain,
+        ))
+    }
+
+    /// Largest real part of the linearised loop (closed with the installed controller, open
+    /// without one), omega0 units; no saturation.
+    pub fn linear_growth_rate(&mut self) -> Result<f64> {
+        match self.closed_loop_matrix() {
+            Some(a) => crate::control::growth_rate(&a, "linearised closed loop"),
+            None => crate::control::growth_rate(
+                &self.modal.state_matrix(self.lambda, self.t0),
+                "open loop",
+            ),
+        }
+    }
+
+    /// Re-derives the default step (when the case does not fix it) for the current lambda, T0
+    /// and installed controller; a sampled controller's period is a whole number of steps.
+    fn update_time_step(&mut self) -> Result<()> {
+        if !self.dt_auto {
+            return Ok(());
+        }
+        let closed = self.closed_loop_matrix();
+        let mut dt = default_time_step(
+            &self.modal,
+            self.integrator,
+            self.lambda,
+            self.t0,
+            closed.as_ref(),
+        )?;
+        if let ControlTiming::Sampled { period_tau } = self.timing {
+            dt = period_tau / (period_tau / dt).ceil().max(1.0);
+        }
+        if dt != self.dt {
+            self.dt = dt;
+            self.jacobian_age = usize::MAX;
+        }
+        Ok(())
+    }
+
     pub fn modal(&self) -> &ModalModel {
         &self.modal
     }
 
     pub fn dt(&self) -> f64 {
         self.dt
+    }
+
+    pub fn timing(&self) -> ControlTiming {
+        self.timing
     }
 
     pub fn tau(&self) -> f64 {
@@ -263,9 +434,18 @@ impl Simulation {
         &self.vel
     }
 
-    /// The voltage the actuator received in the last step (after saturation), V.
+    /// The voltage of largest magnitude over the channels at the current state (after
+    /// saturation), V; 0 without actuator.
     pub fn voltage(&self) -> f64 {
-        self.voltage
+        self.voltages
+            .iter()
+            .copied()
+            .fold(0.0, |a: f64, v| if v.abs() > a.abs() { v } else { a })
+    }
+
+    /// What each channel receives at the current state (after saturation), V.
+    pub fn voltages(&self) -> &[f64] {
+        &self.voltages
     }
 
     pub fn v_max(&self) -> f64 {
@@ -274,6 +454,11 @@ impl Simulation {
 
     pub fn controller_on(&self) -> bool {
         self.controller_on && self.controller.is_some()
+    }
+
+    /// A controller is installed (it acts once switched on).
+    pub fn has_controller(&self) -> bool {
+        self.controller.is_some()
     }
 
     /// w/h at the observation point.
@@ -299,7 +484,7 @@ impl Simulation {
         Sample {
             tau: self.tau,
             w_over_h: self.w_over_h(),
-            voltage: self.voltage,
+            voltage: self.voltage(),
             eta: self.eta.clone(),
             eta_dot: self.vel.clone(),
         }
@@ -336,21 +521,41 @@ impl Simulation {
         Ok(())
     }
 
-    /// Installs a controller (designed at the current lambda and T0); it acts once switched on.
+    /// Installs a controller (designed at the current lambda and T0); it acts once switched
+    /// on. The default step then also resolves the closed-loop poles.
     pub fn set_controller(&mut self, controller: Option<Box<dyn Controller>>) -> Result<()> {
         self.controller = controller;
         self.retune_controller()
     }
 
     pub fn switch_controller(&mut self, on: bool) {
+        let was_on = self.controller_on();
         self.controller_on = on;
+        if self.controller_on() && !was_on {
+            // A digital controller takes its first sample when it comes on.
+            self.next_sample_tau = self.tau;
+            self.sample_if_due();
+        }
+        // The voltage jumps here: Newmark's acceleration must match it.
+        self.refresh_acceleration();
     }
 
     fn retune_controller(&mut self) -> Result<()> {
         if let Some(c) = self.controller.as_mut() {
             c.design(&self.modal, self.lambda, self.t0)?;
         }
+        self.update_time_step()?;
+        self.refresh_acceleration();
         Ok(())
+    }
+
+    /// The controller's command at the current state, before saturation (zeros without one),
+    /// whether or not it is switched on: what it would ask of the actuator.
+    pub fn commanded_voltages(&mut self, out: &mut [f64]) {
+        out.iter_mut().for_each(|v| *v = 0.0);
+        if let Some(c) = self.controller.as_mut() {
+            c.voltages(&self.modal, &self.eta, &self.vel, out);
+        }
     }
 
     /// Adds a deflection of `w_over_h` at the observation point in the shape of the first mode.
@@ -371,23 +576,61 @@ impl Simulation {
         self.vel.iter_mut().for_each(|v| *v = 0.0);
         self.tau = 0.0;
         self.steps = 0;
-        self.voltage = 0.0;
+        self.next_sample_tau = 0.0;
+        self.held.iter_mut().for_each(|v| *v = 0.0);
         self.perturb(initial_w_over_h);
     }
 
+    /// Voltages and acceleration at the current state.
     fn refresh_acceleration(&mut self) {
+        self.refresh_voltages();
         let mut acc = std::mem::take(&mut self.acc);
-        let (eta, vel) = (self.eta.clone(), self.vel.clone());
-        self.rate(&eta, &vel, self.voltage, &mut acc);
+        let (eta, vel) = (std::mem::take(&mut self.eta), std::mem::take(&mut self.vel));
+        self.rate(&eta, &vel, &mut acc);
+        self.eta = eta;
+        self.vel = vel;
         self.acc = acc;
     }
 
-    /// eta'' = -C eta' - K eta - f(eta) + load + b V.
-    fn rate(&mut self, eta: &[f64], vel: &[f64], voltage: f64, out: &mut [f64]) {
+    /// `voltages` for the current state: the continuous law, or the held sample.
+    fn refresh_voltages(&mut self) {
+        let (eta, vel) = (std::mem::take(&mut self.eta), std::mem::take(&mut self.vel));
+        self.evaluate_acting(&eta, &vel);
+        self.eta = eta;
+        self.vel = vel;
+        self.voltages.copy_from_slice(&self.acting);
+    }
+
+    /// Fills `acting` with what the actuator receives at (eta, eta'): zero while off, the
+    /// saturated continuous law, or the held sample.
+    fn evaluate_acting(&mut self, eta: &[f64], vel: &[f64]) {
+        if !self.controller_on {
+            self.acting.iter_mut().for_each(|v| *v = 0.0);
+            return;
+        }
+        let Some(c) = self.controller.as_mut() else {
+            self.acting.iter_mut().for_each(|v| *v = 0.0);
+            return;
+        };
+        match self.timing {
+            ControlTiming::Continuous => {
+                c.voltages(&self.modal, eta, vel, &mut self.acting);
+                saturate(&mut self.acting, self.v_max);
+            }
+            ControlTiming::Sampled { .. } => self.acting.copy_from_slice(&self.held),
+        }
+    }
+
+    /// eta'' = -C eta' - K eta - f(eta) + load + B V(eta, eta').
+    fn rate(&mut self, eta: &[f64], vel: &[f64], out: &mut [f64]) {
         let n = self.modal.n;
+        self.evaluate_acting(eta, vel);
         self.modal.cubic.force(eta, &mut self.f, &mut self.work);
         for i in 0..n {
-            let mut s = self.load[i] + self.modal.input[i] * voltage - self.f[i];
+            let mut s = self.load[i] - self.f[i];
+            for (ch, v) in self.acting.iter().enumerate() {
+                s += self.modal.input[(i, ch)] * v;
+            }
             for j in 0..n {
                 s -= self.k[i * n + j] * eta[j] + self.c[i * n + j] * vel[j];
             }
@@ -410,31 +653,38 @@ impl Simulation {
         e + self.modal.cubic.energy(&eta, &mut self.work)
     }
 
-    /// The voltage the actuator gets for the coming step: the controller's command, saturated.
-    fn command_voltage(&mut self) -> f64 {
-        if !self.controller_on {
-            return 0.0;
-        }
-        let Some(c) = self.controller.as_mut() else {
-            return 0.0;
+    /// A digital controller samples the state when a sample is due.
+    fn sample_if_due(&mut self) {
+        let ControlTiming::Sampled { period_tau } = self.timing else {
+            return;
         };
-        let v = c.voltage(&self.modal, &self.eta, &self.vel);
-        if v.is_finite() {
-            v.clamp(-self.v_max, self.v_max)
-        } else {
-            0.0
+        if !self.controller_on() || self.tau + 1e-9 * self.dt < self.next_sample_tau {
+            return;
         }
+        if let Some(c) = self.controller.as_mut() {
+            c.voltages(&self.modal, &self.eta, &self.vel, &mut self.held);
+            saturate(&mut self.held, self.v_max);
+        }
+        while self.next_sample_tau <= self.tau + 1e-9 * self.dt {
+            self.next_sample_tau += period_tau;
+        }
+        // The held voltage acts over the coming steps from their start: Newmark's acceleration
+        // at the start of the step must carry it (a zero-order hold, integrated as one).
+        self.refresh_acceleration();
     }
 
-    /// One step of the integrator; the voltage is sampled at the start and held over the step.
+    /// One step of the integrator.
     pub fn step(&mut self) -> Result<()> {
-        self.voltage = self.command_voltage();
+        self.sample_if_due();
         match self.integrator {
             IntegratorKind::Newmark => self.newmark_step()?,
             IntegratorKind::Rk4 => self.rk4_step(),
         }
         self.tau += self.dt;
         self.steps += 1;
+        flush_tiny(&mut self.eta);
+        flush_tiny(&mut self.vel);
+        flush_tiny(&mut self.acc);
         let w = self.w_over_h();
         if !w.is_finite() || self.eta.iter().chain(&self.vel).any(|v| !v.is_finite()) {
             return Err(self.diverged("non-finite modal state".into()));
@@ -446,6 +696,7 @@ impl Simulation {
                 self.divergence_w_over_h
             )));
         }
+        self.refresh_voltages();
         Ok(())
     }
 
@@ -469,31 +720,30 @@ impl Simulation {
     fn rk4_step(&mut self) {
         let n = self.modal.n;
         let h = self.dt;
-        let v = self.voltage;
         let [k1v, k1a, k2v, k2a, k3v, k3a, k4a, xe, xv] = std::mem::take(&mut self.stage);
         let (mut k1v, mut k1a, mut k2v, mut k2a, mut k3v, mut k3a, mut k4a, mut xe, mut xv) =
             (k1v, k1a, k2v, k2a, k3v, k3a, k4a, xe, xv);
         let (eta, vel) = (std::mem::take(&mut self.eta), std::mem::take(&mut self.vel));
         k1v.copy_from_slice(&vel);
-        self.rate(&eta, &vel, v, &mut k1a);
+        self.rate(&eta, &vel, &mut k1a);
         for i in 0..n {
             xe[i] = eta[i] + 0.5 * h * k1v[i];
             xv[i] = vel[i] + 0.5 * h * k1a[i];
         }
         k2v.copy_from_slice(&xv);
-        self.rate(&xe, &xv, v, &mut k2a);
+        self.rate(&xe, &xv, &mut k2a);
         for i in 0..n {
             xe[i] = eta[i] + 0.5 * h * k2v[i];
             xv[i] = vel[i] + 0.5 * h * k2a[i];
         }
         k3v.copy_from_slice(&xv);
-        self.rate(&xe, &xv, v, &mut k3a);
+        self.rate(&xe, &xv, &mut k3a);
         for i in 0..n {
             xe[i] = eta[i] + h * k3v[i];
             xv[i] = vel[i] + h * k3a[i];
         }
         // k4v = xv
-        self.rate(&xe, &xv, v, &mut k4a);
+        self.rate(&xe, &xv, &mut k4a);
         let (mut eta, mut vel) = (eta, vel);
         for i in 0..n {
             eta[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + xv[i]);
@@ -520,21 +770,25 @@ impl Simulation {
         // Modified Newton on the exact tangent: the factorised Jacobian is reused from step to
         // step (the mass term 4/h^2 dominates it) and re-evaluated at the current iterate when
         // it is older than `TANGENT_MAX_AGE` steps or when convergence slows.
-        if self.jacobian_fresh_enough() {
-            self.modal
-                .cubic
-                .force(&new_eta, &mut self.f, &mut self.work);
-        } else if !self.refactor_jacobian(&new_eta, a0, a1) {
-            self.newmark = [pred, new_eta, new_vel, new_acc, delta];
-            return Err(self.diverged("singular Newmark iteration matrix".into()));
-        }
         let mut converged = false;
         for iteration in 0..NEWTON_MAX_ITERATIONS {
-            if iteration > 0 && iteration % TANGENT_REFRESH == 0 {
-                if !self.refactor_jacobian(&new_eta, a0, a1) {
+            for j in 0..n {
+                new_vel[j] = self.vel[j] + 0.5 * h * (self.acc[j] + a0 * (new_eta[j] - pred[j]));
+            }
+            let refresh = if iteration == 0 {
+                !self.jacobian_fresh_enough()
+            } else {
+                iteration % TANGENT_REFRESH == 0
+            };
+            if refresh {
+                if !self.refactor_jacobian(&new_eta, &new_vel, a0, a1) {
+                    if iteration == 0 {
+                        self.newmark = [pred, new_eta, new_vel, new_acc, delta];
+                        return Err(self.diverged("singular Newmark iteration matrix".into()));
+                    }
                     break;
                 }
-            } else if iteration > 0 {
+            } else {
                 self.modal
                     .cubic
                     .force(&new_eta, &mut self.f, &mut self.work);
@@ -542,14 +796,13 @@ impl Simulation {
             if iteration >= 3 {
                 self.jacobian_age = usize::MAX;
             }
+            self.evaluate_acting(&new_eta, &new_vel);
             let mut scale = 0.0f64;
-            for j in 0..n {
-                new_vel[j] = self.vel[j] + 0.5 * h * (self.acc[j] + a0 * (new_eta[j] - pred[j]));
-            }
             for i in 0..n {
-                let mut r = a0 * (new_eta[i] - pred[i]) + self.f[i]
-                    - self.load[i]
-                    - self.modal.input[i] * self.voltage;
+                let mut r = a0 * (new_eta[i] - pred[i]) + self.f[i] - self.load[i];
+                for (ch, v) in self.acting.iter().enumerate() {
+                    r -= self.modal.input[(i, ch)] * v;
+                }
                 let (ki, ci) = (&self.k[i * n..(i + 1) * n], &self.c[i * n..(i + 1) * n]);
                 for j in 0..n {
                     r += ki[j] * new_eta[j] + ci[j] * new_vel[j];
@@ -593,8 +846,10 @@ impl Simulation {
         self.jacobian_age < TANGENT_MAX_AGE
     }
 
-    /// Tangent and force at eta; Jacobian 4/h^2 I + 2/h C + K + K_t(eta), factorised.
-    fn refactor_jacobian(&mut self, eta: &[f64], a0: f64, a1: f64) -> bool {
+    /// Tangent and force at eta; Jacobian 4/h^2 I + 2/h C + K + K_t(eta) - B dV/d eta_new,
+    /// factorised. A continuous controller's slope (eta' follows eta_new with slope 2/h) is
+    /// taken by forward differences, so any law (and its saturation) enters the same way.
+    fn refactor_jacobian(&mut self, eta: &[f64], vel: &[f64], a0: f64, a1: f64) -> bool {
         let n = self.modal.n;
         self.modal
             .cubic
@@ -605,6 +860,27 @@ impl Simulation {
                     self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
             }
             self.jac[i * n + i] += a0;
+        }
+        if self.controller_on() && self.timing == ControlTiming::Continuous {
+            let m = self.modal.channels();
+            self.evaluate_acting(eta, vel);
+            let base = self.acting.clone();
+            let (mut e, mut v) = (eta.to_vec(), vel.to_vec());
+            for j in 0..n {
+                let step = 1e-7 * eta[j].abs().max(1.0);
+                e[j] += step;
+                v[j] += a1 * step;
+                self.evaluate_acting(&e, &v);
+                e[j] = eta[j];
+                v[j] = vel[j];
+                for i in 0..n {
+                    let mut d = 0.0;
+                    for ch in 0..m {
+                        d += self.modal.input[(i, ch)] * (self.acting[ch] - base[ch]);
+                    }
+                    self.jac[i * n + j] -= d / step;
+                }
+            }
         }
         self.jacobian_age = 0;
         lu_in_place(&mut self.jac, &mut self.pivots, n)

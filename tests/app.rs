@@ -235,6 +235,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
             duration_tau: 2.0,
             record_every: 1,
             switch_on_tau: None,
+            stop_when_decided: false,
         },
         |_| {},
     )

@@ -122,8 +122,12 @@ fn simulate_reports_its_summary_and_writes_the_history() {
 #[test]
 fn model_and_lambda_max_report_their_keys() {
     let v = json(&["model", "--json"]);
-    let n = v["input"].as_array().unwrap().len();
-    assert_eq!(v["stiffness"].as_array().unwrap().len(), n);
+    let n = v["stiffness"].as_array().unwrap().len();
+    // The input is N x m: one row per mode, one column per channel (the paper panel has one).
+    let input = v["input"].as_array().unwrap();
+    assert_eq!(input.len(), n);
+    assert!(input.iter().all(|r| r.as_array().unwrap().len() == 1));
+    assert_eq!(v["channels"], 1);
     assert_eq!(
         v["damping"].as_array().unwrap()[0]
             .as_array()
@@ -131,7 +135,9 @@ fn model_and_lambda_max_report_their_keys() {
             .len(),
         n
     );
-    assert_eq!(v["lqr"]["gain"].as_array().unwrap().len(), 2 * n);
+    let gain = v["lqr"]["gain"].as_array().unwrap();
+    assert_eq!(gain.len(), 1);
+    assert_eq!(gain[0].as_array().unwrap().len(), 2 * n);
     assert_eq!(v["lqr"]["q"].as_array().unwrap().len(), 2 * n);
     assert_eq!(
         v["lqr"]["closed_loop_eigenvalues"]
@@ -141,24 +147,172 @@ fn model_and_lambda_max_report_their_keys() {
         2 * n
     );
     assert!(v["lqr"]["r"].as_f64().unwrap() > 0.0);
-    let v = json(&["lambda-max", "--controller", "fl", "--json"]);
+    // The linearised FL loop of the one-channel panel is stable just above lambda_cr only.
+    let stable = v["fl"]["stable_intervals"].as_array().unwrap();
+    assert!(!stable.is_empty());
+    let hi = stable[0][1].as_f64().unwrap();
+    assert!(hi > 234.0 && hi < 300.0, "{stable:?}");
+    // Six channels: a 6 x 6 input, reported with its condition number.
+    let v = json(&["model", "--json", "--preset", "paper-6ch"]);
+    let input = v["input"].as_array().unwrap();
+    assert_eq!(input.len(), 6);
+    assert!(input.iter().all(|r| r.as_array().unwrap().len() == 6));
+    let cond = v["input_condition_number"].as_f64().unwrap();
+    assert!(cond.is_finite() && cond >= 1.0, "{cond}");
+    assert_eq!(v["lqr"]["gain"].as_array().unwrap().len(), 6);
+
+    let v = json(&[
+        "lambda-max",
+        "--controller",
+        "fl",
+        "--lambda-to",
+        "400",
+        "--resolution",
+        "20",
+        "--json",
+    ]);
     for key in [
-        "lambda_max",
-        "bracket",
-        "lambda_cr",
-        "v_max_v",
         "controller",
+        "lambda_cr",
+        "lambda_max",
+        "intervals",
+        "resolution",
+        "v_max_v",
+        "bracket",
     ] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     assert_eq!(v["controller"], "fl");
+    assert_eq!(v["resolution"].as_f64().unwrap(), 20.0);
+    let intervals = v["intervals"].as_array().unwrap();
+    let lmax = v["lambda_max"]
+        .as_f64()
+        .expect("FL suppresses just above lambda_cr");
+    assert_eq!(intervals[0][1].as_f64().unwrap(), lmax);
+    assert_eq!(
+        intervals[0][0].as_f64().unwrap(),
+        v["lambda_cr"].as_f64().unwrap()
+    );
     let b = v["bracket"].as_array().unwrap();
     assert!(b[0].as_f64().unwrap() < b[1].as_f64().unwrap());
 }
 
+/// `simulate --json` with the given extra arguments, 30 tau at lambda 900.
+fn simulate(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["simulate", "--duration-tau", "30", "--json"];
+    args.extend_from_slice(extra);
+    json(&args)
+}
+
+#[test]
+fn a_controller_named_anywhere_acts_from_the_start() {
+    let (_, toml, _) = panel(&["case", "--set", "control.controller=lqr"]);
+    let path = scratch("lqr.toml");
+    std::fs::write(&path, &toml).unwrap();
+    let path = path.to_str().unwrap().to_string();
+    for (how, extra) in [
+        ("--controller", vec!["--controller", "lqr"]),
+        ("--set", vec!["--set", "control.controller=lqr"]),
+        ("--set, quoted", vec!["--set", "control.controller=\"lqr\""]),
+        ("case file", vec!["--case", path.as_str()]),
+    ] {
+        let v = simulate(&extra);
+        assert_eq!(v["controller"], "lqr", "{how}");
+        assert_eq!(v["switch_on_tau"].as_f64(), Some(0.0), "{how}");
+        assert!(v["peak_voltage_v"].as_f64().unwrap() > 1.0, "{how}: {v}");
+        assert_eq!(v["suppressed"], true, "{how}: {v}");
+        assert_eq!(v["control"], "continuous", "{how}");
+    }
+    // A switch-on time from the flag or the case keeps the open-loop phase.
+    for extra in [
+        vec!["--controller", "lqr", "--switch-on-tau", "10"],
+        vec!["--controller", "lqr", "--set", "control.switch_on_tau=10"],
+    ] {
+        let v = simulate(&extra);
+        assert_eq!(v["switch_on_tau"].as_f64(), Some(10.0), "{extra:?}");
+    }
+    // Without a controller the run is open loop and says nothing about suppression.
+    let v = simulate(&[]);
+    assert_eq!(v["controller"], "none");
+    assert!(v["suppressed"].is_null() && v["peak_voltage_v"].as_f64() == Some(0.0));
+}
+
+#[test]
+fn a_digital_controller_is_set_by_flag_set_or_case_file_and_warns_when_slow() {
+    let (_, toml, _) = panel(&["case", "--set", "control.sample_rate_hz=20000"]);
+    let path = scratch("sampled.toml");
+    std::fs::write(&path, &toml).unwrap();
+    for extra in [
+        vec!["--sample-rate-hz", "20000"],
+        vec!["--set", "control.sample_rate_hz=20000"],
+        vec!["--case", path.to_str().unwrap()],
+    ] {
+        let mut args = vec!["--controller", "lqr"];
+        args.extend_from_slice(&extra);
+        let v = simulate(&args);
+        assert_eq!(v["control"], "sampled at 20000.000000 Hz", "{extra:?}");
+        assert_eq!(v["suppressed"], true, "{extra:?}: {v}");
+        // The step divides the sample period omega0 / 20 kHz (tau).
+        let dt = v["dt_tau"].as_f64().unwrap();
+        let omega0 = v["duration_tau"].as_f64().unwrap() / v["duration_s"].as_f64().unwrap();
+        let period = omega0 / 2e4;
+        let ratio = period / dt;
+        assert!((ratio - ratio.round()).abs() < 1e-6, "{period} / {dt}");
+    }
+    let (ok, _, err) = panel(&[
+        "simulate",
+        "--duration-tau",
+        "2",
+        "--controller",
+        "fl",
+        "--sample-rate-hz",
+        "500",
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning") && err.contains("sample_rate_hz = 500.0 Hz"),
+        "{err}"
+    );
+}
+
+#[test]
+fn compare_reports_every_controller_over_switch_on_phases() {
+    let v = json(&["compare", "--lambda", "600", "--phases", "2", "--json"]);
+    assert_eq!(v["lambda"].as_f64(), Some(600.0));
+    assert_eq!(v["phases"], 2);
+    let rows = v["rows"].as_array().unwrap();
+    let names: Vec<&str> = rows
+        .iter()
+        .map(|r| r["controller"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["none", "lqr", "fl"]);
+    for r in rows {
+        for key in [
+            "controller",
+            "channels",
+            "suppressed_fraction",
+            "peak_voltage_v",
+            "demand_peak_v",
+            "rms_voltage_v",
+            "saturated_fraction",
+            "settling_tau",
+            "linear_growth_rate",
+        ] {
+            assert!(r.get(key).is_some(), "missing {key} in {r}");
+        }
+        assert_eq!(r["experiment"]["trials"].as_array().unwrap().len(), 2);
+    }
+    // LQR suppresses at lambda 600 from both phases; open loop does not.
+    assert_eq!(rows[1]["suppressed_fraction"].as_f64(), Some(1.0));
+    assert_eq!(rows[0]["suppressed_fraction"].as_f64(), Some(0.0));
+    let p = &rows[1]["peak_voltage_v"];
+    assert!(p["min"].as_f64() <= p["median"].as_f64() && p["median"].as_f64() <= p["max"].as_f64());
+    assert!(rows[1]["demand_peak_v"].as_f64().unwrap() > 0.0);
+}
+
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 9] = [
+    let bad: [(&[&str], &[&str]); 15] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -191,6 +345,33 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
         (
             &["simulate", "--controller", "pid"],
             &["--controller", "pid", "lqr"],
+        ),
+        (
+            &[
+                "analyze",
+                "--preset",
+                "paper-6ch",
+                "--set",
+                "pzt.patches[5].channel=7",
+            ],
+            &["pzt.patches[5].channel", "7", "channel 5 has no patch"],
+        ),
+        (
+            &["analyze", "--set", "pzt.patches[3].channel=1"],
+            &["pzt.patches[3].channel", "index 3", "0 to 0"],
+        ),
+        (&["compare", "--phases", "0"], &["--phases", "0", ">= 1"]),
+        (
+            &["lambda-max", "--lambda-to", "100"],
+            &["--lambda-to", "100", "lambda_cr"],
+        ),
+        (
+            &["simulate", "--set", "control.sample_rate_hz=-5"],
+            &["control.sample_rate_hz", "-5", ">= 0"],
+        ),
+        (
+            &["simulate", "--sample-rate-hz", "inf"],
+            &["--sample-rate-hz", "inf", ">= 0"],
         ),
     ];
     for (args, words) in bad {

@@ -227,6 +227,7 @@ fn single_mode_duffing_coefficient_and_frequency_ratio() {
                 duration_tau: 5.0,
                 record_every: 1,
                 switch_on_tau: None,
+                stop_when_decided: false,
             },
             |_| {},
         )
@@ -361,6 +362,7 @@ fn a_diverging_run_stops_with_a_typed_error() {
             duration_tau: 100.0,
             record_every: 1,
             switch_on_tau: None,
+            stop_when_decided: false,
         },
         |_| {},
     )
@@ -382,9 +384,10 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
 
 use nalgebra::DVector;
 use panel_flutter::control::{
-    fl_linear_closed_loop, solve_care, Controller, FeedbackLinearisation, Lqr,
+    closed_loop_matrix, fl_linear_closed_loop, linearised_gain, solve_care, Controller,
+    FeedbackLinearisation, Lqr,
 };
-use panel_flutter::experiment::lambda_max;
+use panel_flutter::experiment::{lambda_max, note_experiment, LambdaMaxOptions};
 
 #[test]
 fn riccati_matches_closed_forms() {
@@ -452,7 +455,7 @@ fn fully_actuated_feedback_linearisation_gives_the_designed_linear_loop() {
     let c = m.damping(lambda);
     let mut work = m.cubic.work();
     let mut rhs = |eta: &DVector<f64>, vel: &DVector<f64>| -> DVector<f64> {
-        let u = fl.voltages(m, eta.as_slice(), vel.as_slice()).clone();
+        let u = fl.commands(m, eta.as_slice(), vel.as_slice()).clone();
         let mut f = vec![0.0; n];
         m.cubic.force(eta.as_slice(), &mut f, &mut work);
         -(&c * vel) - (&k * eta) - DVector::from_vec(f) + &m.thermal * t0 + &input * u
@@ -514,6 +517,7 @@ fn the_actuator_never_receives_more_than_v_max() {
                 duration_tau: 40.0,
                 record_every: 1,
                 switch_on_tau: Some(20.0),
+                stop_when_decided: false,
             },
             |_| {},
         )
@@ -522,12 +526,53 @@ fn the_actuator_never_receives_more_than_v_max() {
         assert!((v_max - 100.0).abs() < 1e-9);
         let peak = rows.iter().map(|r| r.voltage_v.abs()).fold(0.0, f64::max);
         assert!(peak <= v_max, "{controller}: {peak} V > {v_max} V");
+        assert!(rows.iter().all(|r| r.voltages_v.len() == 1));
         if controller == "lqr" {
             assert!(
                 s.saturated_fraction > 0.0,
                 "the test must drive the actuator into saturation"
             );
         }
+    }
+    // Six channels: each saturates on its own.
+    let six = Case::preset("paper-6ch").unwrap();
+    let b6 = BuiltCase::build(&six).unwrap();
+    for controller in ["lqr", "fl"] {
+        let c = case(
+            six.clone(),
+            &[
+                &format!("control.controller=\"{controller}\""),
+                "aero.lambda=900",
+            ],
+        );
+        let mut sim = simulation_for(&b6, &c).unwrap();
+        let (rows, s) = run(
+            &mut sim,
+            &RunOptions {
+                switch_on_tau: Some(20.0),
+                ..RunOptions::new(30.0)
+            },
+            |_| {},
+        )
+        .unwrap();
+        let v_max = c.v_max();
+        let mut peaks = [0.0f64; 6];
+        for r in &rows {
+            assert_eq!(r.voltages_v.len(), 6);
+            for (p, v) in peaks.iter_mut().zip(&r.voltages_v) {
+                assert!(v.abs() <= v_max, "{controller}: {v} V");
+                *p = p.max(v.abs());
+            }
+        }
+        assert!(s.saturated_fraction > 0.0, "{controller}: {s:?}");
+        for (p, q) in peaks.iter().zip(&s.peak_voltage_per_channel_v) {
+            assert!(
+                (p - q).abs() < 1e-9,
+                "{peaks:?} vs {:?}",
+                s.peak_voltage_per_channel_v
+            );
+        }
+        assert!(peaks.iter().filter(|p| **p > 1.0).count() >= 2, "{peaks:?}");
     }
 }
 
@@ -543,6 +588,7 @@ fn the_same_case_gives_bit_identical_results() {
                 duration_tau: 20.0,
                 record_every: 7,
                 switch_on_tau: Some(10.0),
+                stop_when_decided: false,
             },
             |_| {},
         )
@@ -558,43 +604,264 @@ fn the_same_case_gives_bit_identical_results() {
     assert_eq!(go(), go());
 }
 
+/// Largest real part of the eigenvalues of a state matrix.
+fn max_re(a: &DMatrix<f64>) -> f64 {
+    panel_flutter::flutter::eigenvalues(a, "test")
+        .unwrap()
+        .iter()
+        .map(|z| z.re)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// The stable intervals of the linearised FL loop on a fine grid of `step`, computed here
+/// with a plain loop (independent of the library's scan and bisection).
+fn fl_linear_stable_intervals(
+    b: &BuiltCase,
+    zeta: f64,
+    from: f64,
+    to: f64,
+    step: f64,
+) -> Vec<[f64; 2]> {
+    let w: Vec<f64> = b.modal.omega2.iter().map(|v| v.sqrt()).collect();
+    let mut out: Vec<[f64; 2]> = Vec::new();
+    let mut open: Option<f64> = None;
+    let mut lambda = from;
+    while lambda <= to {
+        let stable = max_re(&fl_linear_closed_loop(&b.modal, lambda, 0.0, zeta, &w)) < 0.0;
+        match (stable, open) {
+            (true, None) => open = Some(lambda),
+            (false, Some(lo)) => {
+                out.push([lo, lambda - step]);
+                open = None;
+            }
+            _ => {}
+        }
+        lambda += step;
+    }
+    if let Some(lo) = open {
+        out.push([lo, to]);
+    }
+    out
+}
+
 #[test]
-fn feedback_linearisation_lambda_max_is_bracketed_and_agrees_with_its_linearised_loop() {
+fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
+    // One channel: the law cancels the dynamics along the modal input only, and the rest of the
+    // loop is stable on two separate stretches of lambda. The nonlinear experiment must find
+    // both (the old search stopped at the first unsuppressed lambda).
     let c = case(Case::paper(), &["control.controller=\"fl\""]);
     let b = BuiltCase::build(&c).unwrap();
-    let r = lambda_max(&b, &c, 0.005, &|_| {}).unwrap();
+    let options = LambdaMaxOptions {
+        lambda_to: 600.0,
+        resolution: Some(8.0),
+        ..Default::default()
+    };
+    let r = lambda_max(&b, &c, &options, &|_| {}).unwrap();
+    assert_eq!(r.intervals.len(), 2, "{:?}", r.intervals);
+    let lmax = r.lambda_max.expect("FL suppresses just above lambda_cr");
+    assert_eq!(r.intervals[0][0], r.lambda_cr);
+    let br = r.bracket.unwrap();
     assert!(
-        r.bracket[1] - r.bracket[0] <= 0.01 * r.lambda_max,
-        "{:?}",
-        r.bracket
+        br[1] - br[0] <= 0.005 * br[0] + 1e-9 && br[0] == lmax,
+        "{br:?}"
     );
-    assert!(r.lambda_max >= r.lambda_cr);
-    // Independent check: the linearised FL loop (no saturation) loses stability inside the bracket
-    // or just above it, since the nonlinear loop cannot do better than its linearisation here.
-    let growth = |lambda: f64| {
-        let a = fl_linear_closed_loop(
-            &b.modal,
-            lambda,
-            0.0,
-            c.control.zeta,
-            &b.modal.omega2.iter().map(|v| v.sqrt()).collect::<Vec<_>>(),
+    // Independent: the linearised loop, scanned on a 0.5 grid, is stable on two intervals, and
+    // each suppressible interval lies inside one of them (to 2 %: the nonlinear loop cannot do
+    // better than its linearisation about rest, and the limit cycle it starts from may make it
+    // do worse near the ends).
+    let linear = fl_linear_stable_intervals(&b, c.control.zeta, r.lambda_cr, 600.0, 0.5);
+    assert_eq!(linear.len(), 2, "{linear:?}");
+    for (nl, lin) in r.intervals.iter().zip(&linear) {
+        assert!(
+            nl[0] >= lin[0] * 0.98 && nl[1] <= lin[1] * 1.02,
+            "suppressed {nl:?} outside the linear stable interval {lin:?}"
         );
-        panel_flutter::flutter::eigenvalues(&a, "fl")
+        assert!(nl[1] - nl[0] > 0.5 * (lin[1] - lin[0]), "{nl:?} vs {lin:?}");
+    }
+    assert!(r.intervals[1][0] > 1.5 * lmax, "{:?}", r.intervals);
+}
+
+#[test]
+fn a_sample_and_hold_destabilises_a_feedback_linearisation_loop_stable_in_continuous_time() {
+    // lambda = 480 lies in FL's second stable interval. Independent of the simulation: the loop
+    // linearised about rest, A + B G, is stable, but its zero-order-hold discretisation at
+    // 10 kHz, x+ = (Phi + Gamma G) x with [Phi Gamma; 0 I] = exp([A B; 0 0] h), is not.
+    let lambda = 480.0;
+    let c = case(
+        Case::paper(),
+        &[
+            "control.controller=\"fl\"",
+            &format!("aero.lambda={lambda}"),
+        ],
+    );
+    let b = BuiltCase::build(&c).unwrap();
+    let m = &b.modal;
+    let mut fl = FeedbackLinearisation::new(c.control.zeta, Vec::new());
+    fl.design(m, lambda, 0.0).unwrap();
+    let g = linearised_gain(&mut fl, m);
+    assert!(max_re(&closed_loop_matrix(m, lambda, 0.0, &g)) < 0.0);
+    let (a, bm) = panel_flutter::control::linear_design_model(m, lambda, 0.0);
+    let ns = a.nrows();
+    let held_radius = |rate_hz: f64| {
+        let h = m.omega0 / rate_hz;
+        let mut aug = DMatrix::zeros(ns + 1, ns + 1);
+        aug.view_mut((0, 0), (ns, ns)).copy_from(&(&a * h));
+        aug.view_mut((0, ns), (ns, 1)).copy_from(&(&bm * h));
+        let e = aug.exp();
+        let phi = e.view((0, 0), (ns, ns)).into_owned();
+        let gamma = e.view((0, ns), (ns, 1)).into_owned();
+        panel_flutter::flutter::eigenvalues(&(phi + gamma * &g), "held loop")
             .unwrap()
             .iter()
-            .map(|z| z.re)
-            .fold(f64::NEG_INFINITY, f64::max)
+            .map(|z| z.norm())
+            .fold(0.0, f64::max)
     };
+    assert!(held_radius(1e4) > 1.0, "{}", held_radius(1e4));
+    assert!(held_radius(1e5) < 1.0, "{}", held_radius(1e5));
+    // The simulations agree: continuous control suppresses the limit cycle, the 10 kHz
+    // sample-and-hold (10 integration steps per sample) does not.
+    let outcome = |extra: &[&str]| {
+        let mut o = vec![
+            "control.controller=\"fl\"".to_string(),
+            format!("aero.lambda={lambda}"),
+        ];
+        o.extend(extra.iter().map(|s| s.to_string()));
+        let c = Case::paper().with_overrides(&o).unwrap();
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let (_, s) = run(
+            &mut sim,
+            &RunOptions {
+                record_every: usize::MAX,
+                switch_on_tau: Some(60.0),
+                ..RunOptions::new(100.0)
+            },
+            |_| {},
+        )
+        .unwrap();
+        s
+    };
+    let continuous = outcome(&[]);
+    assert_eq!(continuous.suppressed, Some(true), "{continuous:?}");
+    assert_eq!(continuous.control, "continuous");
+    let dt = format!("simulation.dt_tau={}", m.omega0 / 1e4 / 10.0);
+    let held = outcome(&["control.sample_rate_hz=10000", &dt]);
+    assert_eq!(held.suppressed, Some(false), "{held:?}");
+    assert!(held.last_check_peak_w_over_h > 0.1, "{held:?}");
+}
+
+#[test]
+fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() {
+    // LQR switched on at w/h = 1 at lambda 900 (saturated at first), w/h at tau = 0.5 against a
+    // fine RK4 reference. Evaluated at every Newton iterate, the closed loop keeps Newmark's
+    // second order (measured 2.0 between dt = 1e-3 and 5e-4); held over each step, the voltage
+    // lags by up to a step and the error is first order (0.9).
+    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let w_end = |integrator: &str, dt: f64, held: bool| {
+        let mut o = vec![
+            "control.controller=\"lqr\"".to_string(),
+            format!("simulation.integrator=\"{integrator}\""),
+            format!("simulation.dt_tau={dt}"),
+            "simulation.initial_w_over_h=1.0".to_string(),
+        ];
+        if held {
+            o.push(format!("control.sample_rate_hz={}", b.modal.omega0 / dt));
+        }
+        let c = Case::paper().with_overrides(&o).unwrap();
+        let mut sim = simulation_for(&b, &c).unwrap();
+        sim.switch_controller(true);
+        sim.advance_to(0.5).unwrap();
+        sim.w_over_h()
+    };
+    let dt = 1.0e-3;
+    let reference = w_end("rk4", dt / 32.0, false);
+    let err = |dt: f64, held: bool| (w_end("newmark", dt, held) - reference).abs();
+    let continuous_order = (err(dt, false) / err(dt / 2.0, false)).log2();
+    let held_order = (err(dt, true) / err(dt / 2.0, true)).log2();
     assert!(
-        growth(0.98 * r.bracket[0]) < 0.0,
-        "linearised loop unstable below lambda_max"
+        continuous_order > 1.8,
+        "continuous order {continuous_order}"
     );
+    assert!(held_order < 1.3, "held order {held_order}");
+}
+
+#[test]
+fn lqr_peak_voltage_depends_on_where_in_the_limit_cycle_it_comes_on() {
+    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let b = BuiltCase::build(&c).unwrap();
+    let e = note_experiment(&b, &c, 900.0, 8, true).unwrap();
+    assert_eq!(e.trials.len(), 8);
+    assert!(e.trials.iter().all(|t| t.suppressed), "{:?}", e.trials);
+    // The phases span one period of the open-loop limit cycle, whose frequency an independent
+    // open-loop run reads from its mean crossings.
+    let mut open = case(Case::paper(), &[]);
+    open.control.controller = panel_flutter::case::ControllerKind::None;
+    let mut sim = simulation_for(&b, &open).unwrap();
+    let s = run_summary(&mut sim, 100.0).unwrap();
+    let period = 2.0 * PI / s.lco_omega_over_omega0.unwrap();
     assert!(
-        growth(1.03 * r.bracket[1]) > 0.0,
-        "linearised loop still stable above lambda_max"
+        rel(e.period_tau.unwrap(), period) < 0.01,
+        "{:?} vs {period}",
+        e.period_tau
     );
-    // A controller object is reusable across designs.
-    let mut fl = FeedbackLinearisation::new(0.707, Vec::new());
-    fl.design(&b.modal, 500.0, 0.0).unwrap();
-    assert_eq!(fl.name(), "fl");
+    for (k, t) in e.trials.iter().enumerate() {
+        assert!((t.phase - k as f64 / 8.0).abs() < 0.02, "{t:?}");
+    }
+    // The unsaturated command along the orbit exceeds V_max, so some switch-ons saturate at
+    // once, while others start where the command is small: the peak spreads over phases.
+    let v_max = c.v_max();
+    assert!(e.demand_peak_v.unwrap() > v_max, "{:?}", e.demand_peak_v);
+    let p = e.peak_voltage_v.unwrap();
+    assert!(p.max <= v_max && (p.max - v_max).abs() < 1e-9, "{p:?}");
+    assert!(p.min < 0.9 * p.max, "no spread over phases: {p:?}");
+}
+
+#[test]
+fn six_channels_make_feedback_linearisation_exact_with_the_designed_poles() {
+    let c = Case::preset("paper-6ch").unwrap();
+    let b = BuiltCase::build(&c).unwrap();
+    let m = &b.modal;
+    assert_eq!(m.channels(), 6);
+    let cond = m.input_condition_number();
+    assert!(cond.is_finite() && cond < 50.0, "condition number {cond}");
+    // With m = N the projector is the identity: the linearised loop has exactly the target
+    // poles -zeta w +- i w sqrt(1 - zeta^2) (closed form), at any lambda.
+    let zeta = c.control.zeta;
+    let w: Vec<f64> = m.omega2.iter().map(|v| v.sqrt()).collect();
+    let mut expected: Vec<(f64, f64)> = w
+        .iter()
+        .flat_map(|w| {
+            let wd = w * (1.0 - zeta * zeta).sqrt();
+            [(-zeta * w, wd), (-zeta * w, -wd)]
+        })
+        .collect();
+    let sort =
+        |v: &mut Vec<(f64, f64)>| v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    sort(&mut expected);
+    let mut fl = FeedbackLinearisation::new(zeta, Vec::new());
+    fl.design(m, 900.0, 0.0).unwrap();
+    let g = linearised_gain(&mut fl, m);
+    for a in [
+        fl_linear_closed_loop(m, 900.0, 0.0, zeta, &w),
+        closed_loop_matrix(m, 900.0, 0.0, &g),
+    ] {
+        let mut got: Vec<(f64, f64)> = panel_flutter::flutter::eigenvalues(&a, "fl")
+            .unwrap()
+            .iter()
+            .map(|z| (z.re, z.im))
+            .collect();
+        sort(&mut got);
+        for (g, e) in got.iter().zip(&expected) {
+            let scale = e.0.hypot(e.1);
+            assert!(
+                (g.0 - e.0).abs() < 1e-6 * scale && (g.1 - e.1).abs() < 1e-6 * scale,
+                "{g:?} vs {e:?}"
+            );
+        }
+    }
+    // LQR with six inputs: small Riccati residual and a Hurwitz loop.
+    let lqr = Lqr::designed(m, 900.0, 0.0, c.control.r).unwrap();
+    assert_eq!(lqr.gain.nrows(), 6);
+    assert!(lqr.relative_residual < 1e-10, "{}", lqr.relative_residual);
+    let eig = lqr.closed_loop_eigenvalues(m, 900.0, 0.0).unwrap();
+    assert!(eig.iter().all(|z| z.re < 0.0));
 }

@@ -289,9 +289,21 @@ impl WorkerCore {
                 case.control.controller = kind;
                 let tx = tx.clone();
                 std::thread::spawn(move || {
-                    let result = crate::experiment::lambda_max(&built, &case, 0.01, &|_| {})
-                        .map(|r| r.bracket)
-                        .map_err(|e| e.to_string());
+                    // The readout needs the interval that starts at lambda_cr only: a coarse
+                    // scan (5 % of lambda_cr) that stops at the first unsuppressed lambda,
+                    // bisected to 1 %.
+                    let options = crate::experiment::LambdaMaxOptions {
+                        resolution_of_lambda_cr: 0.05,
+                        tolerance: 0.01,
+                        first_interval_only: true,
+                        ..Default::default()
+                    };
+                    let result = crate::experiment::lambda_max(&built, &case, &options, &|_| {})
+                        .map_err(|e| e.to_string())
+                        .and_then(|r| {
+                            r.bracket
+                                .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
+                        });
                     let _ = tx.send(Message::LambdaMax {
                         controller: kind,
                         result,

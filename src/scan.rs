@@ -1,0 +1,314 @@
+//! Where a property holds along a line: every interval of lambda in which a yes/no test passes,
+//! found by a uniform scan and refined by bisection at each boundary. Used for the suppressible
+//! intervals of a controller (a nonlinear simulation per test) and for the stability intervals
+//! of a linearised loop (an eigenvalue problem per test). Parallel over the scan natively.
+
+#[cfg(not(target_arch = "wasm32"))]
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::{PanelError, Result};
+
+/// One interval in which the test passes. `lower` and `upper` bracket each end: the first
+/// entry passes, the second fails (equal entries: the end of the scanned range).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Interval {
+    pub lo: f64,
+    pub hi: f64,
+    /// [first lambda known to fail below lo (or lo itself at the range start), lo]
+    pub lower_bracket: [f64; 2],
+    /// [hi, first lambda known to fail above hi (or hi itself at the range end)]
+    pub upper_bracket: [f64; 2],
+}
+
+/// The scanned range and its settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScanRange {
+    pub from: f64,
+    pub to: f64,
+    /// Grid step of the scan (absolute, in lambda).
+    pub resolution: f64,
+    /// Each boundary is bisected until its bracket is narrower than this fraction of it.
+    pub tolerance: f64,
+}
+
+impl ScanRange {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.from.is_finite() && self.to.is_finite() && self.from >= 0.0) {
+            return Err(PanelError::field(
+                "scan range",
+                format!("{}..{}", self.from, self.to),
+                "finite numbers >= 0",
+            ));
+        }
+        if self.to < self.from {
+            return Err(PanelError::field(
+                "--lambda-to",
+                self.to,
+                format!("a value >= the scan start {:.2} (lambda_cr)", self.from),
+            ));
+        }
+        if !(self.resolution.is_finite() && self.resolution > 0.0) {
+            return Err(PanelError::field(
+                "--resolution",
+                self.resolution,
+                "a finite number > 0",
+            ));
+        }
+        if (self.to - self.from) / self.resolution > MAX_SCAN_POINTS as f64 {
+            return Err(PanelError::field(
+                "--resolution",
+                self.resolution,
+                format!(
+                    "a step giving at most {MAX_SCAN_POINTS} points over {:.2}..{:.2}",
+                    self.from, self.to
+                ),
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0 && self.tolerance < 0.5) {
+            return Err(PanelError::field(
+                "--tolerance",
+                self.tolerance,
+                "a number between 0 and 0.5",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The scan grid: from, from + resolution, ..., and `to` itself.
+    pub fn grid(&self) -> Vec<f64> {
+        let count = ((self.to - self.from) / self.resolution + 1e-9).floor() as usize;
+        let mut grid: Vec<f64> = (0..=count)
+            .map(|i| self.from + i as f64 * self.resolution)
+            .collect();
+        if grid
+            .last()
+            .is_some_and(|&l| self.to - l > 1e-9 * self.to.max(1.0))
+        {
+            grid.push(self.to);
+        }
+        grid
+    }
+}
+
+/// The extra points one boundary's bisection evaluated, and its final bracket.
+type Refined<T> = (Vec<ScanPoint<T>>, [f64; 2]);
+
+/// Most grid points a scan may have.
+pub const MAX_SCAN_POINTS: usize = 20_000;
+
+/// One evaluated point of a scan.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScanPoint<T> {
+    pub lambda: f64,
+    pub passes: bool,
+    pub detail: T,
+}
+
+/// The intervals where `test` passes, with every point evaluated (sorted by lambda).
+#[derive(Debug, Clone, Serialize)]
+pub struct ScanResult<T> {
+    pub range: ScanRange,
+    pub intervals: Vec<Interval>,
+    pub points: Vec<ScanPoint<T>>,
+}
+
+/// Scans `range` with `test` (lambda -> (passes, detail)), then bisects every boundary.
+/// `stop_after_first_failure` ends the scan at the first failing grid point (in chunks of the
+/// worker count), for callers that only need the interval that starts at `range.from`.
+pub fn scan<T, F>(
+    range: ScanRange,
+    stop_after_first_failure: bool,
+    test: F,
+) -> Result<ScanResult<T>>
+where
+    T: Send,
+    F: Fn(f64) -> Result<(bool, T)> + Sync,
+{
+    range.validate()?;
+    let grid = range.grid();
+    let evaluate = |lambda: f64| -> Result<ScanPoint<T>> {
+        let (passes, detail) = test(lambda)?;
+        Ok(ScanPoint {
+            lambda,
+            passes,
+            detail,
+        })
+    };
+    let mut points: Vec<ScanPoint<T>> = Vec::with_capacity(grid.len());
+    let chunk = if stop_after_first_failure {
+        2 * worker_count()
+    } else {
+        grid.len().max(1)
+    };
+    for part in grid.chunks(chunk) {
+        let evaluated: Result<Vec<ScanPoint<T>>> = par_map(part, &|l: &f64| evaluate(*l));
+        points.extend(evaluated?);
+        if stop_after_first_failure && points.iter().any(|p| !p.passes) {
+            break;
+        }
+    }
+    // Boundaries between neighbours of the grid that disagree, each bisected on its own.
+    let boundaries: Vec<(f64, bool, f64)> = points
+        .windows(2)
+        .filter(|w| w[0].passes != w[1].passes)
+        .map(|w| (w[0].lambda, w[0].passes, w[1].lambda))
+        .collect();
+    let refined: Result<Vec<Refined<T>>> =
+        par_map(&boundaries, &|&(a, a_passes, b)| {
+            let mut extra = Vec::new();
+            // [left, right] with the left end's outcome a_passes and the right end's the opposite.
+            let (mut left, mut right) = (a, b);
+            while right - left > range.tolerance * left.max(1e-12) {
+                let mid = 0.5 * (left + right);
+                let p = evaluate(mid)?;
+                if p.passes == a_passes {
+                    left = mid;
+                } else {
+                    right = mid;
+                }
+                extra.push(p);
+            }
+            Ok((extra, [left, right]))
+        });
+    let refined = refined?;
+    let brackets: Vec<[f64; 2]> = refined.iter().map(|(_, b)| *b).collect();
+    for (extra, _) in refined {
+        points.extend(extra);
+    }
+    points.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+    let first = points
+        .first()
+        .map_or((0.0, false), |p| (p.lambda, p.passes));
+    let last = points.last().map_or((0.0, false), |p| (p.lambda, p.passes));
+    let intervals = intervals_from((first.0, first.1, last.0, last.1), &boundaries, &brackets);
+    Ok(ScanResult {
+        range,
+        intervals,
+        points,
+    })
+}
+
+/// Assembles the intervals from the outcome at the two ends and the refined boundaries.
+fn intervals_from(
+    ends: (f64, bool, f64, bool),
+    boundaries: &[(f64, bool, f64)],
+    brackets: &[[f64; 2]],
+) -> Vec<Interval> {
+    let (first, first_passes, last, last_passes) = ends;
+    let mut intervals = Vec::new();
+    let mut open: Option<[f64; 2]> = first_passes.then_some([first, first]);
+    for (&(_, left_passes, _), bracket) in boundaries.iter().zip(brackets) {
+        if left_passes {
+            // pass -> fail: the interval ends at bracket[0].
+            if let Some(lower) = open.take() {
+                intervals.push(Interval {
+                    lo: lower[1],
+                    hi: bracket[0],
+                    lower_bracket: lower,
+                    upper_bracket: *bracket,
+                });
+            }
+        } else {
+            // fail -> pass: an interval starts at bracket[1].
+            open = Some(*bracket);
+        }
+    }
+    if let (Some(lower), true) = (open, last_passes) {
+        intervals.push(Interval {
+            lo: lower[1],
+            hi: last,
+            lower_bracket: lower,
+            upper_bracket: [last, last],
+        });
+    }
+    intervals
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+fn worker_count() -> usize {
+    rayon::current_num_threads().max(1)
+}
+
+#[cfg(target_arch = "wasm32")]
+fn worker_count() -> usize {
+    1
+}
+
+/// `f` over `items`, in parallel natively and in order on the web; the first error wins.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn par_map<I: Sync, O: Send>(
+    items: &[I],
+    f: &(dyn Fn(&I) -> Result<O> + Sync),
+) -> Result<Vec<O>> {
+    items.par_iter().map(f).collect()
+}
+
+#[cfg(target_arch = "wasm32")]
+pub fn par_map<I: Sync, O: Send>(
+    items: &[I],
+    f: &(dyn Fn(&I) -> Result<O> + Sync),
+) -> Result<Vec<O>> {
+    items.iter().map(f).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn range(from: f64, to: f64, resolution: f64) -> ScanRange {
+        ScanRange {
+            from,
+            to,
+            resolution,
+            tolerance: 0.001,
+        }
+    }
+
+    #[test]
+    fn finds_every_interval_to_the_tolerance() {
+        // Passes on [1, 3.3] and [5.55, 7.2]: the ends are known in closed form.
+        let test = |x: f64| Ok(((1.0..=3.3).contains(&x) || (5.55..=7.2).contains(&x), ()));
+        let r = scan(range(1.0, 10.0, 0.5), false, test).unwrap();
+        assert_eq!(r.intervals.len(), 2, "{:?}", r.intervals);
+        let (a, b) = (&r.intervals[0], &r.intervals[1]);
+        assert_eq!(a.lo, 1.0);
+        assert!((a.hi - 3.3).abs() <= 0.001 * 3.3 && a.hi <= 3.3);
+        assert!(a.upper_bracket[0] <= 3.3 && a.upper_bracket[1] > 3.3);
+        assert!(b.lower_bracket[0] < 5.55 && b.lower_bracket[1] >= 5.55);
+        assert!((b.lo - 5.55).abs() <= 0.001 * 5.55);
+        assert!((b.hi - 7.2).abs() <= 0.001 * 7.2);
+        assert!(r.points.windows(2).all(|w| w[0].lambda <= w[1].lambda));
+    }
+
+    #[test]
+    fn an_interval_reaching_the_end_and_none_at_the_start() {
+        let r = scan(range(0.0, 4.0, 1.0), false, |x: f64| Ok((x > 2.5, ()))).unwrap();
+        assert_eq!(r.intervals.len(), 1);
+        assert_eq!(r.intervals[0].hi, 4.0);
+        assert_eq!(r.intervals[0].upper_bracket, [4.0, 4.0]);
+        assert!((r.intervals[0].lo - 2.5).abs() < 0.01);
+        let none = scan(range(0.0, 4.0, 1.0), false, |_| Ok((false, ()))).unwrap();
+        assert!(none.intervals.is_empty());
+    }
+
+    #[test]
+    fn stopping_at_the_first_failure_keeps_the_first_interval() {
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let r = scan(range(0.0, 1000.0, 1.0), true, |x: f64| {
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            Ok((x < 10.2, ()))
+        })
+        .unwrap();
+        assert!((r.intervals[0].hi - 10.2).abs() < 0.02);
+        assert!(calls.into_inner() < 100);
+    }
+
+    #[test]
+    fn bad_ranges_are_errors_naming_the_value() {
+        let e = scan(range(5.0, 1.0, 1.0), false, |_| Ok((true, ()))).unwrap_err();
+        assert!(e.to_string().contains("--lambda-to"), "{e}");
+        let e = scan(range(0.0, 1.0, 0.0), false, |_| Ok((true, ()))).unwrap_err();
+        assert!(e.to_string().contains("--resolution"), "{e}");
+    }
+}
