@@ -794,6 +794,9 @@ fn print_lambda_max(r: &experiment::LambdaMax) {
     if let Some(m) = &r.message {
         println!("note: {m}");
     }
+    for w in &r.warnings {
+        println!("warning: {w}");
+    }
 }
 
 fn spread(s: Option<experiment::Spread>, digits: usize) -> String {

@@ -787,6 +787,8 @@ pub struct LambdaMax {
     pub v_max_v: f64,
     /// A plain sentence when lambda_max is None or the scan stopped early.
     pub message: Option<String>,
+    /// Settings that make the answer doubtful, checked at the top of the scan (`warnings`).
+    pub warnings: Vec<String>,
     pub trials: Vec<TrialPoint>,
 }
 
@@ -857,7 +859,10 @@ pub fn lambda_max(
         )),
     };
     let controller = format!("{:?}", case.control.controller).to_lowercase();
-    let sim = Simulation::new(built.modal.clone(), &SimulationOptions::from_case(case))?;
+    let mut top = case.clone();
+    top.aero.lambda = options.lambda_to;
+    let mut sim = simulation_for(built, &top)?;
+    let warnings = warnings(&mut sim);
     Ok(LambdaMax {
         controller,
         channels: built.modal.channels(),
@@ -879,6 +884,7 @@ pub fn lambda_max(
         } else {
             message
         },
+        warnings,
         trials: result.points.into_iter().map(|p| p.detail).collect(),
     })
 }

@@ -154,23 +154,22 @@ where
         .filter(|w| w[0].passes != w[1].passes)
         .map(|w| (w[0].lambda, w[0].passes, w[1].lambda))
         .collect();
-    let refined: Result<Vec<Refined<T>>> =
-        par_map(&boundaries, &|&(a, a_passes, b)| {
-            let mut extra = Vec::new();
-            // [left, right] with the left end's outcome a_passes and the right end's the opposite.
-            let (mut left, mut right) = (a, b);
-            while right - left > range.tolerance * left.max(1e-12) {
-                let mid = 0.5 * (left + right);
-                let p = evaluate(mid)?;
-                if p.passes == a_passes {
-                    left = mid;
-                } else {
-                    right = mid;
-                }
-                extra.push(p);
+    let refined: Result<Vec<Refined<T>>> = par_map(&boundaries, &|&(a, a_passes, b)| {
+        let mut extra = Vec::new();
+        // [left, right] with the left end's outcome a_passes and the right end's the opposite.
+        let (mut left, mut right) = (a, b);
+        while right - left > range.tolerance * left.max(1e-12) {
+            let mid = 0.5 * (left + right);
+            let p = evaluate(mid)?;
+            if p.passes == a_passes {
+                left = mid;
+            } else {
+                right = mid;
             }
-            Ok((extra, [left, right]))
-        });
+            extra.push(p);
+        }
+        Ok((extra, [left, right]))
+    });
     let refined = refined?;
     let brackets: Vec<[f64; 2]> = refined.iter().map(|(_, b)| *b).collect();
     for (extra, _) in refined {

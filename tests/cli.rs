@@ -195,6 +195,19 @@ fn model_and_lambda_max_report_their_keys() {
     );
     let b = v["bracket"].as_array().unwrap();
     assert!(b[0].as_f64().unwrap() < b[1].as_f64().unwrap());
+    // The controller may come from --set (or a case file) instead of the flag.
+    let v = json(&[
+        "lambda-max",
+        "--set",
+        "control.controller=fl",
+        "--lambda-to",
+        "300",
+        "--resolution",
+        "30",
+        "--json",
+    ]);
+    assert_eq!(v["controller"], "fl");
+    assert_eq!(v["lambda_to"].as_f64(), Some(300.0));
 }
 
 /// `simulate --json` with the given extra arguments, 30 tau at lambda 900.
@@ -302,6 +315,42 @@ fn compare_reports_every_controller_over_switch_on_phases() {
         }
         assert_eq!(r["experiment"]["trials"].as_array().unwrap().len(), 2);
     }
+    // Six channels: the same controllers on one shared channel and on all six.
+    let v = json(&[
+        "compare",
+        "--preset",
+        "paper-6ch",
+        "--lambda",
+        "900",
+        "--phases",
+        "1",
+        "--json",
+    ]);
+    let rows6: Vec<(String, u64)> = v["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["controller"].as_str().unwrap().to_string(),
+                r["channels"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    let expected: Vec<(String, u64)> = [("none", 1), ("lqr", 1), ("fl", 1), ("lqr", 6), ("fl", 6)]
+        .iter()
+        .map(|(c, m)| (c.to_string(), *m))
+        .collect();
+    assert_eq!(rows6, expected);
+    let fl6 = &v["rows"][4];
+    assert_eq!(
+        fl6["experiment"]["trials"][0]["peak_voltage_per_channel_v"]
+            .as_array()
+            .unwrap()
+            .len(),
+        6
+    );
+    assert!(fl6["linear_growth_rate"].as_f64().unwrap() < 0.0);
     // LQR suppresses at lambda 600 from both phases; open loop does not.
     assert_eq!(rows[1]["suppressed_fraction"].as_f64(), Some(1.0));
     assert_eq!(rows[0]["suppressed_fraction"].as_f64(), Some(0.0));
