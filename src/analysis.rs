@@ -25,12 +25,60 @@ pub struct AnalysisReport {
     pub lambda_cr: Option<f64>,
     pub flutter_omega_over_omega0: Option<f64>,
     pub flutter_frequency_hz: Option<f64>,
+    /// lambda_cr with the converged basis (`converged_basis`), beside the chosen basis's one.
+    pub lambda_cr_converged: Option<f64>,
+    pub converged_basis: ConvergedBasis,
+    /// (lambda_cr - lambda_cr_converged) / lambda_cr_converged.
+    pub basis_truncation_error: Option<f64>,
     pub lambda: f64,
     pub t0_c: f64,
     pub ca: f64,
     pub v_max_v: f64,
     /// Why a value is missing, if one is.
     pub notes: Vec<String>,
+}
+
+/// The basis the converged lambda_cr is computed with.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvergedBasis {
+    pub selection: String,
+    pub modes: usize,
+}
+
+/// A chosen basis whose lambda_cr is further than this from the converged one gets a warning.
+pub const TRUNCATION_WARNING: f64 = 0.05;
+
+/// lambda_cr of the lowest `CONVERGED_BASIS_MODES` modes (linear model only) and that basis.
+pub fn converged_lambda_cr(model: &PanelModel) -> Result<(Option<f64>, ConvergedBasis)> {
+    let modes = crate::modal::CONVERGED_BASIS_MODES.min(model.bending_map.free_count);
+    let linear = crate::modal::reduce_linear(model, modes, crate::case::ModeSelection::Lowest)?;
+    let lambda_cr = flutter_boundary(&linear, model.case.thermal.t0)?.map(|f| f.lambda_cr);
+    Ok((
+        lambda_cr,
+        ConvergedBasis {
+            selection: "lowest".into(),
+            modes,
+        },
+    ))
+}
+
+/// The warning for a basis whose lambda_cr is off the converged one by more than
+/// `TRUNCATION_WARNING`.
+pub fn truncation_warning(
+    lambda_cr: f64,
+    converged: f64,
+    basis: &ConvergedBasis,
+) -> Option<String> {
+    let error = (lambda_cr - converged) / converged;
+    (error.abs() > TRUNCATION_WARNING).then(|| {
+        format!(
+            "the chosen modal basis puts lambda_cr at {lambda_cr:.1}, {:.0} % {} the converged {converged:.1} ({} {} modes): results depend on the basis; modes.selection = \"coalescence\" converges with few modes",
+            100.0 * error.abs(),
+            if error < 0.0 { "below" } else { "above" },
+            basis.modes,
+            basis.selection
+        )
+    })
 }
 
 /// Everything that one case's model needs, built once.
@@ -78,6 +126,27 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
             crate::flutter::SCAN_LIMIT
         ));
     }
+    let (lambda_cr_converged, converged_basis) = match converged_lambda_cr(model) {
+        Ok(v) => v,
+        Err(PanelError::Model(msg)) => {
+            notes.push(format!("converged lambda_cr: {msg}"));
+            (
+                None,
+                ConvergedBasis {
+                    selection: "lowest".into(),
+                    modes: 0,
+                },
+            )
+        }
+        Err(e) => return Err(e),
+    };
+    let basis_truncation_error = match (flutter, lambda_cr_converged) {
+        (Some(f), Some(c)) => {
+            notes.extend(truncation_warning(f.lambda_cr, c, &converged_basis));
+            Some((f.lambda_cr - c) / c)
+        }
+        _ => None,
+    };
     Ok(AnalysisReport {
         case: case.name.clone(),
         mesh: [case.mesh.nx, case.mesh.ny],
@@ -93,6 +162,9 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
         flutter_omega_over_omega0: flutter.map(|f| f.omega_over_omega0),
         flutter_frequency_hz: flutter
             .map(|f| f.omega_over_omega0 * model.omega0 / (2.0 * std::f64::consts::PI)),
+        lambda_cr_converged,
+        converged_basis,
+        basis_truncation_error,
         lambda: case.aero.lambda,
         t0_c: t0,
         ca: case.aero.ca,

@@ -142,6 +142,9 @@ pub enum ModeSelection {
     Streamwise,
     /// The lowest modes, whatever their shape.
     Lowest,
+    /// The modes that take the largest part in the flutter root at lambda_cr of the lowest
+    /// `modal::CONVERGED_BASIS_MODES` (see `modal::select_coalescence`).
+    Coalescence,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -149,6 +152,22 @@ pub enum ModeSelection {
 pub struct Modes {
     pub count: usize,
     pub selection: ModeSelection,
+    /// Modes whose frequencies differ by less than this fraction are one cluster, rotated
+    /// to pure half-wave content before they are classified (see `modal::select_modes`).
+    #[serde(default = "default_cluster_tolerance")]
+    pub cluster_tolerance: f64,
+}
+
+/// 2 %: two analytically coinciding frequencies split in the finite-element model by the
+/// difference of their discretisation errors. Among the lowest 10 modes of the presets on the
+/// 12 x 6 mesh that split reaches 0.98 % (the square's (1,4) and (4,1), 1.5 elements per
+/// spanwise half-wave; the (2,1)/(1,2) pair splits by 0.05 %), while the closest distinct pair
+/// is 5.5 % apart (paper, modes 9 and 10). Merging two distinct modes would do no harm either:
+/// the rotation stays inside their span and the modal stiffness keeps their coupling exactly.
+pub const DEFAULT_CLUSTER_TOLERANCE: f64 = 0.02;
+
+fn default_cluster_tolerance() -> f64 {
+    DEFAULT_CLUSTER_TOLERANCE
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -337,6 +356,7 @@ impl Case {
             modes: Modes {
                 count: 6,
                 selection: ModeSelection::Streamwise,
+                cluster_tolerance: DEFAULT_CLUSTER_TOLERANCE,
             },
             actuator: Actuator { e_max: 0.5e6 },
             observation: Observation {
@@ -496,6 +516,16 @@ impl Case {
                 "an integer from 1 to 40",
             ));
         }
+        if !(self.modes.cluster_tolerance.is_finite()
+            && self.modes.cluster_tolerance > 0.0
+            && self.modes.cluster_tolerance < 0.5)
+        {
+            return Err(PanelError::field(
+                "modes.cluster_tolerance",
+                self.modes.cluster_tolerance,
+                "a fraction between 0 and 0.5 (0.02: frequencies within 2 % are one cluster)",
+            ));
+        }
         if self.plies.is_empty() {
             return Err(PanelError::field("plies", "[]", "at least one ply"));
         }
@@ -600,34 +630,29 @@ impl Case {
                     ));
                 }
             }
+            // Both channel errors name the patch with the highest channel index.
             let channels = self.channel_count();
+            let (i, top) = self
+                .pzt
+                .patches
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, p)| p.channel)
+                .ok_or_else(|| PanelError::field("pzt.patches", "[]", "at least one patch"))?;
+            let key = format!("pzt.patches[{i}].channel");
             if channels > MAX_CHANNELS {
-                let (i, p) = self
-                    .pzt
-                    .patches
-                    .iter()
-                    .enumerate()
-                    .max_by_key(|(_, p)| p.channel)
-                    .ok_or_else(|| PanelError::field("pzt.patches", "[]", "at least one patch"))?;
                 return Err(PanelError::field(
-                    &format!("pzt.patches[{i}].channel"),
-                    p.channel,
+                    &key,
+                    top.channel,
                     format!("a channel index from 0 to {}", MAX_CHANNELS - 1),
                 ));
             }
             if let Some(missing) =
                 (0..channels).find(|c| !self.pzt.patches.iter().any(|p| p.channel == *c))
             {
-                let (i, p) = self
-                    .pzt
-                    .patches
-                    .iter()
-                    .enumerate()
-                    .max_by_key(|(_, p)| p.channel)
-                    .ok_or_else(|| PanelError::field("pzt.patches", "[]", "at least one patch"))?;
                 return Err(PanelError::field(
-                    &format!("pzt.patches[{i}].channel"),
-                    p.channel,
+                    &key,
+                    top.channel,
                     format!(
                         "channels numbered 0..m-1 with at least one patch each; channel {missing} has no patch"
                     ),

@@ -127,7 +127,8 @@ enum Command {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
-    /// Frequencies, T0_cr and lambda_cr for meshes 12x6, 24x12, 48x24 and 4, 6, 8, 12 modes.
+    /// Frequencies, T0_cr and lambda_cr for meshes 12x6, 24x12, 48x24 and 4, 6, 8, 12 modes
+    /// (streamwise and coalescence) and 4 to 32 (lowest).
     Convergence {
         #[command(flatten)]
         case: CaseArgs,
@@ -486,6 +487,11 @@ pub fn run() -> Result<()> {
                 let bases: Vec<(ModeSelection, usize)> = [4, 6, 8, 12]
                     .iter()
                     .map(|&n| (ModeSelection::Streamwise, n))
+                    .chain(
+                        [4, 6, 8, 12]
+                            .iter()
+                            .map(|&n| (ModeSelection::Coalescence, n)),
+                    )
                     .chain(
                         [4, 6, 8, 12, 24, 32]
                             .iter()
@@ -952,6 +958,14 @@ fn print_report(r: &AnalysisReport) {
         "  flutter omega {:>12} omega0  ({} Hz)",
         opt(r.flutter_omega_over_omega0, 3),
         opt(r.flutter_frequency_hz, 2)
+    );
+    println!(
+        "  lambda_cr converged {:>6}   ({} {} modes; chosen basis off by {})",
+        opt(r.lambda_cr_converged, 2),
+        r.converged_basis.modes,
+        r.converged_basis.selection,
+        r.basis_truncation_error
+            .map_or("-".into(), |e| format!("{:+.1} %", 100.0 * e))
     );
     println!("  V_max         {:>12.1} V", r.v_max_v);
     println!(

@@ -220,7 +220,7 @@ pub fn structural_stiffness(modal: &ModalModel, t0: f64) -> DMatrix<f64> {
     let k = (&k + k.transpose()) * 0.5;
     match k.clone().cholesky() {
         Some(_) => k,
-        None => DMatrix::from_diagonal(&modal.omega2),
+        None => modal.k0.clone(),
     }
 }
 

@@ -184,6 +184,16 @@ impl VoltageStats {
     }
 }
 
+/// One step; a divergence comes back as its description (the run ends there and reports it),
+/// any other error as an error.
+fn step_or_diverged(sim: &mut Simulation) -> Result<Option<String>> {
+    match sim.step() {
+        Ok(()) => Ok(None),
+        Err(e @ PanelError::Diverged { .. }) => Ok(Some(e.to_string())),
+        Err(other) => Err(other),
+    }
+}
+
 /// Runs and records. A divergence ends the run and is reported in the summary, not lost.
 pub fn run(
     sim: &mut Simulation,
@@ -238,14 +248,9 @@ pub fn run(
                 sim.switch_controller(true);
             }
         }
-        if let Err(e) = sim.step() {
-            match e {
-                PanelError::Diverged { .. } => {
-                    diverged = Some(e.to_string());
-                    break;
-                }
-                other => return Err(other),
-            }
+        if let Some(reason) = step_or_diverged(sim)? {
+            diverged = Some(reason);
+            break;
         }
         taus.push(sim.tau());
         ws.push(sim.w_over_h());
@@ -590,14 +595,9 @@ pub fn note_experiment(
     let record_from = LMAX_SETTLE_TAU - 2.0 * SUPPRESSION_CHECK_TAU;
     let mut open_loop_diverged = None;
     while sim.tau() + 0.5 * sim.dt() < LMAX_SETTLE_TAU {
-        if let Err(e) = sim.step() {
-            match e {
-                PanelError::Diverged { .. } => {
-                    open_loop_diverged = Some(e.to_string());
-                    break;
-                }
-                other => return Err(other),
-            }
+        if let Some(reason) = step_or_diverged(&mut sim)? {
+            open_loop_diverged = Some(reason);
+            break;
         }
         if sim.tau() >= record_from {
             taus.push(sim.tau());

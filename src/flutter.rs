@@ -149,3 +149,50 @@ fn match_branches(prev: &[Complex<f64>], new: Vec<Complex<f64>>) -> Vec<Complex<
         .map(|(z, p)| z.unwrap_or(*p))
         .collect()
 }
+
+/// How much each mode takes part in the flutter root at lambda_cr: the modal energy
+/// k0_ii |x_i|^2 + |x'_i|^2 of the critical eigenvector (inverse iteration at the critical
+/// eigenvalue), normalised to sum 1. None when the model does not flutter.
+pub fn critical_participation(model: &ModalModel, t0: f64) -> Result<Option<Vec<f64>>> {
+    let Some(point) = flutter_boundary(model, t0)? else {
+        return Ok(None);
+    };
+    // Just above the boundary the critical root is the one with the largest real part.
+    let lambda = point.lambda_cr * (1.0 + 1e-6);
+    let a = model.state_matrix(lambda, t0);
+    let (_, root) = max_growth(model, lambda, t0)?;
+    let n2 = a.nrows();
+    let shift = root + Complex::new(1e-9 * root.norm().max(1.0), 0.0);
+    let shifted = DMatrix::from_fn(n2, n2, |i, j| {
+        Complex::new(a[(i, j)], 0.0)
+            - if i == j {
+                shift
+            } else {
+                Complex::new(0.0, 0.0)
+            }
+    });
+    let lu = shifted.lu();
+    let mut x = nalgebra::DVector::from_element(n2, Complex::new(1.0, 0.0));
+    for _ in 0..4 {
+        let Some(next) = lu.solve(&x) else {
+            return Err(PanelError::numerical(
+                "flutter eigenvector",
+                "singular shifted state matrix",
+            ));
+        };
+        let norm = next.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(PanelError::numerical(
+                "flutter eigenvector",
+                "inverse iteration broke down",
+            ));
+        }
+        x = next / Complex::new(norm, 0.0);
+    }
+    let n = model.n;
+    let energy: Vec<f64> = (0..n)
+        .map(|i| model.k0[(i, i)].max(0.0) * x[i].norm_sqr() + x[n + i].norm_sqr())
+        .collect();
+    let total: f64 = energy.iter().sum();
+    Ok(Some(energy.iter().map(|e| e / total.max(1e-300)).collect()))
+}

@@ -80,6 +80,21 @@ impl CubicTensor {
         }
     }
 
+    /// The tensor of a model without cubic terms (linear analyses only).
+    pub fn zero(n: usize) -> CubicTensor {
+        let mut pair = vec![0; n * n];
+        let mut pairs = Vec::new();
+        for r in 0..n {
+            for s in r..n {
+                pair[r * n + s] = pairs.len();
+                pair[s * n + r] = pairs.len();
+                pairs.push((r, s));
+            }
+        }
+        let np = pairs.len();
+        CubicTensor::new(n, pair, pairs, vec![0.0; np * np])
+    }
+
     pub fn pair_index(&self, i: usize, j: usize) -> usize {
         self.pair[i * self.n + j]
     }
@@ -168,8 +183,12 @@ impl CubicTensor {
 pub struct ModalModel {
     pub n: usize,
     pub modes: Vec<ModeInfo>,
-    /// Omega_i^2 / omega0^2.
+    /// Omega_i^2 / omega0^2 (the diagonal of `k0`).
     pub omega2: DVector<f64>,
+    /// Phi^T K_b Phi / (rho h a b omega0^2): diagonal, except inside a cluster of coinciding
+    /// frequencies rotated to pure half-waves, where it keeps the small coupling the
+    /// finite-element model has there.
+    pub k0: DMatrix<f64>,
     /// Phi^T K_G Phi for T0 = 1 C.
     pub kg: DMatrix<f64>,
     /// Phi^T K_A Phi D110/a^3 for lambda = 1.
@@ -192,11 +211,7 @@ pub struct ModalModel {
 impl ModalModel {
     /// K~(lambda, T0) = Omega^2 + T0 K_G + lambda K_A (tau units).
     pub fn stiffness(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
-        let mut k = &self.kg * t0 + &self.ka * lambda;
-        for i in 0..self.n {
-            k[(i, i)] += self.omega2[i];
-        }
-        k
+        &self.k0 + &self.kg * t0 + &self.ka * lambda
     }
 
     /// C~(lambda) = sqrt(lambda c_a) G.
@@ -255,8 +270,8 @@ pub fn first_order_matrix(k: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64> {
     a
 }
 
-/// Dominant (m, n) of a mode from its sine-series coefficients on a sample grid.
-fn half_waves(model: &PanelModel, shape: &[f64], samples: &SampleGrid) -> (usize, usize) {
+/// Sine-series coefficients c_mn of a mode on a sample grid, index (m-1) * max_n + (n-1).
+fn sine_coefficients(model: &PanelModel, shape: &[f64], samples: &SampleGrid) -> Vec<f64> {
     let (mx, my) = (samples.max_m, samples.max_n);
     let values = samples.evaluate(model, shape);
     let (nxs, nys) = (samples.xs.len(), samples.ys.len());
@@ -269,18 +284,32 @@ fn half_waves(model: &PanelModel, shape: &[f64], samples: &SampleGrid) -> (usize
                 .sum();
         }
     }
-    let mut best = (1, 1, 0.0);
+    let mut out = vec![0.0; mx * my];
     for m in 0..mx {
         for n in 0..my {
-            let c: f64 = (0..nxs)
+            out[m * my + n] = (0..nxs)
                 .map(|ix| wn[ix * my + n] * samples.sin_x[m * nxs + ix])
                 .sum();
-            if c.abs() > best.2 {
-                best = (m + 1, n + 1, c.abs());
-            }
         }
     }
-    (best.0, best.1)
+    out
+}
+
+/// Index of the largest |c| (the first one on ties).
+fn dominant_term(coefficients: &[f64]) -> usize {
+    let mut best = (0, 0.0);
+    for (i, c) in coefficients.iter().enumerate() {
+        if c.abs() > best.1 {
+            best = (i, c.abs());
+        }
+    }
+    best.0
+}
+
+/// Dominant (m, n) of a mode from its sine-series coefficients on a sample grid.
+fn half_waves(coefficients: &[f64], samples: &SampleGrid) -> (usize, usize) {
+    let t = dominant_term(coefficients);
+    (t / samples.max_n + 1, t % samples.max_n + 1)
 }
 
 struct SampleGrid {
@@ -332,39 +361,203 @@ impl SampleGrid {
     }
 }
 
+/// One mode of the modal basis: its shape (mass-normalised), Rayleigh frequency, dominant
+/// half-waves, and which eigenpairs of the spectrum it combines (a mode rotated inside a
+/// cluster of coinciding frequencies is a combination of several).
+#[derive(Debug, Clone)]
+pub struct BasisMode {
+    pub mode: crate::model::VibrationMode,
+    pub half_waves: (usize, usize),
+    /// (index into the spectrum, coefficient): shape = sum c phi_index.
+    pub composition: Vec<(usize, f64)>,
+}
+
+/// The computed spectrum (rad/s) and the basis chosen from it.
+#[derive(Debug, Clone)]
+pub struct Basis {
+    pub spectrum: Vec<f64>,
+    pub modes: Vec<BasisMode>,
+}
+
+impl Basis {
+    /// Phi^T K_b Phi / (rho h a b omega0^2), exact for rotated clusters (off-diagonal there).
+    pub fn structural_stiffness(&self, omega0: f64) -> DMatrix<f64> {
+        let n = self.modes.len();
+        DMatrix::from_fn(n, n, |r, s| {
+            let mut k = 0.0;
+            for &(i, ci) in &self.modes[r].composition {
+                for &(j, cj) in &self.modes[s].composition {
+                    if i == j {
+                        k += ci * cj * (self.spectrum[i] / omega0).powi(2);
+                    }
+                }
+            }
+            k
+        })
+    }
+}
+
+/// Groups consecutive frequencies whose relative gap is below `tolerance` (ascending input).
+fn clusters(omegas: &[f64], tolerance: f64) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..=omegas.len() {
+        let split = i == omegas.len()
+            || (omegas[i] - omegas[i - 1]) > tolerance * omegas[i - 1].abs().max(1e-300);
+        if split {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    out
+}
+
+/// Rotates each cluster of coinciding frequencies to pure half-wave content: the orthogonal
+/// rotation (Procrustes, through the SVD) that best aligns the cluster's modes with its k
+/// strongest sine terms. Orthogonal, so the modes stay mass-normalised; deterministic (signs
+/// fixed by the dominant coefficient, ties by term order).
+fn rotate_clusters(
+    modes: Vec<crate::model::VibrationMode>,
+    coefficients: Vec<Vec<f64>>,
+    tolerance: f64,
+) -> Vec<(BasisMode, Vec<f64>)> {
+    let omegas: Vec<f64> = modes.iter().map(|m| m.omega).collect();
+    let mut out = Vec::with_capacity(modes.len());
+    for range in clusters(&omegas, tolerance) {
+        let k = range.len();
+        if k == 1 {
+            let i = range.start;
+            out.push((
+                BasisMode {
+                    mode: modes[i].clone(),
+                    half_waves: (0, 0),
+                    composition: vec![(i, 1.0)],
+                },
+                coefficients[i].clone(),
+            ));
+            continue;
+        }
+        let terms = coefficients[range.start].len();
+        // The k strongest terms over the cluster.
+        let mut energy: Vec<(usize, f64)> = (0..terms)
+            .map(|t| (t, range.clone().map(|j| coefficients[j][t].powi(2)).sum()))
+            .collect();
+        energy.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let chosen: Vec<usize> = energy.iter().take(k).map(|e| e.0).collect();
+        let s = DMatrix::from_fn(k, k, |t, j| coefficients[range.start + j][chosen[t]]);
+        // max tr(S Q) over orthogonal Q: S = U Sigma V^T, Q = V U^T.
+        let q = match s.clone().try_svd(true, true, 1e-14, 1000) {
+            Some(svd) => match (svd.u, svd.v_t) {
+                (Some(u), Some(v_t)) => v_t.transpose() * u.transpose(),
+                _ => DMatrix::identity(k, k),
+            },
+            None => DMatrix::identity(k, k),
+        };
+        let mut rotated = Vec::with_capacity(k);
+        for col in 0..k {
+            let weights: Vec<f64> = (0..k).map(|j| q[(j, col)]).collect();
+            let combine = |get: &dyn Fn(usize) -> f64| -> f64 {
+                weights
+                    .iter()
+                    .enumerate()
+                    .map(|(j, w)| w * get(range.start + j))
+                    .sum()
+            };
+            let mut coeff: Vec<f64> = (0..terms)
+                .map(|t| combine(&|j| coefficients[j][t]))
+                .collect();
+            let len = modes[range.start].shape.len();
+            let mut shape: Vec<f64> = (0..len).map(|d| combine(&|j| modes[j].shape[d])).collect();
+            let mut composition: Vec<(usize, f64)> = weights
+                .iter()
+                .enumerate()
+                .map(|(j, w)| (range.start + j, *w))
+                .collect();
+            if coeff[dominant_term(&coeff)] < 0.0 {
+                coeff.iter_mut().for_each(|c| *c = -*c);
+                shape.iter_mut().for_each(|v| *v = -*v);
+                composition.iter_mut().for_each(|c| c.1 = -c.1);
+            }
+            let omega = composition
+                .iter()
+                .map(|&(i, c)| c * c * omegas[i] * omegas[i])
+                .sum::<f64>()
+                .sqrt();
+            rotated.push((
+                BasisMode {
+                    mode: crate::model::VibrationMode { omega, shape },
+                    half_waves: (0, 0),
+                    composition,
+                },
+                coeff,
+            ));
+        }
+        rotated.sort_by(|a, b| {
+            a.0.mode
+                .omega
+                .total_cmp(&b.0.mode.omega)
+                .then(dominant_term(&a.1).cmp(&dominant_term(&b.1)))
+        });
+        out.extend(rotated);
+    }
+    out
+}
+
 /// Picks the modal basis: `count` modes, either the lowest or the lowest with one spanwise
-/// half-wave. Returns the modes with their classification.
-pub fn select_modes(
-    model: &PanelModel,
-    count: usize,
-    selection: ModeSelection,
-) -> Result<Vec<(crate::model::VibrationMode, (usize, usize))>> {
+/// half-wave, after each cluster of coinciding frequencies (relative gap below
+/// `modes.cluster_tolerance`) has been rotated to pure half-wave content, so the choice does
+/// not depend on which combination the eigensolver returned inside a repeated eigenspace.
+pub fn select_modes(model: &PanelModel, count: usize, selection: ModeSelection) -> Result<Basis> {
     let samples = SampleGrid::new(model);
     let free = model.bending_map.free_count;
+    let tolerance = model.case.modes.cluster_tolerance;
+    // A few more than needed, so a cluster at the cut is complete.
     let mut wanted = match selection {
-        ModeSelection::Lowest => count,
+        ModeSelection::Lowest | ModeSelection::Coalescence => count + 4,
         ModeSelection::Streamwise => (3 * count + 6).max(12),
     }
     .min(free);
     loop {
         let modes = model.vibration_modes(0.0, wanted)?;
-        let classified: Vec<_> = modes
+        let spectrum: Vec<f64> = modes.iter().map(|m| m.omega).collect();
+        let coefficients: Vec<Vec<f64>> = modes
+            .iter()
+            .map(|m| sine_coefficients(model, &m.shape, &samples))
+            .collect();
+        // The last cluster may continue beyond the computed modes: leave it out unless the
+        // whole spectrum is there.
+        let last_complete = if wanted < free {
+            clusters(&spectrum, tolerance)
+                .last()
+                .map_or(spectrum.len(), |r| r.start)
+        } else {
+            spectrum.len()
+        };
+        let classified: Vec<BasisMode> = rotate_clusters(modes, coefficients, tolerance)
             .into_iter()
-            .map(|m| {
-                let hw = half_waves(model, &m.shape, &samples);
-                (m, hw)
+            .filter(|(m, _)| m.composition.iter().all(|(i, _)| *i < last_complete))
+            .map(|(mut m, c)| {
+                m.half_waves = half_waves(&c, &samples);
+                m
             })
             .collect();
-        let chosen: Vec<_> = match selection {
-            ModeSelection::Lowest => classified.into_iter().take(count).collect(),
+        let chosen: Vec<BasisMode> = match selection {
+            // (`choose_basis` routes coalescence to `select_coalescence`, which asks for the
+            // lowest modes here.)
+            ModeSelection::Lowest | ModeSelection::Coalescence => {
+                classified.into_iter().take(count).collect()
+            }
             ModeSelection::Streamwise => classified
                 .into_iter()
-                .filter(|(_, (_, n))| *n == 1)
+                .filter(|m| m.half_waves.1 == 1)
                 .take(count)
                 .collect(),
         };
         if chosen.len() == count {
-            return Ok(chosen);
+            return Ok(Basis {
+                spectrum,
+                modes: chosen,
+            });
         }
         if wanted >= free || wanted >= 400 {
             return Err(PanelError::Model(format!(
@@ -420,6 +613,61 @@ impl BasisAtQuad {
     }
 }
 
+/// Modes of the reference basis for the converged lambda_cr and the coalescence selection:
+/// the lowest 32 (the default panel's lambda_cr changes by 0.3 % from 24 to 32 of them).
+pub const CONVERGED_BASIS_MODES: usize = 32;
+
+/// The basis of a case's `modes` settings.
+pub fn choose_basis(model: &PanelModel, count: usize, selection: ModeSelection) -> Result<Basis> {
+    match selection {
+        ModeSelection::Coalescence => select_coalescence(model, count),
+        other => select_modes(model, count, other),
+    }
+}
+
+/// The `count` modes of the lowest `CONVERGED_BASIS_MODES` that take the largest part in the
+/// flutter root at their lambda_cr (modal energy of the critical eigenvector), in order of
+/// frequency: a basis chosen by the coalescence it has to represent.
+pub fn select_coalescence(model: &PanelModel, count: usize) -> Result<Basis> {
+    let free = model.bending_map.free_count;
+    let reference_count = CONVERGED_BASIS_MODES.max(count).min(free);
+    let reference = select_modes(model, reference_count, ModeSelection::Lowest)?;
+    let linear = reduce_basis(model, reference.clone(), false)?;
+    let participation = crate::flutter::critical_participation(&linear, model.case.thermal.t0)?
+        .ok_or_else(|| {
+            PanelError::Model(format!(
+                "modes.selection = \"coalescence\" needs a flutter boundary of the lowest {reference_count} modes below lambda = {}; use \"lowest\" or \"streamwise\"",
+                crate::flutter::SCAN_LIMIT
+            ))
+        })?;
+    let mut order: Vec<usize> = (0..participation.len()).collect();
+    order.sort_by(|&a, &b| {
+        participation[b]
+            .total_cmp(&participation[a])
+            .then(a.cmp(&b))
+    });
+    let mut chosen: Vec<usize> = order.into_iter().take(count).collect();
+    chosen.sort_unstable();
+    Ok(Basis {
+        spectrum: reference.spectrum,
+        modes: chosen
+            .into_iter()
+            .map(|i| reference.modes[i].clone())
+            .collect(),
+    })
+}
+
+/// The linear part of the reduced model (no cubic tensor): for flutter boundaries with many
+/// modes, e.g. the converged lambda_cr.
+pub fn reduce_linear(
+    model: &PanelModel,
+    count: usize,
+    selection: ModeSelection,
+) -> Result<ModalModel> {
+    let basis = choose_basis(model, count, selection)?;
+    reduce_basis(model, basis, false)
+}
+
 /// Builds the reduced model from the full one (physics.md section 4).
 pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
     let case = &model.case;
@@ -428,7 +676,19 @@ pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
             "the lay-up has bending-extension coupling (B != 0); the nonlinear modal model covers symmetric lay-ups only".into(),
         ));
     }
-    let selected = select_modes(model, case.modes.count, case.modes.selection)?;
+    let basis = choose_basis(model, case.modes.count, case.modes.selection)?;
+    reduce_basis(model, basis, true)
+}
+
+/// The modal matrices of `basis`; the cubic tensor only `with_cubic` (else zero).
+fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<ModalModel> {
+    let case = &model.case;
+    let k0 = basis.structural_stiffness(model.omega0);
+    let selected: Vec<(crate::model::VibrationMode, (usize, usize))> = basis
+        .modes
+        .into_iter()
+        .map(|m| (m.mode, m.half_waves))
+        .collect();
     let n = selected.len();
     let h = case.plate.h;
     let reference_mass = model.rho_h * case.plate.a * case.plate.b;
@@ -448,8 +708,7 @@ pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
             spanwise_half_waves: *nh,
         })
         .collect();
-    let omega2 =
-        DVector::from_iterator(n, selected.iter().map(|(m, _)| (m.omega / omega0).powi(2)));
+    let omega2 = k0.diagonal();
     let scale = 1.0 / (reference_mass * h * h * w0sq);
 
     let basis = BasisAtQuad::new(model, &shapes_m);
@@ -486,7 +745,11 @@ pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
         n,
         shapes_m.iter().map(|s| dot(s, &model.thermal_load) * scale),
     );
-    let cubic = cubic_tensor(model, &basis, scale)?;
+    let cubic = if with_cubic {
+        cubic_tensor(model, &basis, scale)?
+    } else {
+        CubicTensor::zero(n)
+    };
     let (xo, yo) = (
         case.observation.x_over_a * case.plate.a,
         case.observation.y_over_b * case.plate.b,
@@ -501,6 +764,7 @@ pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
         n,
         modes,
         omega2,
+        k0,
         kg,
         ka,
         g,

@@ -518,6 +518,7 @@ impl Simulation {
             return Err(PanelError::field("V_max", v_max, "a finite number > 0"));
         }
         self.v_max = v_max;
+        self.refresh_acceleration();
         Ok(())
     }
 

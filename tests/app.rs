@@ -101,6 +101,15 @@ fn the_app_moves_lambda_and_switches_the_controller() {
     let lambda_cr = info.lambda_cr.expect("flutter boundary");
     harness.run_steps(3);
     harness.get_by_label(&format!("lambda_cr = {lambda_cr:.1}"));
+    // The converged lambda_cr beside it, and the warning: the note's 6-mode streamwise basis
+    // is 23 % low for this lay-up.
+    let (converged, _) = info
+        .lambda_cr_converged
+        .clone()
+        .expect("converged lambda_cr");
+    assert!(converged > 1.2 * lambda_cr, "{converged} vs {lambda_cr}");
+    harness.get_by_label(&format!("converged: {converged:.1} (32 lowest modes)"));
+    harness.get_by_label_contains("warning: the chosen modal basis puts lambda_cr at");
     harness
         .get_by_role_and_label(
             eframe::egui::accesskit::Role::Slider,

@@ -56,6 +56,38 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
         assert!(v.get(key).is_some_and(|x| !x.is_null()), "missing {key}");
     }
     assert_eq!(v["natural_frequencies_hz"].as_array().unwrap().len(), 10);
+    // The truncation error in plain sight: the converged lambda_cr, its basis, and a warning.
+    let converged = v["lambda_cr_converged"].as_f64().unwrap();
+    let chosen = v["lambda_cr"].as_f64().unwrap();
+    assert_eq!(v["converged_basis"]["selection"], "lowest");
+    assert_eq!(v["converged_basis"]["modes"], 32);
+    assert!(
+        (v["basis_truncation_error"].as_f64().unwrap() - (chosen - converged) / converged).abs()
+            < 1e-12
+    );
+    assert!(
+        v["notes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n.as_str().unwrap().contains("converged")),
+        "{}",
+        v["notes"]
+    );
+    // The coalescence basis comes within 5 % with 8 modes and says nothing.
+    let c = json(&[
+        "analyze",
+        "--json",
+        "--set",
+        "modes.selection=coalescence",
+        "--set",
+        "modes.count=8",
+    ]);
+    assert!(
+        c["basis_truncation_error"].as_f64().unwrap().abs() < 0.05,
+        "{c}"
+    );
+    assert!(c["notes"].as_array().unwrap().is_empty(), "{}", c["notes"]);
     let basis = v["modal_basis"].as_array().unwrap();
     assert_eq!(basis.len(), 6);
     assert!(basis
@@ -361,7 +393,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
 
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 15] = [
+    let bad: [(&[&str], &[&str]); 18] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -421,6 +453,18 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
         (
             &["simulate", "--sample-rate-hz", "inf"],
             &["--sample-rate-hz", "inf", ">= 0"],
+        ),
+        (
+            &["analyze", "--set", "modes.cluster_tolerance=0"],
+            &["modes.cluster_tolerance", "0", "between 0 and 0.5"],
+        ),
+        (
+            &["analyze", "--set", "modes.cluster_tolerance=-0.01"],
+            &["modes.cluster_tolerance", "-0.01", "between 0 and 0.5"],
+        ),
+        (
+            &["analyze", "--set", "plies=[]"],
+            &["plies", "[]", "at least one ply"],
         ),
     ];
     for (args, words) in bad {

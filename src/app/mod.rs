@@ -481,6 +481,10 @@ impl PanelApp {
     fn readouts_ui(&mut self, ui: &mut egui::Ui) {
         let lambda = self.settings.case.aero.lambda;
         let lcr = self.model.as_ref().and_then(|m| m.lambda_cr);
+        let converged = self
+            .model
+            .as_ref()
+            .and_then(|m| m.lambda_cr_converged.clone());
         let tcr = self.model.as_ref().and_then(|m| m.t0_cr);
         let kind = self.settings.controller.kind;
         let lmax = self.lambda_max_of(kind).cloned();
@@ -510,7 +514,14 @@ impl PanelApp {
             ui.heading("panel-flutter");
             ui.separator();
             ui.label(egui::RichText::new(format!("lambda = {lambda:.0}")).strong());
-            ui.label(format!("lambda_cr = {}", fmt_opt(lcr, 1)));
+            ui.label(format!("lambda_cr = {}", fmt_opt(lcr, 1)))
+                .on_hover_text("flutter boundary of the chosen modal basis");
+            if let Some((c, basis)) = &converged {
+                ui.label(format!(
+                    "converged: {c:.1} ({} {} modes)",
+                    basis.modes, basis.selection
+                ));
+            }
             let lmax_text = match &lmax {
                 Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
                 Some(Err(_)) => "lambda_max = n/a".into(),
@@ -525,6 +536,14 @@ impl PanelApp {
             ui.label(format!("peak V = {peak_v:.0} V"));
             ui.label(format!("saturated = {:.0} %", 100.0 * sat_frac));
         });
+        if let (Some(l), Some((c, basis))) = (lcr, &converged) {
+            if let Some(w) = crate::analysis::truncation_warning(l, *c, basis) {
+                ui.colored_label(
+                    egui::Color32::from_rgb(230, 160, 40),
+                    format!("warning: {w}"),
+                );
+            }
+        }
         let regime = regime_text(lambda, lcr, lmax.as_ref(), kind);
         let safe = regime.starts_with("below") || regime.starts_with("between");
         let colour = if safe {
@@ -697,6 +716,11 @@ impl PanelApp {
                 "streamwise",
             );
             ui.radio_value(&mut case.modes.selection, ModeSelection::Lowest, "lowest");
+            ui.radio_value(
+                &mut case.modes.selection,
+                ModeSelection::Coalescence,
+                "coalescence",
+            );
         });
         ui.checkbox(&mut case.pzt.enabled, "PZT patch bonded");
         if ui

@@ -84,6 +84,8 @@ pub struct Snapshot {
 pub struct ModelInfo {
     pub built: Arc<BuiltCase>,
     pub lambda_cr: Option<f64>,
+    /// lambda_cr with the converged basis, and that basis.
+    pub lambda_cr_converged: Option<(f64, crate::analysis::ConvergedBasis)>,
     pub t0_cr: Option<f64>,
     pub build_seconds: f64,
 }
@@ -190,9 +192,13 @@ impl WorkerCore {
                     .flatten()
                     .map(|f| f.lambda_cr);
                 let t0_cr = built.model.critical_temperature().ok().flatten();
+                let lambda_cr_converged = crate::analysis::converged_lambda_cr(&built.model)
+                    .ok()
+                    .and_then(|(l, basis)| l.map(|l| (l, basis)));
                 let info = ModelInfo {
                     built: Arc::new(built),
                     lambda_cr,
+                    lambda_cr_converged,
                     t0_cr,
                     build_seconds: web_time_now() - start,
                 };
