@@ -137,7 +137,8 @@ fn coinciding_modes_give_a_mesh_independent_basis_matching_galerkin() {
     assert!(rel(galerkin_lambda_cr(1.0, 6), 511.84) < 1e-4);
     // a/b = 2: the (4,1) and (2,2) modes coincide (16 + 4 = 4 + 16). Without the cluster
     // rotation the eigensolver's arbitrary mix of the two changed lambda_cr by 37 % between
-    // meshes; now every mesh picks the pure (4,1) and agrees with the 6-mode Galerkin result.
+    // meshes; now every mesh picks the pure (4,1) and agrees with the 6-mode Galerkin result
+    // (1099.51) within 0.1 % (measured: 1099.44, 1099.50, 1099.51).
     let reference = galerkin_lambda_cr(2.0, 6);
     let mut values = Vec::new();
     for (nx, ny) in [(12, 6), (24, 12), (48, 24)] {
@@ -165,7 +166,7 @@ fn coinciding_modes_give_a_mesh_independent_basis_matching_galerkin() {
         );
         let lambda_cr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
         assert!(
-            rel(lambda_cr, reference) < 0.005,
+            rel(lambda_cr, reference) < 1e-3,
             "{nx}x{ny}: lambda_cr {lambda_cr} vs Galerkin {reference}"
         );
         values.push(lambda_cr);
