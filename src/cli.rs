@@ -407,71 +407,81 @@ pub fn run() -> Result<()> {
             }
             let built = BuiltCase::build(&case)?;
             let mut sim = experiment::simulation_for(&built, &case)?;
+            warn_if_slow(&sim, duration_tau);
+            let omega0 = built.model.omega0;
+            let expected_rows = (duration_tau / sim.dt() / csv_every.max(1) as f64) as usize + 1;
+            // Both exports are written while the run goes, so memory does not grow with it.
+            let mut csv_file = match &csv {
+                Some(path) => {
+                    let mut f = PartialFile::create(path)?;
+                    f.write_all(csv_header(&built).as_bytes())?;
+                    Some(f)
+                }
+                None => None,
+            };
+            let mut recorder = match &rrd {
+                Some(path) => Some(panel_flutter::record::RunRecorder::create(
+                    &built,
+                    path,
+                    case.control.controller,
+                    switch_on_tau,
+                    expected_rows,
+                )?),
+                None => None,
+            };
             let bar = progress_bar(100, "simulate");
             let options = RunOptions {
-                record_every: csv_every.max(1),
+                record_every: if csv.is_some() || rrd.is_some() {
+                    csv_every.max(1)
+                } else {
+                    usize::MAX
+                },
                 switch_on_tau,
                 ..RunOptions::new(duration_tau)
             };
-            let (rows, mut summary) =
-                experiment::run(&mut sim, &options, |f| bar.set_position((f * 100.0) as u64))?;
+            let mut rows_written = 0usize;
+            let mut summary = experiment::run_with(
+                &mut sim,
+                &options,
+                |f| bar.set_position((f * 100.0) as u64),
+                &mut |r| {
+                    if let (Some(f), Some(path)) = (csv_file.as_mut(), csv.as_ref()) {
+                        f.write_all(csv_line(r, omega0).as_bytes())
+                            .map_err(|source| panel_flutter::PanelError::Io {
+                                path: path.display().to_string(),
+                                source,
+                            })?;
+                    }
+                    if let Some(rec) = recorder.as_mut() {
+                        rec.log_row(r);
+                    }
+                    rows_written += 1;
+                    Ok(())
+                },
+            )?;
             bar.finish_and_clear();
-            if let Some(path) = rrd {
-                let written = panel_flutter::record::record_run(
-                    &built,
-                    &rows,
-                    &path,
-                    case.control.controller,
-                    switch_on_tau,
-                )?;
+            if let Some(rec) = recorder {
+                let written = rec.finish()?;
                 eprintln!(
                     "wrote the Rerun recording {} (Rerun {})",
                     written.display(),
                     panel_flutter::record::RERUN_VERSION
                 );
             }
+            if let (Some(f), Some(path)) = (csv_file, csv.as_ref()) {
+                f.finish()?;
+                eprintln!("wrote {rows_written} rows to {}", path.display());
+            }
             summary.controller = format!("{:?}", case.control.controller).to_lowercase();
             for w in &summary.warnings {
                 eprintln!("warning: {w}");
             }
-            if let Some(path) = csv {
-                let omega0 = built.model.omega0;
-                let n = built.modal.n;
-                // One voltage column per channel when there are several.
-                let per_channel = built.modal.channels() > 1;
-                let mut text = String::from("tau,t_s,w_over_h,voltage_v");
-                if per_channel {
-                    for c in 0..built.modal.channels() {
-                        text.push_str(&format!(",voltage_ch{c}_v"));
-                    }
-                }
-                for i in 1..=n {
-                    text.push_str(&format!(",eta_{i}"));
-                }
-                text.push('\n');
-                for r in &rows {
-                    text.push_str(&format!(
-                        "{:.9e},{:.9e},{:.9e},{:.9e}",
-                        r.tau,
-                        r.tau / omega0,
-                        r.w_over_h,
-                        r.voltage_v
-                    ));
-                    if per_channel {
-                        for v in &r.voltages_v {
-                            text.push_str(&format!(",{v:.9e}"));
-                        }
-                    }
-                    for e in &r.eta {
-                        text.push_str(&format!(",{e:.9e}"));
-                    }
-                    text.push('\n');
-                }
-                write_atomically(&path, text.as_bytes())?;
-                eprintln!("wrote {} rows to {}", rows.len(), path.display());
-            }
             if json {
-                println!("{}", serde_json::to_string_pretty(&summary)?);
+                let mut value = serde_json::to_value(&summary)?;
+                if let (Some(map), Some(kib)) = (value.as_object_mut(), peak_rss_kib()) {
+                    map.insert("process_peak_rss_kib".into(), kib.into());
+                }
+                println!("{}", serde_json::to_string_pretty(&value)?);
             } else {
                 print_summary(&summary);
             }
@@ -911,29 +921,143 @@ pub fn parse_range(flag: &str, text: &str) -> Result<Vec<f64>> {
     Ok((0..count).map(|i| start + i as f64 * step).collect())
 }
 
+/// A file written under a temporary name beside its target and renamed when finished. Dropped
+/// unfinished (an error, a panic), it removes itself: a failed export leaves no half-written
+/// file.
+pub struct PartialFile {
+    tmp: PathBuf,
+    target: PathBuf,
+    writer: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl PartialFile {
+    pub fn create(path: &Path) -> Result<PartialFile> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| "out".into());
+        let tmp = dir.join(format!(".{name}.partial"));
+        let file = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(PartialFile {
+            tmp,
+            target: path.to_path_buf(),
+            writer: Some(std::io::BufWriter::new(file)),
+        })
+    }
+
+    pub fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        match self.writer.as_mut() {
+            Some(w) => w.write_all(bytes),
+            None => Err(std::io::Error::other("file already finished")),
+        }
+    }
+
+    /// Flushes, syncs and renames to the target.
+    pub fn finish(mut self) -> Result<()> {
+        let target = self.target.clone();
+        let result = (|| -> std::io::Result<()> {
+            if let Some(w) = self.writer.take() {
+                let file = w.into_inner().map_err(|e| e.into_error())?;
+                file.sync_all()?;
+            }
+            std::fs::rename(&self.tmp, &self.target)
+        })();
+        result.with_context(|| format!("cannot write {}", target.display()))
+    }
+}
+
+impl Drop for PartialFile {
+    fn drop(&mut self) {
+        if self.tmp.exists() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// Writes to a temporary file beside the target and renames it, so a failed export leaves no
 /// half-written file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.partial"));
-    let result = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("cannot write {}", path.display()));
+    let mut f = PartialFile::create(path)?;
+    f.write_all(bytes)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    f.finish()
+}
+
+/// The header of `simulate --csv`: one voltage column per channel when there are several.
+fn csv_header(built: &BuiltCase) -> String {
+    let mut text = String::from("tau,t_s,w_over_h,voltage_v");
+    if built.modal.channels() > 1 {
+        for c in 0..built.modal.channels() {
+            text.push_str(&format!(",voltage_ch{c}_v"));
+        }
     }
-    Ok(())
+    for i in 1..=built.modal.n {
+        text.push_str(&format!(",eta_{i}"));
+    }
+    text.push('\n');
+    text
+}
+
+fn csv_line(r: &experiment::Row, omega0: f64) -> String {
+    let mut text = format!(
+        "{:.9e},{:.9e},{:.9e},{:.9e}",
+        r.tau,
+        r.tau / omega0,
+        r.w_over_h,
+        r.voltage_v
+    );
+    if r.voltages_v.len() > 1 {
+        for v in &r.voltages_v {
+            text.push_str(&format!(",{v:.9e}"));
+        }
+    }
+    for e in &r.eta {
+        text.push_str(&format!(",{e:.9e}"));
+    }
+    text.push('\n');
+    text
+}
+
+/// The process's peak resident memory (VmHWM of /proc/self/status), KiB; None off Linux.
+fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// Runs that would take more than this (wall seconds) are announced first.
+const SLOW_RUN_S: f64 = 60.0;
+
+/// Times a few thousand steps of a copy of the run and warns when the whole would take longer
+/// than `SLOW_RUN_S` (an upper bound: a suppressed run may stop early).
+fn warn_if_slow(sim: &panel_flutter::simulation::Simulation, duration_tau: f64) {
+    const PROBE_STEPS: usize = 2000;
+    let mut probe = sim.clone();
+    probe.switch_controller(probe.has_controller());
+    let start = std::time::Instant::now();
+    for _ in 0..PROBE_STEPS {
+        if probe.step().is_err() {
+            return;
+        }
+    }
+    let per_step = start.elapsed().as_secs_f64() / PROBE_STEPS as f64;
+    let steps = duration_tau / sim.dt();
+    let estimate = steps * per_step;
+    if estimate > SLOW_RUN_S {
+        eprintln!(
+            "warning: this run is {steps:.3e} steps of dtau {:.3e} and will take about {:.0} s ({:.1} min); a shorter --duration-tau or a coarser simulation.dt_tau is faster",
+            sim.dt(),
+            estimate,
+            estimate / 60.0
+        );
+    }
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {

@@ -194,12 +194,35 @@ fn step_or_diverged(sim: &mut Simulation) -> Result<Option<String>> {
     }
 }
 
-/// Runs and records. A divergence ends the run and is reported in the summary, not lost.
+/// Runs and records, keeping every recorded row. A divergence ends the run and is reported in
+/// the summary, not lost. For long runs use [`run_with`], which streams the rows.
 pub fn run(
     sim: &mut Simulation,
     options: &RunOptions,
-    mut progress: impl FnMut(f64),
+    progress: impl FnMut(f64),
 ) -> Result<(Vec<Row>, RunSummary)> {
+    let mut rows = Vec::new();
+    let summary = run_with(sim, options, progress, &mut |row: &Row| {
+        rows.push(row.clone());
+        Ok(())
+    })?;
+    Ok((rows, summary))
+}
+
+/// The summary looks back at most this far (tau); up to runs of 5 `MAX_LOOKBACK_TAU` its
+/// windows are the stated fractions of the run, beyond that they stop growing, so memory stays
+/// bounded however long the run.
+pub const MAX_LOOKBACK_TAU: f64 = 200.0;
+
+/// Runs, handing every recorded row to `sink` as it is made (a CSV or .rrd writer), and keeps
+/// only the last stretch of the history that the summary reads: memory does not grow with the
+/// length of the run. A divergence ends the run and is reported in the summary.
+pub fn run_with(
+    sim: &mut Simulation,
+    options: &RunOptions,
+    mut progress: impl FnMut(f64),
+    sink: &mut dyn FnMut(&Row) -> Result<()>,
+) -> Result<RunSummary> {
     let duration = options.duration_tau;
     if !(duration.is_finite() && duration > 0.0) {
         return Err(PanelError::field(
@@ -219,25 +242,34 @@ pub fn run(
         && sim.timing() == ControlTiming::Continuous
         && sim.linear_growth_rate()? < 0.0;
     let start_tau = sim.tau();
+    let controlled_from = switch_on.unwrap_or(start_tau);
     let channels = sim.voltages().len();
     let mut stats = VoltageStats::new(channels);
-    let mut taus = Vec::new();
-    let mut ws = Vec::new();
-    let mut rows = Vec::new();
-    let record = |sim: &Simulation, rows: &mut Vec<Row>| {
-        rows.push(Row {
-            tau: sim.tau(),
-            w_over_h: sim.w_over_h(),
-            voltage_v: sim.voltage(),
-            voltages_v: sim.voltages().to_vec(),
-            eta: sim.eta().to_vec(),
-        })
+    let mut online = OnlineWindows::new(
+        controlled_from,
+        has_controller && controlled_from > start_tau,
+    );
+    let lookback =
+        (SETTLED_WINDOW_FRACTION * duration).clamp(SUPPRESSION_CHECK_TAU, MAX_LOOKBACK_TAU);
+    let mut trace: std::collections::VecDeque<(f64, f64)> = std::collections::VecDeque::new();
+    let row = |sim: &Simulation| Row {
+        tau: sim.tau(),
+        w_over_h: sim.w_over_h(),
+        voltage_v: sim.voltage(),
+        voltages_v: sim.voltages().to_vec(),
+        eta: sim.eta().to_vec(),
     };
     if every != usize::MAX {
-        record(sim, &mut rows);
+        sink(&row(sim))?;
     }
-    taus.push(sim.tau());
-    ws.push(sim.w_over_h());
+    let mut keep = |tau: f64, w: f64, trace: &mut std::collections::VecDeque<(f64, f64)>| {
+        online.add(tau, w);
+        trace.push_back((tau, w));
+        while trace.front().is_some_and(|f| f.0 < tau - lookback) {
+            trace.pop_front();
+        }
+    };
+    keep(sim.tau(), sim.w_over_h(), &mut trace);
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -252,13 +284,12 @@ pub fn run(
             diverged = Some(reason);
             break;
         }
-        taus.push(sim.tau());
-        ws.push(sim.w_over_h());
+        keep(sim.tau(), sim.w_over_h(), &mut trace);
         if sim.controller_on() {
             stats.add(sim.voltages(), sim.v_max());
         }
         if sim.steps().is_multiple_of(every as u64) {
-            record(sim, &mut rows);
+            sink(&row(sim))?;
         }
         if sim.tau() - last_report > 0.01 * duration {
             last_report = sim.tau();
@@ -280,23 +311,70 @@ pub fn run(
             break;
         }
     }
-    let controlled_from = switch_on.unwrap_or(start_tau);
     // An early stop counts the steps it did not take as 0 V.
     if stopped_early.is_some() {
         let remaining = ((end - sim.tau()) / sim.dt()).round().max(0.0) as u64;
         stats.count += remaining;
     }
-    let summary = summarise(
-        &taus,
-        &ws,
+    let (taus, ws): (Vec<f64>, Vec<f64>) = trace.into_iter().unzip();
+    Ok(summarise(
+        &Trace {
+            start_tau,
+            taus: &taus,
+            ws: &ws,
+            online: &online,
+        },
         &stats,
         sim,
         controlled_from,
         has_controller,
         diverged,
         stopped_early,
-    );
-    Ok((rows, summary))
+    ))
+}
+
+/// What the summary needs from the whole run, gathered step by step.
+struct OnlineWindows {
+    controlled_from: f64,
+    /// Peak |w/h| in the `SUPPRESSION_CHECK_TAU` before switch-on (when it comes on later).
+    before_switch_on: Option<f64>,
+    /// tau of the sample after the last one at or above the suppression threshold, once the
+    /// controller is on (None: none was above).
+    after_last_above: Option<f64>,
+    last_was_above: bool,
+}
+
+impl OnlineWindows {
+    fn new(controlled_from: f64, switches_on_later: bool) -> OnlineWindows {
+        OnlineWindows {
+            controlled_from,
+            before_switch_on: switches_on_later.then_some(0.0),
+            after_last_above: None,
+            last_was_above: false,
+        }
+    }
+
+    fn add(&mut self, tau: f64, w: f64) {
+        if let Some(peak) = self.before_switch_on.as_mut() {
+            if tau >= self.controlled_from - SUPPRESSION_CHECK_TAU && tau <= self.controlled_from {
+                *peak = peak.max(w.abs());
+            }
+        }
+        if tau >= self.controlled_from {
+            if self.last_was_above {
+                self.after_last_above = Some(tau);
+            }
+            self.last_was_above = w.abs() >= SUPPRESSION_THRESHOLD_W_OVER_H;
+        }
+    }
+}
+
+/// The kept stretch of the history and the online quantities.
+struct Trace<'a> {
+    start_tau: f64,
+    taus: &'a [f64],
+    ws: &'a [f64],
+    online: &'a OnlineWindows,
 }
 
 fn window_peak(taus: &[f64], ws: &[f64], from: f64, to: f64) -> f64 {
@@ -330,8 +408,7 @@ pub fn crossing_frequency(taus: &[f64], ws: &[f64], from: f64) -> Option<f64> {
 }
 
 fn summarise(
-    taus: &[f64],
-    ws: &[f64],
+    trace: &Trace<'_>,
     stats: &VoltageStats,
     sim: &mut Simulation,
     controlled_from: f64,
@@ -339,12 +416,13 @@ fn summarise(
     diverged: Option<String>,
     stopped_early: Option<String>,
 ) -> RunSummary {
-    let t_start = taus[0];
+    let (taus, ws) = (trace.taus, trace.ws);
+    let t_start = trace.start_tau;
     let t_end = *taus.last().unwrap_or(&t_start);
     let span = t_end - t_start;
-    let lco_from = t_end - SETTLED_WINDOW_FRACTION * span;
+    let lco_from = t_end - (SETTLED_WINDOW_FRACTION * span).min(MAX_LOOKBACK_TAU);
     let lco_amplitude = window_peak(taus, ws, lco_from, t_end);
-    let c = SETTLE_COMPARE_FRACTION * span;
+    let c = (SETTLE_COMPARE_FRACTION * span).min(0.5 * MAX_LOOKBACK_TAU);
     let last = window_peak(taus, ws, t_end - c, t_end);
     let before = window_peak(taus, ws, t_end - 2.0 * c, t_end - c);
     let settled =
@@ -354,7 +432,12 @@ fn summarise(
     } else {
         None
     };
-    let final_amplitude = window_peak(taus, ws, t_end - (0.05 * span).max(sim.dt()), t_end);
+    let final_amplitude = window_peak(
+        taus,
+        ws,
+        t_end - (0.05 * span).min(0.25 * MAX_LOOKBACK_TAU).max(sim.dt()),
+        t_end,
+    );
     let last_check = window_peak(taus, ws, t_end - SUPPRESSION_CHECK_TAU, t_end);
     let v_max = sim.v_max();
     let controlled = has_controller && stats.count > 0;
@@ -368,13 +451,13 @@ fn summarise(
     });
     // Settling: the first instant after which |w/h| stays below the threshold.
     let settling_tau = (suppressed == Some(true)).then(|| {
-        let last_above = taus
-            .iter()
-            .zip(ws)
-            .rposition(|(t, w)| *t >= controlled_from && w.abs() >= SUPPRESSION_THRESHOLD_W_OVER_H);
-        match last_above {
-            Some(i) => taus.get(i + 1).copied().unwrap_or(t_end) - controlled_from,
-            None => 0.0,
+        if trace.online.last_was_above {
+            t_end - controlled_from
+        } else {
+            trace
+                .online
+                .after_last_above
+                .map_or(0.0, |t| t - controlled_from)
         }
     });
     let control = timing_label(sim);
@@ -417,14 +500,7 @@ fn summarise(
         },
         suppressed,
         settling_tau,
-        open_loop_amplitude_w_over_h: (has_controller && controlled_from > t_start).then(|| {
-            window_peak(
-                taus,
-                ws,
-                controlled_from - SUPPRESSION_CHECK_TAU,
-                controlled_from,
-            )
-        }),
+        open_loop_amplitude_w_over_h: trace.online.before_switch_on,
         v_max_v: v_max,
         diverged,
         stopped_early,

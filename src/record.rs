@@ -152,7 +152,80 @@ impl Recorder {
     }
 }
 
-/// Records the rows of a finished run (time series every row, the surface at most 600 times).
+/// A recording of a run written as its rows arrive: the time series every row, the surface at
+/// most `SURFACE_FRAMES` times over the expected number of rows.
+pub struct RunRecorder {
+    recorder: Recorder,
+    sampler: SurfaceSampler,
+    surface_every: usize,
+    omega0: f64,
+    lambda: f64,
+    controller: crate::case::ControllerKind,
+    switch_on_tau: Option<f64>,
+    index: usize,
+}
+
+/// Surface meshes per recording, at most.
+pub const SURFACE_FRAMES: usize = 600;
+
+impl RunRecorder {
+    pub fn create(
+        built: &crate::analysis::BuiltCase,
+        path: &Path,
+        controller: crate::case::ControllerKind,
+        switch_on_tau: Option<f64>,
+        expected_rows: usize,
+    ) -> Result<RunRecorder, RecordError> {
+        Ok(RunRecorder {
+            recorder: Recorder::create(path)?,
+            sampler: SurfaceSampler::new(&built.model, &built.modal, 48),
+            surface_every: expected_rows.div_ceil(SURFACE_FRAMES).max(1),
+            omega0: built.model.omega0,
+            lambda: built.model.case.aero.lambda,
+            controller,
+            switch_on_tau,
+            index: 0,
+        })
+    }
+
+    pub fn log_row(&mut self, r: &crate::experiment::Row) {
+        use crate::case::ControllerKind;
+        let on = self.controller != ControllerKind::None
+            && self.switch_on_tau.is_none_or(|t| r.tau >= t);
+        let name = if on {
+            format!("{:?}", self.controller).to_lowercase()
+        } else {
+            "none".to_string()
+        };
+        self.recorder.log_sample(
+            &RecordSample {
+                step: self.index as u64,
+                time_s: r.tau / self.omega0,
+                tau: r.tau,
+                w_over_h: r.w_over_h,
+                voltage_v: r.voltage_v,
+                eta: &r.eta,
+                lambda: self.lambda,
+            },
+            &name,
+        );
+        if self.index.is_multiple_of(self.surface_every) {
+            self.recorder.log_surface(
+                &self.sampler,
+                &self.sampler.deflection(&r.eta),
+                &ViewSettings::default(),
+            );
+        }
+        self.index += 1;
+    }
+
+    pub fn finish(self) -> Result<PathBuf, RecordError> {
+        self.recorder.finish()
+    }
+}
+
+/// Records the rows of a finished run (time series every row, the surface at most
+/// `SURFACE_FRAMES` times).
 pub fn record_run(
     built: &crate::analysis::BuiltCase,
     rows: &[crate::experiment::Row],
@@ -160,38 +233,9 @@ pub fn record_run(
     controller: crate::case::ControllerKind,
     switch_on_tau: Option<f64>,
 ) -> Result<PathBuf, RecordError> {
-    use crate::case::ControllerKind;
-    let mut recorder = Recorder::create(path)?;
-    let sampler = SurfaceSampler::new(&built.model, &built.modal, 48);
-    let every = rows.len().div_ceil(600).max(1);
-    let omega0 = built.model.omega0;
-    let lambda = built.model.case.aero.lambda;
-    for (i, r) in rows.iter().enumerate() {
-        let on = controller != ControllerKind::None && switch_on_tau.is_none_or(|t| r.tau >= t);
-        let name = if on {
-            format!("{controller:?}").to_lowercase()
-        } else {
-            "none".to_string()
-        };
-        recorder.log_sample(
-            &RecordSample {
-                step: i as u64,
-                time_s: r.tau / omega0,
-                tau: r.tau,
-                w_over_h: r.w_over_h,
-                voltage_v: r.voltage_v,
-                eta: &r.eta,
-                lambda,
-            },
-            &name,
-        );
-        if i % every == 0 {
-            recorder.log_surface(
-                &sampler,
-                &sampler.deflection(&r.eta),
-                &ViewSettings::default(),
-            );
-        }
+    let mut recorder = RunRecorder::create(built, path, controller, switch_on_tau, rows.len())?;
+    for r in rows {
+        recorder.log_row(r);
     }
     recorder.finish()
 }

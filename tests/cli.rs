@@ -492,6 +492,47 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
 }
 
 #[test]
+fn a_long_simulation_runs_in_bounded_memory_and_streams_its_exports() {
+    // The process's own peak memory counter, reported by simulate --json: 4 times the length
+    // (1.4 million steps against 340 000) may not cost more than 8 MiB more. Storing the history
+    // as the previous release did took 24 bytes a step (25 MiB more here) and far more with --csv.
+    let peak = |duration: &str| {
+        let v = simulate_for(duration, &[]);
+        v["process_peak_rss_kib"].as_u64().expect("VmHWM on Linux")
+    };
+    let short = peak("400");
+    let long = peak("1600");
+    assert!(
+        long < short + 8 * 1024,
+        "peak RSS {short} KiB -> {long} KiB"
+    );
+    // The streamed CSV and .rrd are whole: a row every 100 steps, and the recording finished.
+    let csv = scratch("long.csv");
+    let rrd = scratch("long.rrd");
+    let v = simulate_for(
+        "400",
+        &[
+            "--csv",
+            csv.to_str().unwrap(),
+            "--csv-every",
+            "100",
+            "--rrd",
+            rrd.to_str().unwrap(),
+        ],
+    );
+    let steps = v["steps"].as_u64().unwrap() as usize;
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 1 + 1 + steps / 100);
+    assert!(rrd.exists() && !scratch("long.rrd.partial").exists());
+}
+
+fn simulate_for(duration: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["simulate", "--duration-tau", duration, "--json"];
+    args.extend_from_slice(extra);
+    json(&args)
+}
+
+#[test]
 fn a_failed_export_leaves_no_file_behind() {
     let dir = scratch("no-such-dir");
     let target = dir.join("nested").join("out.csv");
