@@ -114,5 +114,33 @@ fn lambda_max_search(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, build, force, integrate, lambda_max_search);
+/// Time per step of a run that LQR has suppressed (the state decays towards zero) against the
+/// open-loop limit cycle: equal when the decayed state is kept out of subnormal numbers.
+fn suppressed_against_open_loop(c: &mut Criterion) {
+    let mut group = c.benchmark_group("suppressed run");
+    group.sample_size(10);
+    for kind in [ControllerKind::None, ControllerKind::Lqr] {
+        let mut case = Case::paper();
+        case.control.controller = kind;
+        let built = BuiltCase::build(&case).expect("build");
+        group.bench_function(format!("1000 tau at lambda 900, {kind:?} from the start"), |b| {
+            b.iter(|| {
+                let mut sim = simulation_for(&built, &case).expect("sim");
+                sim.switch_controller(true);
+                sim.advance_to(1000.0).expect("run");
+                black_box(sim.w_over_h())
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    build,
+    force,
+    integrate,
+    lambda_max_search,
+    suppressed_against_open_loop
+);
 criterion_main!(benches);

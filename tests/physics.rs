@@ -1023,3 +1023,27 @@ fn six_channels_make_feedback_linearisation_exact_with_the_designed_poles() {
     let eig = lqr.closed_loop_eigenvalues(m, 900.0, 0.0).unwrap();
     assert!(eig.iter().all(|z| z.re < 0.0));
 }
+
+#[test]
+fn a_suppressed_run_never_reaches_subnormal_numbers() {
+    // LQR from the start at lambda 900 for 1000 tau: the state decays by some 300 orders of
+    // magnitude. Without the flush to zero it ends near 5e-320, where every operation is slow
+    // (8.5 s for this run against 0.95 s open loop); with it every coordinate is either zero or
+    // a normal number at every step.
+    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let b = BuiltCase::build(&c).unwrap();
+    let mut sim = simulation_for(&b, &c).unwrap();
+    sim.switch_controller(true);
+    let mut subnormal = 0u64;
+    while sim.tau() < 1000.0 {
+        sim.step().unwrap();
+        subnormal += sim
+            .eta()
+            .iter()
+            .chain(sim.eta_dot())
+            .filter(|v| v.is_subnormal())
+            .count() as u64;
+    }
+    assert_eq!(subnormal, 0);
+    assert!(sim.eta().iter().all(|v| *v == 0.0), "{:?}", sim.eta());
+}
