@@ -123,14 +123,17 @@ fn suppressed_against_open_loop(c: &mut Criterion) {
         let mut case = Case::paper();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
-        group.bench_function(format!("1000 tau at lambda 900, {kind:?} from the start"), |b| {
-            b.iter(|| {
-                let mut sim = simulation_for(&built, &case).expect("sim");
-                sim.switch_controller(true);
-                sim.advance_to(1000.0).expect("run");
-                black_box(sim.w_over_h())
-            })
-        });
+        group.bench_function(
+            format!("1000 tau at lambda 900, {kind:?} from the start"),
+            |b| {
+                b.iter(|| {
+                    let mut sim = simulation_for(&built, &case).expect("sim");
+                    sim.switch_controller(true);
+                    sim.advance_to(1000.0).expect("run");
+                    black_box(sim.w_over_h())
+                })
+            },
+        );
     }
     group.finish();
 }

@@ -120,6 +120,11 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
         }
         Err(e) => return Err(e),
     };
+    if model.has_coupling() {
+        notes.push(
+            "the lay-up has bending-stretching coupling (B != 0): the natural frequencies and T0_cr above are of the bending stiffness alone; the modal basis, lambda_cr and the nonlinear model include the coupling (its in-plane response condensed into the modal stiffness, and the quadratic modal force)".into(),
+        );
+    }
     if flutter.is_none() && notes.is_empty() {
         notes.push(format!(
             "no flutter boundary below lambda = {}",

@@ -37,6 +37,9 @@ pub struct CubicTensor {
     c: Vec<f64>,
     /// E[p][j][t] = C_(p)(jt), pair_count x N x N entries.
     by_pair: Vec<f64>,
+    /// Quadratic terms of a lay-up with bending-stretching coupling: G[r][p], N x pair_count,
+    /// with the energy U3 = sum_r eta_r sum_p G_rp x_p (empty: none).
+    pub quadratic: Vec<f64>,
 }
 
 /// Scratch space for force and tangent evaluation, so the time loop allocates nothing.
@@ -44,6 +47,8 @@ pub struct CubicTensor {
 pub struct CubicWork {
     /// x_p = multiplicity * eta_i eta_j
     x: Vec<f64>,
+    /// q_p = sum_r eta_r G_rp (quadratic terms only)
+    q: Vec<f64>,
     /// g_p = sum_p' C_pp' x_p'
     g: Vec<f64>,
     /// y_(p, j) = sum_t C_(p)(jt) eta_t
@@ -77,6 +82,7 @@ impl CubicTensor {
             pair_count: np,
             c,
             by_pair,
+            quadratic: Vec::new(),
         }
     }
 
@@ -106,6 +112,7 @@ impl CubicTensor {
     pub fn work(&self) -> CubicWork {
         CubicWork {
             x: vec![0.0; self.pair_count],
+            q: vec![0.0; self.pair_count],
             g: vec![0.0; self.pair_count],
             y: vec![0.0; self.pair_count * self.n],
         }
@@ -125,7 +132,8 @@ impl CubicTensor {
         }
     }
 
-    /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t.
+    /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t, plus the
+    /// quadratic force dU3/d eta_k = sum_p G_kp x_p + 2 sum_j eta_j q_(kj) when there is one.
     pub fn force(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) {
         self.fill_g(eta, work);
         let n = self.n;
@@ -137,6 +145,35 @@ impl CubicTensor {
                     .zip(eta)
                     .map(|(&p, e)| work.g[p] * e)
                     .sum::<f64>();
+        }
+        if self.quadratic.is_empty() {
+            return;
+        }
+        self.fill_q(eta, work);
+        let np = self.pair_count;
+        for k in 0..n {
+            let gk = &self.quadratic[k * np..(k + 1) * np];
+            let mut f = gk.iter().zip(&work.x).map(|(g, x)| g * x).sum::<f64>();
+            let row = &self.pair[k * n..(k + 1) * n];
+            f += 2.0
+                * row
+                    .iter()
+                    .zip(eta)
+                    .map(|(&p, e)| work.q[p] * e)
+                    .sum::<f64>();
+            force[k] += f;
+        }
+    }
+
+    /// q_p = sum_r eta_r G_rp.
+    fn fill_q(&self, eta: &[f64], work: &mut CubicWork) {
+        let np = self.pair_count;
+        work.q.iter_mut().for_each(|v| *v = 0.0);
+        for (r, e) in eta.iter().enumerate().take(self.n) {
+            let gr = &self.quadratic[r * np..(r + 1) * np];
+            for (q, g) in work.q.iter_mut().zip(gr) {
+                *q += e * g;
+            }
         }
     }
 
@@ -168,13 +205,42 @@ impl CubicTensor {
                 tangent[k * n + j] = 2.0 * work.g[pk[j]] + 4.0 * acc;
             }
         }
+        if self.quadratic.is_empty() {
+            return;
+        }
+        // d f2_k / d eta_l = 2 sum_j (G_k,(lj) + G_l,(kj)) eta_j + 2 q_(kl); `force` filled q.
+        let np = self.pair_count;
+        for k in 0..n {
+            let pk = &self.pair[k * n..(k + 1) * n];
+            let gk = &self.quadratic[k * np..(k + 1) * np];
+            for l in 0..n {
+                let pl = &self.pair[l * n..(l + 1) * n];
+                let gl = &self.quadratic[l * np..(l + 1) * np];
+                let mut acc = 0.0;
+                for j in 0..n {
+                    acc += (gk[pl[j]] + gl[pk[j]]) * eta[j];
+                }
+                tangent[k * n + l] += 2.0 * acc + 2.0 * work.q[pk[l]];
+            }
+        }
     }
 
-    /// Strain energy of the cubic force, 1/4 eta . f(eta) (f is homogeneous of degree three).
+    /// Strain energy of the nonlinear force: U4 = 1/4 eta . f_cubic(eta) plus, with coupling,
+    /// U3 = sum_p q_p x_p.
     pub fn energy(&self, eta: &[f64], work: &mut CubicWork) -> f64 {
         self.fill_g(eta, work);
         // U = 1/2 sum_p x_p g_p (each unordered pair counted with its multiplicity).
-        0.5 * work.x.iter().zip(&work.g).map(|(x, g)| x * g).sum::<f64>()
+        let quartic = 0.5 * work.x.iter().zip(&work.g).map(|(x, g)| x * g).sum::<f64>();
+        if self.quadratic.is_empty() {
+            return quartic;
+        }
+        self.fill_q(eta, work);
+        quartic + work.q.iter().zip(&work.x).map(|(q, x)| q * x).sum::<f64>()
+    }
+
+    /// Largest |G_rp| of the quadratic terms (0 without them).
+    pub fn largest_quadratic(&self) -> f64 {
+        self.quadratic.iter().fold(0.0, |a: f64, g| a.max(g.abs()))
     }
 }
 
@@ -571,10 +637,11 @@ pub fn select_modes(model: &PanelModel, count: usize, selection: ModeSelection) 
 
 /// Values and slopes of the basis at every quadrature point of every element.
 struct BasisAtQuad {
-    /// [element][quad point][mode] of (w, w_x, w_y)
+    /// [element][quad point][mode] of (w, w_x, w_y) and the curvature (-w_xx, -w_yy, -2 w_xy)
     w: Vec<f64>,
     wx: Vec<f64>,
     wy: Vec<f64>,
+    curvature: Vec<Vector3<f64>>,
     nq: usize,
     n: usize,
 }
@@ -587,25 +654,38 @@ impl BasisAtQuad {
         let mut w = vec![0.0; ne * nq * n];
         let mut wx = w.clone();
         let mut wy = w.clone();
+        let mut curvature = vec![Vector3::zeros(); ne * nq * n];
         for e in 0..ne {
             let dofs = model.mesh.bending_dofs(e);
             for (g, q) in model.quad.iter().enumerate() {
                 for (r, s) in shapes.iter().enumerate() {
                     let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+                    let mut kappa = Vector3::zeros();
                     for i in 0..NB {
                         let v = s[dofs[i]];
                         a += q.shape.n[i] * v;
                         b += q.shape.nx[i] * v;
                         c += q.shape.ny[i] * v;
+                        kappa +=
+                            Vector3::new(-q.shape.nxx[i], -q.shape.nyy[i], -2.0 * q.shape.nxy[i])
+                                * v;
                     }
                     let k = (e * nq + g) * n + r;
                     w[k] = a;
                     wx[k] = b;
                     wy[k] = c;
+                    curvature[k] = kappa;
                 }
             }
         }
-        BasisAtQuad { w, wx, wy, nq, n }
+        BasisAtQuad {
+            w,
+            wx,
+            wy,
+            curvature,
+            nq,
+            n,
+        }
     }
 
     fn at(&self, e: usize, g: usize) -> usize {
@@ -657,6 +737,33 @@ pub fn select_coalescence(model: &PanelModel, count: usize) -> Result<Basis> {
     })
 }
 
+/// Largest |G_rp| of the quadratic modal terms of the case's basis, computed whether or not
+/// the lay-up has coupling (a symmetric lay-up must give zero), with the largest cubic
+/// coefficient for scale: (quadratic, cubic).
+pub fn coupling_magnitudes(model: &PanelModel) -> Result<(f64, f64)> {
+    let case = &model.case;
+    let basis = choose_basis(model, case.modes.count, case.modes.selection)?;
+    let h = case.plate.h;
+    let shapes_m: Vec<Vec<f64>> = basis
+        .modes
+        .iter()
+        .map(|m| m.mode.shape.iter().map(|v| v * h).collect())
+        .collect();
+    let scale =
+        1.0 / (model.rho_h * case.plate.a * case.plate.b * h * h * model.omega0 * model.omega0);
+    let at_quad = BasisAtQuad::new(model, &shapes_m);
+    let coupling = bending_stretching(model, &at_quad, scale, true)?;
+    let cubic = cubic_tensor(model, &at_quad, scale)?;
+    let largest_cubic = cubic.c.iter().fold(0.0, |a: f64, c| a.max(c.abs()));
+    Ok((
+        coupling
+            .quadratic
+            .iter()
+            .fold(0.0, |a: f64, g| a.max(g.abs())),
+        largest_cubic,
+    ))
+}
+
 /// The linear part of the reduced model (no cubic tensor): for flutter boundaries with many
 /// modes, e.g. the converged lambda_cr.
 pub fn reduce_linear(
@@ -671,11 +778,6 @@ pub fn reduce_linear(
 /// Builds the reduced model from the full one (physics.md section 4).
 pub fn reduce(model: &PanelModel) -> Result<ModalModel> {
     let case = &model.case;
-    if model.has_coupling() {
-        return Err(PanelError::Model(
-            "the lay-up has bending-extension coupling (B != 0); the nonlinear modal model covers symmetric lay-ups only".into(),
-        ));
-    }
     let basis = choose_basis(model, case.modes.count, case.modes.selection)?;
     reduce_basis(model, basis, true)
 }
@@ -708,7 +810,6 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
             spanwise_half_waves: *nh,
         })
         .collect();
-    let omega2 = k0.diagonal();
     let scale = 1.0 / (reference_mass * h * h * w0sq);
 
     let basis = BasisAtQuad::new(model, &shapes_m);
@@ -718,12 +819,12 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
     let mut g = DMatrix::zeros(n, n);
     for e in 0..ne {
         for (gi, q) in model.quad.iter().enumerate() {
-            let k0 = basis.at(e, gi);
+            let at = basis.at(e, gi);
             let n0 = model.prestress_per_t0[e * model.quad.len() + gi];
             for r in 0..n {
                 for s in 0..n {
-                    let (wr, wxr, wyr) = (basis.w[k0 + r], basis.wx[k0 + r], basis.wy[k0 + r]);
-                    let (ws, wxs, wys) = (basis.w[k0 + s], basis.wx[k0 + s], basis.wy[k0 + s]);
+                    let (wr, wxr, wyr) = (basis.w[at + r], basis.wx[at + r], basis.wy[at + r]);
+                    let (ws, wxs, wys) = (basis.w[at + s], basis.wx[at + s], basis.wy[at + s]);
                     kg[(r, s)] += q.weight
                         * (n0[0] * wxr * wxs + n0[1] * wyr * wys + n0[2] * (wxr * wys + wyr * wxs));
                     ka[(r, s)] += q.weight * wr * wxs;
@@ -741,15 +842,37 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
     let input = DMatrix::from_fn(n, channels, |i, c| {
         dot(&shapes_m[i], &model.piezo_load[c]) * scale
     });
-    let thermal = DVector::from_iterator(
+    let mut thermal = DVector::from_iterator(
         n,
         shapes_m.iter().map(|s| dot(s, &model.thermal_load) * scale),
     );
-    let cubic = if with_cubic {
+    // Bending-stretching coupling (B != 0): a softer linear stiffness, the thermal membrane
+    // strain's moment, and the quadratic modal force (all zero for a symmetric lay-up).
+    let coupling = bending_stretching(model, &basis, scale, false)?;
+    let k0 = k0 + &coupling.stiffness;
+    let omega2 = k0.diagonal();
+    // With coupling the basis modes' frequencies are their Rayleigh quotients on k0.
+    let modes: Vec<ModeInfo> = modes
+        .into_iter()
+        .zip(omega2.iter())
+        .map(|(m, w2)| {
+            let w = w2.max(0.0).sqrt();
+            ModeInfo {
+                frequency_hz: w * omega0 / (2.0 * std::f64::consts::PI),
+                omega_over_omega0: w,
+                ..m
+            }
+        })
+        .collect();
+    thermal += &coupling.thermal;
+    let mut cubic = if with_cubic {
         cubic_tensor(model, &basis, scale)?
     } else {
         CubicTensor::zero(n)
     };
+    if with_cubic {
+        cubic.quadratic = coupling.quadratic;
+    }
     let (xo, yo) = (
         case.observation.x_over_a * case.plate.a,
         case.observation.y_over_b * case.plate.b,
@@ -780,6 +903,130 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// What bending-stretching coupling (B != 0) adds to the modal model, in tau units.
+struct Coupling {
+    /// int e_L,r^T B kappa_s: the in-plane response to bending softens the linear stiffness.
+    stiffness: DMatrix<f64>,
+    /// -int kappa_r^T B eps0 per degree: the moment of the thermal membrane strain.
+    thermal: DVector<f64>,
+    /// G[r][p] = int e_p^T N_L,r, with N_L,r = A e_L,r + B kappa_r the membrane force of mode r
+    /// and e_p the nonlinear strain of pair p: U3 = int e_nl^T N_L.
+    quadratic: Vec<f64>,
+}
+
+/// The in-plane condensation of the linear coupling: for each mode, K_m u_L,r =
+/// -int B_m^T B kappa_r and e_L,r = B_m u_L,r. With the equilibrium of u_L the condensed
+/// energy's order-2 part is 1/2 int (kappa^T D kappa + e_L^T B kappa), its order-3 part
+/// int e_nl^T (A e_L + B kappa) (the in-plane solution of the nonlinear strain drops out), and
+/// the order-4 part the cubic tensor's.
+fn bending_stretching(
+    model: &PanelModel,
+    basis: &BasisAtQuad,
+    scale: f64,
+    even_if_symmetric: bool,
+) -> Result<Coupling> {
+    let n = basis.n;
+    let ne = model.mesh.element_count();
+    let nq = model.quad.len();
+    let map = &model.inplane_map;
+    let mut pairs = Vec::new();
+    for r in 0..n {
+        for s in r..n {
+            pairs.push((r, s));
+        }
+    }
+    let np = pairs.len();
+    let mut stiffness = DMatrix::zeros(n, n);
+    let mut thermal = DVector::zeros(n);
+    let mut quadratic = vec![0.0; n * np];
+    if !model.has_coupling() && !even_if_symmetric {
+        return Ok(Coupling {
+            stiffness,
+            thermal,
+            quadratic: Vec::new(),
+        });
+    }
+    let mut e_linear = vec![Vector3::zeros(); n * ne * nq];
+    let mut rhs_full = vec![0.0; map.full_count()];
+    for r in 0..n {
+        rhs_full.iter_mut().for_each(|v| *v = 0.0);
+        for e in 0..ne {
+            let lam = model.laminate(e);
+            let dofs = model.mesh.inplane_dofs(e);
+            for (g, q) in model.quad.iter().enumerate() {
+                let moment_force = lam.b * basis.curvature[basis.at(e, g) + r] * q.weight;
+                for (i, &d) in dofs.iter().enumerate() {
+                    rhs_full[d] -= membrane_row_dot(&q.shape, i, &moment_force);
+                }
+            }
+        }
+        let mut u = map.to_free(&rhs_full);
+        model.k_membrane_factor.solve_in_place(&mut u);
+        let u = map.to_full(&u);
+        for e in 0..ne {
+            let dofs = model.mesh.inplane_dofs(e);
+            for (g, q) in model.quad.iter().enumerate() {
+                let mut em = Vector3::zeros();
+                for (i, &d) in dofs.iter().enumerate() {
+                    em += membrane_row_vec(&q.shape, i) * u[d];
+                }
+                e_linear[(r * ne + e) * nq + g] = em;
+            }
+        }
+    }
+    for e in 0..ne {
+        let lam = model.laminate(e);
+        for (g, q) in model.quad.iter().enumerate() {
+            let at = basis.at(e, g);
+            let w = q.weight;
+            let eps0 = model.membrane_strain_per_t0[e * nq + g];
+            // Nonlinear strain of each pair at this point.
+            let e_pair: Vec<Vector3<f64>> = pairs
+                .iter()
+                .map(|&(a, b)| {
+                    let (xa, ya, xb, yb) = (
+                        basis.wx[at + a],
+                        basis.wy[at + a],
+                        basis.wx[at + b],
+                        basis.wy[at + b],
+                    );
+                    Vector3::new(0.5 * xa * xb, 0.5 * ya * yb, 0.5 * (xa * yb + ya * xb))
+                })
+                .collect();
+            for r in 0..n {
+                let kappa_r = basis.curvature[at + r];
+                let el_r = e_linear[(r * ne + e) * nq + g];
+                thermal[r] -= w * kappa_r.dot(&(lam.b * eps0));
+                for s in 0..n {
+                    stiffness[(r, s)] += w * el_r.dot(&(lam.b * basis.curvature[at + s]));
+                }
+                let n_linear = lam.a * el_r + lam.b * kappa_r;
+                for (p, ep) in e_pair.iter().enumerate() {
+                    quadratic[r * np + p] += w * ep.dot(&n_linear);
+                }
+            }
+        }
+    }
+    let stiffness = (&stiffness + stiffness.transpose()) * (0.5 * scale);
+    let thermal = thermal * scale;
+    quadratic.iter_mut().for_each(|g| *g *= scale);
+    if quadratic
+        .iter()
+        .chain(stiffness.iter())
+        .any(|v| !v.is_finite())
+    {
+        return Err(PanelError::numerical(
+            "bending-stretching coupling",
+            "non-finite coefficient",
+        ));
+    }
+    Ok(Coupling {
+        stiffness,
+        thermal,
+        quadratic,
+    })
 }
 
 /// In-plane condensation and the cubic tensor C_(rs)(it) = int eps_rs^T A eps_it.

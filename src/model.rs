@@ -48,6 +48,8 @@ pub struct PanelModel {
     pub k_membrane_factor: BandedCholesky,
     /// In-plane stress resultants (Nx, Ny, Nxy) at each element's quadrature points for T0 = 1 C.
     pub prestress_per_t0: Vec<Vector3<f64>>,
+    /// The membrane strain of that thermal state at the same points, for T0 = 1 C.
+    pub membrane_strain_per_t0: Vec<Vector3<f64>>,
     /// Bending load of the thermal moment for T0 = 1 C, over all bending dofs.
     pub thermal_load: Vec<f64>,
     /// Bending load of each actuator channel for 1 V, over all bending dofs.
@@ -291,6 +293,7 @@ impl PanelModel {
 
         // Prestress N0 = A eps0 - N_T theta, and its geometric stiffness.
         let mut prestress_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
+        let mut membrane_strain_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
         let mut kg_elements = Vec::with_capacity(mesh.element_count());
         for e in elements.clone() {
             let lam = laminate_of(e);
@@ -303,6 +306,7 @@ impl PanelModel {
                 }
                 let n0 = lam.a * eps - lam.n_thermal * theta(e, q);
                 prestress_per_t0.push(n0);
+                membrane_strain_per_t0.push(eps);
                 let sh = &q.shape;
                 for i in 0..NB {
                     let gx = n0[0] * sh.nx[i] + n0[2] * sh.ny[i];
@@ -339,6 +343,7 @@ impl PanelModel {
             k_geometric,
             k_membrane_factor,
             prestress_per_t0,
+            membrane_strain_per_t0,
             thermal_load,
             piezo_load,
         })

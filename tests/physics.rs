@@ -1047,3 +1047,251 @@ fn a_suppressed_run_never_reaches_subnormal_numbers() {
     assert_eq!(subnormal, 0);
     assert!(sim.eta().iter().all(|v| *v == 0.0), "{:?}", sim.eta());
 }
+
+// ---------------------------------------------------------------- unsymmetric lay-ups
+
+/// The antisymmetric cross-ply [0/90] of the graphite/epoxy plies (B11 = -B22 != 0), bare.
+fn cross_ply(overrides: &[&str]) -> Case {
+    let mut o = vec![
+        "pzt.enabled=false",
+        "plies=[{material=\"graphite-epoxy\",angle_deg=0.0,thickness=0.5e-3},{material=\"graphite-epoxy\",angle_deg=90.0,thickness=0.5e-3}]",
+    ];
+    o.extend_from_slice(overrides);
+    case(Case::paper(), &o)
+}
+
+/// Composite 4-point Gauss-Legendre rule on [0, l] with `panels` panels.
+fn gauss(l: f64, panels: usize) -> Vec<(f64, f64)> {
+    let (p, w) = (
+        [
+            -0.861_136_311_594_052_6,
+            -0.339_981_043_584_856_3,
+            0.339_981_043_584_856_3,
+            0.861_136_311_594_052_6,
+        ],
+        [
+            0.347_854_845_137_453_9,
+            0.652_145_154_862_546_1,
+            0.652_145_154_862_546_1,
+            0.347_854_845_137_453_9,
+        ],
+    );
+    let h = l / panels as f64;
+    (0..panels)
+        .flat_map(|k| (0..4).map(move |i| ((k as f64 + 0.5 + 0.5 * p[i]) * h, 0.5 * h * w[i])))
+        .collect()
+}
+
+/// Rayleigh-Ritz for the fundamental frequency (rad/s) of a simply supported plate with
+/// immovable edges and bending-stretching coupling, written here: w in sin(m pi x/a)
+/// sin(n pi y/b), u and v in sin(i pi x/a) sin(j pi y/b) (zero on every edge), the in-plane
+/// terms condensed out (no in-plane inertia). `coupled = false` drops B.
+fn ritz_fundamental(c: &Case, bending_terms: usize, inplane_terms: usize, coupled: bool) -> f64 {
+    let lam = bare_laminate(c).unwrap();
+    let (a, b) = (c.plate.a, c.plate.b);
+    let bm = if coupled {
+        lam.b
+    } else {
+        nalgebra::Matrix3::zeros()
+    };
+    let (nw, nu) = (
+        bending_terms * bending_terms,
+        2 * inplane_terms * inplane_terms,
+    );
+    let mut kww = DMatrix::<f64>::zeros(nw, nw);
+    let mut kwu = DMatrix::<f64>::zeros(nw, nu);
+    let mut kuu = DMatrix::<f64>::zeros(nu, nu);
+    let (gx, gy) = (gauss(a, 24), gauss(b, 24));
+    let mut kappa = vec![nalgebra::Vector3::zeros(); nw];
+    let mut eps = vec![nalgebra::Vector3::zeros(); nu];
+    for &(x, wx) in &gx {
+        for &(y, wy) in &gy {
+            let weight = wx * wy;
+            for m in 0..bending_terms {
+                for n in 0..bending_terms {
+                    let (p, q) = ((m + 1) as f64 * PI / a, (n + 1) as f64 * PI / b);
+                    let (sx, cx, sy, cy) =
+                        ((p * x).sin(), (p * x).cos(), (q * y).sin(), (q * y).cos());
+                    // kappa = (-w_xx, -w_yy, -2 w_xy)
+                    kappa[m * bending_terms + n] = nalgebra::Vector3::new(
+                        p * p * sx * sy,
+                        q * q * sx * sy,
+                        -2.0 * p * q * cx * cy,
+                    );
+                }
+            }
+            for i in 0..inplane_terms {
+                for j in 0..inplane_terms {
+                    let (p, q) = ((i + 1) as f64 * PI / a, (j + 1) as f64 * PI / b);
+                    let (sx, cx, sy, cy) =
+                        ((p * x).sin(), (p * x).cos(), (q * y).sin(), (q * y).cos());
+                    let k = i * inplane_terms + j;
+                    // u term: (u_x, 0, u_y); v term: (0, v_y, v_x)
+                    eps[k] = nalgebra::Vector3::new(p * cx * sy, 0.0, q * sx * cy);
+                    eps[inplane_terms * inplane_terms + k] =
+                        nalgebra::Vector3::new(0.0, q * sx * cy, p * cx * sy);
+                }
+            }
+            for r in 0..nw {
+                let dk = lam.d * kappa[r];
+                let bk = bm.transpose() * kappa[r];
+                for s in 0..nw {
+                    kww[(r, s)] += weight * dk.dot(&kappa[s]);
+                }
+                for s in 0..nu {
+                    kwu[(r, s)] += weight * bk.dot(&eps[s]);
+                }
+            }
+            for r in 0..nu {
+                let ae = lam.a * eps[r];
+                for s in 0..nu {
+                    kuu[(r, s)] += weight * ae.dot(&eps[s]);
+                }
+            }
+        }
+    }
+    let kuw: DMatrix<f64> = kuu.clone().lu().solve(&kwu.transpose()).unwrap();
+    let condensed: DMatrix<f64> = &kww - &kwu * kuw;
+    let mass = lam.mass_per_area * a * b / 4.0;
+    let k = (&condensed + condensed.transpose()) * (0.5 / mass);
+    let lowest = k
+        .symmetric_eigen()
+        .eigenvalues
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    lowest.sqrt()
+}
+
+#[test]
+fn an_unsymmetric_lay_up_runs_and_its_coupled_frequency_matches_rayleigh_ritz() {
+    // A symmetric lay-up has no quadratic terms (computed anyway, to round-off), the cross-ply
+    // has them; the nonlinear model no longer refuses it.
+    let sym = BuiltCase::build(&case(Case::paper(), &["pzt.enabled=false"])).unwrap();
+    let (q_sym, c_sym) = panel_flutter::modal::coupling_magnitudes(&sym.model).unwrap();
+    assert!(
+        q_sym <= 1e-10 * c_sym,
+        "symmetric: quadratic {q_sym} vs cubic {c_sym}"
+    );
+    assert!(sym.modal.cubic.quadratic.is_empty());
+    let c = cross_ply(&["modes.selection=\"lowest\"", "modes.count=12"]);
+    let b = BuiltCase::build(&c).unwrap();
+    let (q, cubic) = panel_flutter::modal::coupling_magnitudes(&b.model).unwrap();
+    assert!(
+        q > 1e-3 * cubic,
+        "cross-ply: quadratic {q} vs cubic {cubic}"
+    );
+    assert!(!b.modal.cubic.quadratic.is_empty());
+    // The fundamental frequency of the coupled plate: the lowest eigenvalue of the modal
+    // stiffness (the 24 lowest bending modes as a Ritz basis, the coupling condensed in)
+    // against the Rayleigh-Ritz solution above. Both are upper bounds that converge from above
+    // (measured: FE 318.7, 316.3, 315.5 rad/s on 12x6, 24x12, 48x24; Ritz 315.3, 313.8, 312.5
+    // with 5/8, 7/12, 11/14 terms), so 1.5 % is allowed, and the mesh must close the gap. B
+    // matters: without it the frequency is 9 % higher.
+    let fe = |nx: usize, ny: usize| {
+        let c = cross_ply(&[&format!("mesh.nx={nx}"), &format!("mesh.ny={ny}")]);
+        let model = panel_flutter::model::PanelModel::build(&c).unwrap();
+        let linear = panel_flutter::modal::reduce_linear(
+            &model,
+            24,
+            panel_flutter::case::ModeSelection::Lowest,
+        )
+        .unwrap();
+        linear
+            .k0
+            .symmetric_eigen()
+            .eigenvalues
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+            * linear.omega0
+    };
+    let ritz = ritz_fundamental(&c, 7, 12, true);
+    let ritz_uncoupled = ritz_fundamental(&c, 7, 12, false);
+    assert!(
+        rel(ritz_uncoupled, ritz) > 0.05,
+        "{ritz_uncoupled} vs {ritz}"
+    );
+    let (coarse, fine) = (fe(12, 6), fe(24, 12));
+    assert!(
+        rel(fine, ritz) < 0.015,
+        "FE {fine} rad/s vs Ritz {ritz} rad/s"
+    );
+    assert!(
+        rel(fine, ritz) < rel(coarse, ritz),
+        "{coarse} -> {fine} vs {ritz}"
+    );
+}
+
+#[test]
+fn an_unsymmetric_lay_up_conserves_energy_without_aerodynamics() {
+    // No flow, no damping, a large initial deflection (w/h = 1.5, where the quadratic and cubic
+    // forces both matter): the modal energy, quadratic terms included, is a constant of motion.
+    let c = cross_ply(&[
+        "aero.lambda=0",
+        "aero.ca=0",
+        "simulation.integrator=\"rk4\"",
+        "simulation.initial_w_over_h=1.5",
+    ]);
+    let b = BuiltCase::build(&c).unwrap();
+    assert!(!b.modal.cubic.quadratic.is_empty());
+    let period = 2.0 * PI / b.modal.omega2[0].sqrt();
+    let fastest = b.modal.omega2.max().sqrt();
+    // RK4 itself loses energy at O(dt^4): a conservative model shows it falling 16 times when
+    // the step halves; a force that is not the energy's gradient would not.
+    let drift = |steps_per_fastest_period: f64| {
+        let c = case(
+            c.clone(),
+            &[&format!(
+                "simulation.dt_tau={}",
+                2.0 * PI / fastest / steps_per_fastest_period
+            )],
+        );
+        let mut sim = simulation_for(&b, &c).unwrap();
+        let e0 = sim.energy();
+        sim.advance_to(200.0 * period).unwrap();
+        (sim.energy() - e0).abs() / e0
+    };
+    let (coarse, fine) = (drift(40.0), drift(80.0));
+    assert!(
+        fine < 1e-5,
+        "relative energy drift {fine:e} over 200 periods"
+    );
+    assert!(
+        coarse / fine > 10.0,
+        "drift {coarse:e} -> {fine:e}: not O(dt^4)"
+    );
+    // The force is the gradient of that energy and the tangent the force's Jacobian (central
+    // differences at a generic state).
+    let m = &b.modal;
+    let n = m.n;
+    let eta: Vec<f64> = (0..n).map(|i| 0.7 - 0.23 * i as f64).collect();
+    let mut work = m.cubic.work();
+    let (mut f, mut t) = (vec![0.0; n], vec![0.0; n * n]);
+    m.cubic.force_and_tangent(&eta, &mut f, &mut t, &mut work);
+    let h = 1e-6;
+    for k in 0..n {
+        let (mut p, mut q) = (eta.clone(), eta.clone());
+        p[k] += h;
+        q[k] -= h;
+        let de = (m.cubic.energy(&p, &mut work) - m.cubic.energy(&q, &mut work)) / (2.0 * h);
+        assert!(
+            (de - f[k]).abs() < 1e-6 * f[k].abs().max(1.0),
+            "force {k}: {de} vs {}",
+            f[k]
+        );
+        let (mut fp, mut fq) = (vec![0.0; n], vec![0.0; n]);
+        m.cubic.force(&p, &mut fp, &mut work);
+        m.cubic.force(&q, &mut fq, &mut work);
+        for i in 0..n {
+            let d = (fp[i] - fq[i]) / (2.0 * h);
+            let scale = t[i * n + k].abs().max(1.0);
+            assert!(
+                (d - t[i * n + k]).abs() < 1e-5 * scale,
+                "tangent ({i},{k}): {d} vs {}",
+                t[i * n + k]
+            );
+        }
+    }
+}
