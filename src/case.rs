@@ -80,9 +80,22 @@ pub struct Pzt {
     /// false leaves the bare laminate (no PZT mass, stiffness or actuation).
     pub enabled: bool,
     pub material: String,
-    /// Thickness of each of the two layers (top and bottom face), m.
+    /// Thickness of each PZT layer, m.
     pub thickness: f64,
+    /// Where the PZT is bonded: both faces (a bimorph driven in opposite polarity: a pure
+    /// moment), or one face only (a moment and an in-plane force: bending-stretching coupling).
+    #[serde(default)]
+    pub faces: PztFaces,
     pub patches: Vec<Patch>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PztFaces {
+    #[default]
+    Both,
+    Top,
+    Bottom,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -333,6 +346,7 @@ impl Case {
                 enabled: true,
                 material: "g1195n".to_string(),
                 thickness: 0.5e-3,
+                faces: PztFaces::Both,
                 patches: vec![Patch {
                     x0: 0.0,
                     x1: round_to_micrometre(PAPER_PATCH_ELEMENTS_X as f64 * dx),

@@ -216,8 +216,13 @@ pub fn bare_laminate(case: &Case) -> Result<Laminate> {
 pub fn patched_laminate(case: &Case) -> Result<Laminate> {
     let mut layers = structural_layers(case)?;
     let [bottom, top] = piezo_layers(case)?;
-    layers.insert(0, bottom);
-    layers.push(top);
+    use crate::case::PztFaces;
+    if matches!(case.pzt.faces, PztFaces::Both | PztFaces::Bottom) {
+        layers.insert(0, bottom);
+    }
+    if matches!(case.pzt.faces, PztFaces::Both | PztFaces::Top) {
+        layers.push(top);
+    }
     Ok(integrate(&layers))
 }
 

@@ -259,6 +259,9 @@ pub struct ModalModel {
     pub kg: DMatrix<f64>,
     /// Phi^T K_A Phi D110/a^3 for lambda = 1.
     pub ka: DMatrix<f64>,
+    /// Geometric stiffness of each channel's in-plane actuation per volt (one-face PZT):
+    /// eta'' + ... + sum_c V_c kgv[c] eta; empty when the actuators push no in-plane force.
+    pub kgv: Vec<DMatrix<f64>>,
     /// Phi^T (rho h G) Phi / (rho h a b), the damping matrix for g_a = 1.
     pub g: DMatrix<f64>,
     /// Modal load per volt, N x m: column c is the load of channel c at 1 V.
@@ -839,9 +842,35 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
     // Piston-theory damping g_a D110/(omega0 a^4) w_t = g_a rho h omega0 w_t, and d/dt = omega0 d/dtau.
     let g = g * (model.rho_h * omega0 * omega0 * scale);
     let channels = model.piezo_load.len();
-    let input = DMatrix::from_fn(n, channels, |i, c| {
+    let mut input = DMatrix::from_fn(n, channels, |i, c| {
         dot(&shapes_m[i], &model.piezo_load[c]) * scale
     });
+    // One-face PZT: the moment of its in-plane strain (through B) and its prestress.
+    let mut kgv = Vec::new();
+    for (c, prestress) in model.piezo_prestress_per_volt.iter().enumerate() {
+        let strain = &model.piezo_membrane_strain_per_volt[c];
+        let mut k = DMatrix::zeros(n, n);
+        for e in 0..ne {
+            let lam = model.laminate(e);
+            for (gi, q) in model.quad.iter().enumerate() {
+                let at = basis.at(e, gi);
+                let np0 = prestress[e * model.quad.len() + gi];
+                let moment = lam.b * strain[e * model.quad.len() + gi];
+                for r in 0..n {
+                    input[(r, c)] -= q.weight * basis.curvature[at + r].dot(&moment) * scale;
+                    let (wxr, wyr) = (basis.wx[at + r], basis.wy[at + r]);
+                    for s in 0..n {
+                        let (wxs, wys) = (basis.wx[at + s], basis.wy[at + s]);
+                        k[(r, s)] += q.weight
+                            * (np0[0] * wxr * wxs
+                                + np0[1] * wyr * wys
+                                + np0[2] * (wxr * wys + wyr * wxs));
+                    }
+                }
+            }
+        }
+        kgv.push(k * scale);
+    }
     let mut thermal = DVector::from_iterator(
         n,
         shapes_m.iter().map(|s| dot(s, &model.thermal_load) * scale),
@@ -890,6 +919,7 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
         k0,
         kg,
         ka,
+        kgv,
         g,
         input,
         thermal,

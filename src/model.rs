@@ -54,6 +54,11 @@ pub struct PanelModel {
     pub thermal_load: Vec<f64>,
     /// Bending load of each actuator channel for 1 V, over all bending dofs.
     pub piezo_load: Vec<Vec<f64>>,
+    /// PZT on one face also pushes in-plane: for each channel at 1 V, the membrane strain and
+    /// the prestress N = A eps - N_p at every element's quadrature points (empty when the
+    /// actuators exert no in-plane force, as a bimorph on both faces).
+    pub piezo_membrane_strain_per_volt: Vec<Vec<Vector3<f64>>>,
+    pub piezo_prestress_per_volt: Vec<Vec<Vector3<f64>>>,
 }
 
 fn curvature_row(sh: &Shape, d: usize) -> Vector3<f64> {
@@ -291,6 +296,48 @@ impl PanelModel {
         k_membrane_factor.solve_in_place(&mut u_thermal);
         let u_thermal = inplane_map.to_full(&u_thermal);
 
+        // In-plane actuation of one-face PZT: K_m u_P = int B_m^T N_p per channel and volt.
+        let pushes_in_plane = patched
+            .as_ref()
+            .is_some_and(|p| p.n_piezo.norm() * case.plate.h > 1e-9 * p.m_piezo.norm());
+        let mut piezo_membrane_strain_per_volt = Vec::new();
+        let mut piezo_prestress_per_volt = Vec::new();
+        if pushes_in_plane {
+            for ch in 0..channels {
+                let on = |e: usize| pick(e) && element_channel[e] == Some(ch);
+                let mut p_piezo = vec![0.0; inplane_map.full_count()];
+                for e in elements.clone().filter(|&e| on(e)) {
+                    let lam = laminate_of(e);
+                    let mdofs = mesh.inplane_dofs(e);
+                    for q in &quad {
+                        for (i, &d) in mdofs.iter().enumerate() {
+                            p_piezo[d] += q.weight * membrane_row(&q.shape, i).dot(&lam.n_piezo);
+                        }
+                    }
+                }
+                let mut u = inplane_map.to_free(&p_piezo);
+                k_membrane_factor.solve_in_place(&mut u);
+                let u = inplane_map.to_full(&u);
+                let mut strains = Vec::with_capacity(mesh.element_count() * quad.len());
+                let mut prestress = Vec::with_capacity(mesh.element_count() * quad.len());
+                for e in elements.clone() {
+                    let lam = laminate_of(e);
+                    let mdofs = mesh.inplane_dofs(e);
+                    for q in &quad {
+                        let mut eps = Vector3::zeros();
+                        for (i, &d) in mdofs.iter().enumerate() {
+                            eps += membrane_row(&q.shape, i) * u[d];
+                        }
+                        let actuation = if on(e) { lam.n_piezo } else { Vector3::zeros() };
+                        strains.push(eps);
+                        prestress.push(lam.a * eps - actuation);
+                    }
+                }
+                piezo_membrane_strain_per_volt.push(strains);
+                piezo_prestress_per_volt.push(prestress);
+            }
+        }
+
         // Prestress N0 = A eps0 - N_T theta, and its geometric stiffness.
         let mut prestress_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
         let mut membrane_strain_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
@@ -346,6 +393,8 @@ impl PanelModel {
             membrane_strain_per_t0,
             thermal_load,
             piezo_load,
+            piezo_membrane_strain_per_volt,
+            piezo_prestress_per_volt,
         })
     }
 

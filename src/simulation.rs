@@ -142,6 +142,9 @@ pub struct Simulation {
     k: Vec<f64>,
     c: Vec<f64>,
     load: Vec<f64>,
+    /// Per-volt geometric stiffness of each channel's in-plane actuation, row-major (one-face
+    /// PZT; empty otherwise).
+    kgv: Vec<Vec<f64>>,
     // Scratch.
     work: CubicWork,
     f: Vec<f64>,
@@ -180,6 +183,7 @@ impl Clone for Simulation {
             k: self.k.clone(),
             c: self.c.clone(),
             load: self.load.clone(),
+            kgv: self.kgv.clone(),
             work: self.work.clone(),
             f: self.f.clone(),
             tangent: self.tangent.clone(),
@@ -327,6 +331,7 @@ impl Simulation {
             k: Vec::new(),
             c: Vec::new(),
             load: Vec::new(),
+            kgv: modal.kgv.iter().map(flatten).collect(),
             work,
             f: vec![0.0; n],
             tangent: vec![0.0; n * n],
@@ -622,13 +627,24 @@ impl Simulation {
         }
     }
 
-    /// eta'' = -C eta' - K eta - f(eta) + load + B V(eta, eta').
+    /// sum_c V_c (kgv_c eta)_i: the stiffness of one-face actuators' in-plane push.
+    fn actuation_stiffness(&self, i: usize, eta: &[f64]) -> f64 {
+        let n = eta.len();
+        self.kgv
+            .iter()
+            .zip(&self.acting)
+            .filter(|(_, v)| **v != 0.0)
+            .map(|(k, v)| v * (0..n).map(|j| k[i * n + j] * eta[j]).sum::<f64>())
+            .sum()
+    }
+
+    /// eta'' = -C eta' - (K + sum_c V_c K_GV,c) eta - f(eta) + load + B V(eta, eta').
     fn rate(&mut self, eta: &[f64], vel: &[f64], out: &mut [f64]) {
         let n = self.modal.n;
         self.evaluate_acting(eta, vel);
         self.modal.cubic.force(eta, &mut self.f, &mut self.work);
         for i in 0..n {
-            let mut s = self.load[i] - self.f[i];
+            let mut s = self.load[i] - self.f[i] - self.actuation_stiffness(i, eta);
             for (ch, v) in self.acting.iter().enumerate() {
                 s += self.modal.input[(i, ch)] * v;
             }
@@ -800,7 +816,8 @@ impl Simulation {
             self.evaluate_acting(&new_eta, &new_vel);
             let mut scale = 0.0f64;
             for i in 0..n {
-                let mut r = a0 * (new_eta[i] - pred[i]) + self.f[i] - self.load[i];
+                let mut r = a0 * (new_eta[i] - pred[i]) + self.f[i] - self.load[i]
+                    + self.actuation_stiffness(i, &new_eta);
                 for (ch, v) in self.acting.iter().enumerate() {
                     r -= self.modal.input[(i, ch)] * v;
                 }
@@ -861,6 +878,14 @@ impl Simulation {
                     self.k[i * n + j] + a1 * self.c[i * n + j] + self.tangent[i * n + j];
             }
             self.jac[i * n + i] += a0;
+        }
+        if !self.kgv.is_empty() {
+            self.evaluate_acting(eta, vel);
+            for (k, v) in self.kgv.iter().zip(&self.acting) {
+                for (j, kv) in self.jac.iter_mut().zip(k) {
+                    *j += v * kv;
+                }
+            }
         }
         if self.controller_on() && self.timing == ControlTiming::Continuous {
             let m = self.modal.channels();

@@ -393,7 +393,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
 
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 18] = [
+    let bad: [(&[&str], &[&str]); 19] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -465,6 +465,10 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
         (
             &["analyze", "--set", "plies=[]"],
             &["plies", "[]", "at least one ply"],
+        ),
+        (
+            &["analyze", "--set", "pzt.faces=left"],
+            &["faces", "left", "both", "top", "bottom"],
         ),
     ];
     for (args, words) in bad {

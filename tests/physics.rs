@@ -1295,3 +1295,58 @@ fn an_unsymmetric_lay_up_conserves_energy_without_aerodynamics() {
         }
     }
 }
+
+#[test]
+fn a_pzt_layer_on_one_face_pushes_in_plane_like_a_uniform_temperature() {
+    // An aluminium plate with one PZT layer on its top face over the whole plate, edges held:
+    // the actuation strain is fully restrained, so 1 V leaves the uniform prestress -N_p, just
+    // as a uniform 1 C leaves -N_T. Both resultants are isotropic here, so the actuators'
+    // geometric stiffness per volt must be the thermal one per degree times N_p / N_T (two
+    // separate in-plane solutions and integrations agreeing).
+    let c = case(
+        Case::isotropic_square(),
+        &[
+            "pzt.enabled=true",
+            "pzt.faces=\"top\"",
+            "pzt.patches=[{x0=0.0,x1=0.3,y0=0.0,y1=0.3}]",
+            "thermal.distribution=\"uniform\"",
+        ],
+    );
+    let lam = panel_flutter::laminate::patched_laminate(&c).unwrap();
+    assert!(lam.b.norm() > 0.0 && lam.n_piezo.norm() > 0.0);
+    assert!((lam.n_piezo[0] - lam.n_piezo[1]).abs() < 1e-12 * lam.n_piezo[0].abs());
+    assert!((lam.n_thermal[0] - lam.n_thermal[1]).abs() < 1e-12 * lam.n_thermal[0].abs());
+    let b = BuiltCase::build(&c).unwrap();
+    let m = &b.modal;
+    assert_eq!(m.kgv.len(), 1);
+    let expected = &m.kg * (lam.n_piezo[0] / lam.n_thermal[0]);
+    let error = (&m.kgv[0] - &expected).norm() / expected.norm();
+    assert!(error < 1e-9, "relative difference {error:e}");
+    // Both faces (the bimorph) push nothing in-plane.
+    let both = BuiltCase::build(&case(c.clone(), &["pzt.faces=\"both\""])).unwrap();
+    assert!(both.modal.kgv.is_empty());
+    // And a one-face patch runs closed loop: LQR suppresses the default panel's limit cycle at
+    // lambda 480 with its leading-edge patch on the top face only.
+    let one = case(
+        Case::paper(),
+        &[
+            "pzt.faces=\"top\"",
+            "control.controller=\"lqr\"",
+            "aero.lambda=480",
+        ],
+    );
+    let b1 = BuiltCase::build(&one).unwrap();
+    let mut sim = simulation_for(&b1, &one).unwrap();
+    let (_, s) = run(
+        &mut sim,
+        &RunOptions {
+            record_every: usize::MAX,
+            switch_on_tau: Some(30.0),
+            ..RunOptions::new(60.0)
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert!(s.open_loop_amplitude_w_over_h.unwrap() > 0.5, "{s:?}");
+    assert_eq!(s.suppressed, Some(true), "{s:?}");
+}
