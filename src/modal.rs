@@ -992,19 +992,8 @@ fn bending_stretching(
                 }
             }
         }
-        let mut u = map.to_free(&rhs_full);
-        model.k_membrane_factor.solve_in_place(&mut u);
-        let u = map.to_full(&u);
-        for e in 0..ne {
-            let dofs = model.mesh.inplane_dofs(e);
-            for (g, q) in model.quad.iter().enumerate() {
-                let mut em = Vector3::zeros();
-                for (i, &d) in dofs.iter().enumerate() {
-                    em += membrane_row_vec(&q.shape, i) * u[d];
-                }
-                e_linear[(r * ne + e) * nq + g] = em;
-            }
-        }
+        let response = membrane_strain_response(model, &rhs_full);
+        e_linear[r * ne * nq..(r + 1) * ne * nq].copy_from_slice(&response);
     }
     for e in 0..ne {
         let lam = model.laminate(e);
@@ -1099,18 +1088,9 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
                 }
             }
         }
-        let mut u = map.to_free(&rhs_full);
-        model.k_membrane_factor.solve_in_place(&mut u);
-        let u = map.to_full(&u);
-        for e in 0..ne {
-            let dofs = model.mesh.inplane_dofs(e);
-            for (g, q) in model.quad.iter().enumerate() {
-                let mut em = Vector3::zeros();
-                for (i, &d) in dofs.iter().enumerate() {
-                    em += membrane_row_vec(&q.shape, i) * u[d];
-                }
-                eps[(p * ne + e) * nq + g] += em;
-            }
+        let response = membrane_strain_response(model, &rhs_full);
+        for (e, r) in eps[p * ne * nq..(p + 1) * ne * nq].iter_mut().zip(&response) {
+            *e += r;
         }
     }
     // Energy is in J for eta = 1; C then scales by 1/(m_ref h^2 omega0^2).
@@ -1140,6 +1120,27 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
         ));
     }
     Ok(CubicTensor::new(n, pair, pairs, c))
+}
+
+/// Solves K_m u = load (over all in-plane dofs) and returns the membrane strain B_m u at every
+/// element's quadrature points, [element][quad point].
+fn membrane_strain_response(model: &PanelModel, load: &[f64]) -> Vec<Vector3<f64>> {
+    let map = &model.inplane_map;
+    let mut u = map.to_free(load);
+    model.k_membrane_factor.solve_in_place(&mut u);
+    let u = map.to_full(&u);
+    let mut out = Vec::with_capacity(model.mesh.element_count() * model.quad.len());
+    for e in 0..model.mesh.element_count() {
+        let dofs = model.mesh.inplane_dofs(e);
+        for q in &model.quad {
+            let mut em = Vector3::zeros();
+            for (i, &d) in dofs.iter().enumerate() {
+                em += membrane_row_vec(&q.shape, i) * u[d];
+            }
+            out.push(em);
+        }
+    }
+    out
 }
 
 fn membrane_row_vec(sh: &Shape, d: usize) -> Vector3<f64> {
