@@ -1089,7 +1089,10 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
             }
         }
         let response = membrane_strain_response(model, &rhs_full);
-        for (e, r) in eps[p * ne * nq..(p + 1) * ne * nq].iter_mut().zip(&response) {
+        for (e, r) in eps[p * ne * nq..(p + 1) * ne * nq]
+            .iter_mut()
+            .zip(&response)
+        {
             *e += r;
         }
     }

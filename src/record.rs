@@ -26,7 +26,10 @@ pub struct RecordSample<'a> {
     pub time_s: f64,
     pub tau: f64,
     pub w_over_h: f64,
+    /// The channel voltage of largest magnitude.
     pub voltage_v: f64,
+    /// Every channel's voltage (logged per channel when there are several).
+    pub voltages_v: &'a [f64],
     pub eta: &'a [f64],
     pub lambda: f64,
 }
@@ -47,6 +50,11 @@ pub const ENTITY_SURFACE: &str = "panel/surface";
 
 pub fn eta_entity(i: usize) -> String {
     format!("panel/eta/{}", i + 1)
+}
+
+/// The voltage of actuator channel c (recorded when there are several channels).
+pub fn channel_voltage_entity(c: usize) -> String {
+    format!("panel/voltage_v/ch{c}")
 }
 
 impl Recorder {
@@ -84,6 +92,11 @@ impl Recorder {
         // Logging into a file sink fails only once the sink is gone; finish() reports that.
         let _ = rec.log(ENTITY_W, &rerun::Scalars::new([s.w_over_h]));
         let _ = rec.log(ENTITY_VOLTAGE, &rerun::Scalars::new([s.voltage_v]));
+        if s.voltages_v.len() > 1 {
+            for (c, v) in s.voltages_v.iter().enumerate() {
+                let _ = rec.log(channel_voltage_entity(c), &rerun::Scalars::new([*v]));
+            }
+        }
         let _ = rec.log(ENTITY_LAMBDA, &rerun::Scalars::new([s.lambda]));
         for (i, e) in s.eta.iter().enumerate() {
             let _ = rec.log(eta_entity(i), &rerun::Scalars::new([*e]));
@@ -204,6 +217,7 @@ impl RunRecorder {
                 tau: r.tau,
                 w_over_h: r.w_over_h,
                 voltage_v: r.voltage_v,
+                voltages_v: &r.voltages_v,
                 eta: &r.eta,
                 lambda: self.lambda,
             },

@@ -233,6 +233,19 @@ fn the_worker_handles_every_command_keeps_up_and_reports_divergence() {
     thread.shutdown();
 }
 
+/// Rows per entity path of a recording, read back with the Rerun version that wrote it.
+fn entity_counts(path: &std::path::Path) -> std::collections::BTreeMap<String, usize> {
+    let reader = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for msg in re_log_encoding::DecoderApp::decode_lazy(reader) {
+        if let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg.expect("valid rrd") {
+            let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
+            *counts.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
+        }
+    }
+    counts
+}
+
 #[test]
 fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     let case = Case::paper();
@@ -255,14 +268,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
             .unwrap();
     assert_eq!(written, path);
     assert!(!scratch("run.rrd.partial").exists());
-    let reader = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
-    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
-    for msg in re_log_encoding::DecoderApp::decode_lazy(reader) {
-        if let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg.expect("valid rrd") {
-            let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
-            *counts.entry(chunk.entity_path().to_string()).or_default() += chunk.num_rows();
-        }
-    }
+    let counts = entity_counts(&path);
     let n = rows.len();
     assert_eq!(counts.get("/panel/w_over_h"), Some(&n), "{counts:?}");
     assert_eq!(counts.get("/panel/voltage_v"), Some(&n));
@@ -273,4 +279,25 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     assert_eq!(counts.get("/panel/controller"), Some(&1));
     let surfaces = counts.get("/panel/surface").copied().unwrap_or(0);
     assert!(surfaces > 0 && surfaces <= 600, "{surfaces} surface meshes");
+    assert!(
+        !counts.contains_key("/panel/voltage_v/ch0"),
+        "one channel: no per-channel entity"
+    );
+    // Six channels under LQR: every channel's voltage is recorded besides the largest.
+    let case = Case::preset("paper-6ch").unwrap();
+    let built = BuiltCase::build(&case).unwrap();
+    let mut case = case;
+    case.control.controller = ControllerKind::Lqr;
+    let mut sim = simulation_for(&built, &case).unwrap();
+    let (rows, _) = run(&mut sim, &RunOptions::new(1.0), |_| {}).unwrap();
+    let path = scratch("six.rrd");
+    panel_flutter::record::record_run(&built, &rows, &path, ControllerKind::Lqr, None).unwrap();
+    let counts = entity_counts(&path);
+    for c in 0..6 {
+        assert_eq!(
+            counts.get(&format!("/panel/voltage_v/ch{c}")),
+            Some(&rows.len()),
+            "{counts:?}"
+        );
+    }
 }

@@ -487,6 +487,7 @@ impl WorkerCore {
                         tau: sim.tau(),
                         w_over_h: sim.w_over_h(),
                         voltage_v: sim.voltage(),
+                        voltages_v: sim.voltages(),
                         eta: sim.eta(),
                         lambda: sim.lambda(),
                     },
