@@ -312,18 +312,25 @@ pub fn top_view_ui(ui: &mut egui::Ui, app: &PanelApp, size: egui::Vec2) {
         let y = j as f32 / s.mesh[1] as f32 * s.b_over_a;
         painter.line_segment([to_screen(0.0, y), to_screen(1.0, y)], grid);
     }
-    let volts = app.latest().map_or(0.0, |l| l.voltage_v);
-    let frac = (volts / app.settings.controller.v_max.max(1e-9)).clamp(-1.0, 1.0) as f32;
-    let driven = if frac >= 0.0 {
-        egui::Color32::from_rgb(255, 140, 13)
-    } else {
-        egui::Color32::from_rgb(140, 64, 217)
-    };
+    // Each patch in its own channel's voltage.
+    let v_max = app.settings.controller.v_max.max(1e-9);
     let ceramic = egui::Color32::from_rgb(115, 140, 115);
-    let fill = ceramic.lerp_to_gamma(driven, frac.abs());
-    for p in &s.patches {
+    let fill_for = |volts: f64| {
+        let frac = (volts / v_max).clamp(-1.0, 1.0) as f32;
+        let driven = if frac >= 0.0 {
+            egui::Color32::from_rgb(255, 140, 13)
+        } else {
+            egui::Color32::from_rgb(140, 64, 217)
+        };
+        ceramic.lerp_to_gamma(driven, frac.abs())
+    };
+    for (p, channel) in s.patches.iter().zip(&s.patch_channels) {
+        let volts = app
+            .latest()
+            .and_then(|l| l.voltages_v.get(*channel).copied())
+            .unwrap_or(0.0);
         let r = egui::Rect::from_two_pos(to_screen(p[0], p[2]), to_screen(p[1], p[3]));
-        painter.rect_filled(r, 0.0, fill);
+        painter.rect_filled(r, 0.0, fill_for(volts));
         painter.rect_stroke(
             r,
             0.0,
@@ -357,10 +364,20 @@ pub fn top_view_ui(ui: &mut egui::Ui, app: &PanelApp, size: egui::Vec2) {
     painter.text(
         plate.left_bottom() + egui::vec2(0.0, 4.0),
         egui::Align2::LEFT_TOP,
-        format!(
-            "{} x {} elements, PZT {:+.0} V",
-            s.mesh[0], s.mesh[1], volts
-        ),
+        {
+            let volts = app.latest().map_or(&[][..], |l| &l.voltages_v[..]);
+            let text: Vec<String> = volts.iter().map(|v| format!("{v:+.0}")).collect();
+            format!(
+                "{} x {} elements, PZT {} V",
+                s.mesh[0],
+                s.mesh[1],
+                if text.is_empty() {
+                    "-".to_string()
+                } else {
+                    text.join(" / ")
+                }
+            )
+        },
         font,
         ui.visuals().text_color(),
     );

@@ -67,7 +67,10 @@ pub struct Snapshot {
     pub tau: f64,
     pub time_s: f64,
     pub eta: Vec<f64>,
+    /// The channel voltage of largest magnitude, V.
     pub voltage_v: f64,
+    /// Every channel's voltage, V.
+    pub voltages_v: Vec<f64>,
     pub w_over_h: f64,
     pub lambda: f64,
     pub t0: f64,
@@ -522,6 +525,7 @@ impl WorkerCore {
             time_s: sim.tau() / omega0,
             eta: sim.eta().to_vec(),
             voltage_v: sim.voltage(),
+            voltages_v: sim.voltages().to_vec(),
             w_over_h: sim.w_over_h(),
             lambda: sim.lambda(),
             t0: sim.t0(),

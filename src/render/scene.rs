@@ -138,6 +138,8 @@ pub struct SurfaceSampler {
     pub b_over_a: f32,
     /// Patch rectangles [x0, x1, y0, y1] over a, in whole elements.
     pub patches: Vec<[f32; 4]>,
+    /// The actuator channel of each of `patches`.
+    pub patch_channels: Vec<usize>,
     /// Observation point over a.
     pub observation: [f32; 2],
 }
@@ -174,7 +176,7 @@ impl SurfaceSampler {
             }
         }
         let case = &model.case;
-        let patches = if case.pzt.enabled {
+        let covering: Vec<(usize, [f32; 4])> = if case.pzt.enabled {
             // The covered elements' bounding boxes per patch.
             case.pzt
                 .patches
@@ -192,17 +194,21 @@ impl SurfaceSampler {
                     let x1 = cover.iter().map(|c| c.0).fold(f64::MIN, f64::max) + 0.5 * mesh.dx;
                     let y0 = cover.iter().map(|c| c.1).fold(f64::MAX, f64::min) - 0.5 * mesh.dy;
                     let y1 = cover.iter().map(|c| c.1).fold(f64::MIN, f64::max) + 0.5 * mesh.dy;
-                    Some([
-                        (x0 / a) as f32,
-                        (x1 / a) as f32,
-                        (y0 / a) as f32,
-                        (y1 / a) as f32,
-                    ])
+                    Some((
+                        p.channel,
+                        [
+                            (x0 / a) as f32,
+                            (x1 / a) as f32,
+                            (y0 / a) as f32,
+                            (y1 / a) as f32,
+                        ],
+                    ))
                 })
                 .collect()
         } else {
             Vec::new()
         };
+        let (patch_channels, patches) = covering.into_iter().unzip();
         SurfaceSampler {
             columns,
             rows,
@@ -215,6 +221,7 @@ impl SurfaceSampler {
             h_over_a: (case.plate.h / a) as f32,
             b_over_a: (mesh.b / a) as f32,
             patches,
+            patch_channels,
             observation: [
                 case.observation.x_over_a as f32,
                 (case.observation.y_over_b * mesh.b / a) as f32,
