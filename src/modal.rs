@@ -88,15 +88,7 @@ impl CubicTensor {
 
     /// The tensor of a model without cubic terms (linear analyses only).
     pub fn zero(n: usize) -> CubicTensor {
-        let mut pair = vec![0; n * n];
-        let mut pairs = Vec::new();
-        for r in 0..n {
-            for s in r..n {
-                pair[r * n + s] = pairs.len();
-                pair[s * n + r] = pairs.len();
-                pairs.push((r, s));
-            }
-        }
+        let (pair, pairs) = pair_indexing(n);
         let np = pairs.len();
         CubicTensor::new(n, pair, pairs, vec![0.0; np * np])
     }
@@ -961,12 +953,7 @@ fn bending_stretching(
     let ne = model.mesh.element_count();
     let nq = model.quad.len();
     let map = &model.inplane_map;
-    let mut pairs = Vec::new();
-    for r in 0..n {
-        for s in r..n {
-            pairs.push((r, s));
-        }
-    }
+    let (_, pairs) = pair_indexing(n);
     let np = pairs.len();
     let mut stiffness = DMatrix::zeros(n, n);
     let mut thermal = DVector::zeros(n);
@@ -1048,9 +1035,8 @@ fn bending_stretching(
     })
 }
 
-/// In-plane condensation and the cubic tensor C_(rs)(it) = int eps_rs^T A eps_it.
-fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<CubicTensor> {
-    let n = basis.n;
+/// The unordered mode pairs (r <= s) in order, and the pair index of every ordered (i, j).
+fn pair_indexing(n: usize) -> (Vec<usize>, Vec<(usize, usize)>) {
     let mut pair = vec![0; n * n];
     let mut pairs = Vec::new();
     for r in 0..n {
@@ -1060,6 +1046,13 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
             pairs.push((r, s));
         }
     }
+    (pair, pairs)
+}
+
+/// In-plane condensation and the cubic tensor C_(rs)(it) = int eps_rs^T A eps_it.
+fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<CubicTensor> {
+    let n = basis.n;
+    let (pair, pairs) = pair_indexing(n);
     let np = pairs.len();
     let ne = model.mesh.element_count();
     let nq = model.quad.len();
