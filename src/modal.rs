@@ -229,11 +229,6 @@ impl CubicTensor {
         self.fill_q(eta, work);
         quartic + work.q.iter().zip(&work.x).map(|(q, x)| q * x).sum::<f64>()
     }
-
-    /// Largest |G_rp| of the quadratic terms (0 without them).
-    pub fn largest_quadratic(&self) -> f64 {
-        self.quadratic.iter().fold(0.0, |a: f64, g| a.max(g.abs()))
-    }
 }
 
 /// The reduced model: everything a simulation or a controller needs, in tau units.

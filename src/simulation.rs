@@ -155,6 +155,8 @@ pub struct Simulation {
     jacobian_age: usize,
     stage: [Vec<f64>; 9],
     newmark: [Vec<f64>; 5],
+    /// Finite-difference scratch of the controller's slope: base voltages, perturbed eta, eta'.
+    slope: [Vec<f64>; 3],
 }
 
 impl Clone for Simulation {
@@ -192,6 +194,7 @@ impl Clone for Simulation {
             jacobian_age: self.jacobian_age,
             stage: self.stage.clone(),
             newmark: self.newmark.clone(),
+            slope: self.slope.clone(),
         }
     }
 }
@@ -340,6 +343,7 @@ impl Simulation {
             jacobian_age: usize::MAX,
             stage: std::array::from_fn(|_| vec![0.0; n]),
             newmark: std::array::from_fn(|_| vec![0.0; n]),
+            slope: [vec![0.0; m], vec![0.0; n], vec![0.0; n]],
             modal,
         };
         sim.update_operators();
@@ -890,8 +894,10 @@ impl Simulation {
         if self.controller_on() && self.timing == ControlTiming::Continuous {
             let m = self.modal.channels();
             self.evaluate_acting(eta, vel);
-            let base = self.acting.clone();
-            let (mut e, mut v) = (eta.to_vec(), vel.to_vec());
+            let [mut base, mut e, mut v] = std::mem::take(&mut self.slope);
+            base.copy_from_slice(&self.acting);
+            e.copy_from_slice(eta);
+            v.copy_from_slice(vel);
             for j in 0..n {
                 let step = 1e-7 * eta[j].abs().max(1.0);
                 e[j] += step;
@@ -907,6 +913,7 @@ impl Simulation {
                     self.jac[i * n + j] -= d / step;
                 }
             }
+            self.slope = [base, e, v];
         }
         self.jacobian_age = 0;
         lu_in_place(&mut self.jac, &mut self.pivots, n)
