@@ -35,6 +35,10 @@ pub struct CubicTensor {
     pair_count: usize,
     /// C over pairs, pair_count x pair_count, row-major, in tau units.
     c: Vec<f64>,
+    /// C again, each row zero-padded to `padded` (a multiple of `LANE_BLOCK`) entries, for
+    /// the blocked product in `fill_g`.
+    c_padded: Vec<f64>,
+    padded: usize,
     /// E[p][j][t] = C_(p)(jt), pair_count x N x N entries.
     by_pair: Vec<f64>,
     /// Quadratic terms of a lay-up with bending-stretching coupling: G[r][p], N x pair_count,
@@ -53,6 +57,58 @@ pub struct CubicWork {
     g: Vec<f64>,
     /// y_(p, j) = sum_t C_(p)(jt) eta_t
     y: Vec<f64>,
+}
+
+/// Rows of C handled at once by `symmetric_product`: eight accumulators stay in registers.
+const LANE_BLOCK: usize = 8;
+
+/// g = C x for symmetric C stored with rows padded to `stride`: g is built from C's rows
+/// (= its columns) scaled by x_q, eight entries of g at a time in registers, so each
+/// multiply-add needs one load and the lanes vectorise. This product is 90 % of the nonlinear
+/// force's arithmetic. With AVX2 and FMA (checked at run time) the same loop runs with
+/// 256-bit fused multiply-adds.
+fn symmetric_product(c_padded: &[f64], stride: usize, x: &[f64], g: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked above).
+            unsafe { symmetric_product_avx2(c_padded, stride, x, g) };
+            return;
+        }
+    }
+    symmetric_product_blocked::<false>(c_padded, stride, x, g);
+}
+
+/// `FUSED`: use fused multiply-adds (only where the CPU has them; in software they are slow).
+#[inline(always)]
+fn symmetric_product_blocked<const FUSED: bool>(
+    c_padded: &[f64],
+    stride: usize,
+    x: &[f64],
+    g: &mut [f64],
+) {
+    for (block, out) in g[..stride].chunks_exact_mut(LANE_BLOCK).enumerate() {
+        let mut acc = [0.0f64; LANE_BLOCK];
+        let p0 = block * LANE_BLOCK;
+        for (q, &xq) in x.iter().enumerate() {
+            let row = &c_padded[q * stride + p0..q * stride + p0 + LANE_BLOCK];
+            for l in 0..LANE_BLOCK {
+                acc[l] = if FUSED {
+                    row[l].mul_add(xq, acc[l])
+                } else {
+                    acc[l] + row[l] * xq
+                };
+            }
+        }
+        out.copy_from_slice(&acc);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn symmetric_product_avx2(c_padded: &[f64], stride: usize, x: &[f64], g: &mut [f64]) {
+    symmetric_product_blocked::<true>(c_padded, stride, x, g)
 }
 
 impl CubicTensor {
@@ -75,12 +131,19 @@ impl CubicTensor {
             .into_iter()
             .map(|(i, j)| (i, j, if i == j { 1.0 } else { 2.0 }))
             .collect();
+        let padded = np.div_ceil(LANE_BLOCK) * LANE_BLOCK;
+        let mut c_padded = vec![0.0; np * padded];
+        for q in 0..np {
+            c_padded[q * padded..q * padded + np].copy_from_slice(&c[q * np..(q + 1) * np]);
+        }
         CubicTensor {
             n,
             pair,
             pair_members,
             pair_count: np,
             c,
+            c_padded,
+            padded,
             by_pair,
             quadratic: Vec::new(),
         }
@@ -105,23 +168,16 @@ impl CubicTensor {
         CubicWork {
             x: vec![0.0; self.pair_count],
             q: vec![0.0; self.pair_count],
-            g: vec![0.0; self.pair_count],
+            g: vec![0.0; self.padded],
             y: vec![0.0; self.pair_count * self.n],
         }
     }
 
     fn fill_g(&self, eta: &[f64], work: &mut CubicWork) {
-        let np = self.pair_count;
         for (x, &(i, j, m)) in work.x.iter_mut().zip(&self.pair_members) {
             *x = m * eta[i] * eta[j];
         }
-        for (p, g) in work.g.iter_mut().enumerate() {
-            *g = self.c[p * np..(p + 1) * np]
-                .iter()
-                .zip(&work.x)
-                .map(|(c, x)| c * x)
-                .sum();
-        }
+        symmetric_product(&self.c_padded, self.padded, &work.x, &mut work.g);
     }
 
     /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t, plus the
