@@ -43,7 +43,11 @@ fn force(c: &mut Criterion) {
 fn integrate(c: &mut Criterion) {
     let mut group = c.benchmark_group("integrate");
     group.sample_size(10);
-    for integrator in [IntegratorKind::Newmark, IntegratorKind::Rk4] {
+    for integrator in [
+        IntegratorKind::Newmark,
+        IntegratorKind::Rk4,
+        IntegratorKind::Adaptive,
+    ] {
         let mut case = Case::paper();
         case.simulation.integrator = integrator;
         let built = BuiltCase::build(&case).expect("build");

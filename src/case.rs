@@ -204,14 +204,29 @@ pub enum IntegratorKind {
     Newmark,
     /// Classical fourth-order Runge-Kutta.
     Rk4,
+    /// Dormand-Prince 5(4) with error control (`simulation.rtol`) and dense output: the
+    /// integrator picks its own steps and the run is reported on a uniform grid.
+    Adaptive,
+}
+
+/// Default relative tolerance of the adaptive integrator.
+pub const DEFAULT_RTOL: f64 = 1e-5;
+
+fn default_rtol() -> f64 {
+    DEFAULT_RTOL
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationSettings {
     pub integrator: IntegratorKind,
-    /// Time step in tau; 0 derives it from the highest modal frequency.
+    /// Time step in tau; 0 derives it from the highest modal frequency. For the adaptive
+    /// integrator this is the output interval, not the step it takes.
     pub dt_tau: f64,
+    /// Relative tolerance of the adaptive integrator (per step, on the modal state); its
+    /// absolute tolerance is `rtol * ADAPTIVE_ATOL_PER_RTOL`.
+    #[serde(default = "default_rtol")]
+    pub rtol: f64,
     /// Initial deflection at the observation point, w/h, put into the first mode.
     pub initial_w_over_h: f64,
     /// A run whose |w|/h at the observation point exceeds this is stopped as diverged.
@@ -380,6 +395,7 @@ impl Case {
             simulation: SimulationSettings {
                 integrator: IntegratorKind::Newmark,
                 dt_tau: 0.0,
+                rtol: DEFAULT_RTOL,
                 initial_w_over_h: 0.01,
                 divergence_w_over_h: 20.0,
             },
@@ -578,6 +594,14 @@ impl Case {
         unit_interval("observation.x_over_a", self.observation.x_over_a)?;
         unit_interval("observation.y_over_b", self.observation.y_over_b)?;
         non_negative("simulation.dt_tau", self.simulation.dt_tau)?;
+        let rtol = self.simulation.rtol;
+        if !(rtol.is_finite() && (1e-13..=1e-1).contains(&rtol)) {
+            return Err(PanelError::field(
+                "simulation.rtol",
+                rtol,
+                "a number in [1e-13, 0.1]",
+            ));
+        }
         finite(
             "simulation.initial_w_over_h",
             self.simulation.initial_w_over_h,

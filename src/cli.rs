@@ -2,6 +2,7 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -87,6 +88,13 @@ enum Command {
         /// Length of the plotted history, tau.
         #[arg(long)]
         plot_window_tau: Option<f64>,
+        /// Run N frames with the simulation live, print the median and 95th-percentile frame
+        /// time and the UI CPU time, and exit.
+        #[arg(long, value_name = "N")]
+        bench_frames: Option<usize>,
+        /// With --bench-frames: print JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Simulate to --time-tau, then draw the panel view offscreen (no window) to a PNG.
     Render {
@@ -197,6 +205,21 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The three integrators at equal accuracy on the case's limit cycle: steps, force
+    /// evaluations and wall time of the cheapest setting of each whose amplitude is within
+    /// --target of a converged reference (adaptive, rtol 1e-10).
+    Integrators {
+        #[command(flatten)]
+        case: CaseArgs,
+        /// Length of each run in tau.
+        #[arg(long, default_value_t = 2000.0)]
+        duration_tau: f64,
+        /// Largest |limit-cycle amplitude error| (w/h) that counts as accurate.
+        #[arg(long, default_value_t = 1e-4)]
+        target: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Time history of the nonlinear modal model, open or closed loop.
     Simulate {
         #[command(flatten)]
@@ -277,6 +300,8 @@ pub fn run() -> Result<()> {
         fresh: false,
         playback: None,
         plot_window_tau: None,
+        bench_frames: None,
+        json: false,
     });
     match command {
         Command::App {
@@ -284,9 +309,21 @@ pub fn run() -> Result<()> {
             fresh,
             playback,
             plot_window_tau,
+            bench_frames,
+            json,
         } => {
-            let explicit =
-                fresh || case.case.is_some() || !case.set.is_empty() || case.preset != "paper";
+            if json && bench_frames.is_none() {
+                bail!("--json applies to --bench-frames only");
+            }
+            if bench_frames == Some(0) {
+                bail!("--bench-frames = 0: expected an integer >= 1");
+            }
+            // A benchmark runs the given case, not the last session's settings.
+            let explicit = fresh
+                || bench_frames.is_some()
+                || case.case.is_some()
+                || !case.set.is_empty()
+                || case.preset != "paper";
             let case = case.resolve()?;
             if let Some(p) = playback {
                 if !(p.is_finite() && p > 0.0 && p <= 10.0) {
@@ -298,7 +335,32 @@ pub fn run() -> Result<()> {
                     bail!("--plot-window-tau = {w}: expected a number > 0");
                 }
             }
-            run_app(explicit.then_some(case), playback, plot_window_tau)
+            let Some(frames) = bench_frames else {
+                return run_app(explicit.then_some(case), playback, plot_window_tau, None);
+            };
+            let result = Arc::new(Mutex::new(None));
+            run_app(
+                Some(case),
+                playback,
+                Some(plot_window_tau.unwrap_or(BENCH_PLOT_WINDOW_TAU)),
+                Some((frames, result.clone())),
+            )?;
+            let measured = result
+                .lock()
+                .map_err(|_| anyhow::anyhow!("the frame benchmark's result was poisoned"))?
+                .clone();
+            let Some(r) = measured else {
+                bail!("the app closed before {frames} frames were measured");
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "{} frames at {} x {} on {}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms",
+                    r.frames, r.width, r.height, r.adapter, r.median_frame_ms, r.p95_frame_ms, r.median_ui_cpu_ms
+                );
+            }
+            Ok(())
         }
         Command::Render {
             case,
@@ -678,6 +740,29 @@ pub fn run() -> Result<()> {
             }
             Ok(())
         }
+        Command::Integrators {
+            case,
+            duration_tau,
+            target,
+            json,
+        } => {
+            let case = case.resolve()?;
+            if !(duration_tau.is_finite() && duration_tau > 0.0) {
+                bail!("--duration-tau = {duration_tau}: expected a finite number > 0");
+            }
+            let result = panel_flutter::integrators::compare_integrators(
+                &case,
+                duration_tau,
+                target,
+                |stage| eprintln!("running {stage}"),
+            )?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                print_integrators(&result);
+            }
+            Ok(())
+        }
         Command::Bifurcation {
             case,
             lambda,
@@ -737,12 +822,24 @@ pub fn run() -> Result<()> {
     }
 }
 
-fn run_app(case: Option<Case>, playback: Option<f64>, plot_window_tau: Option<f64>) -> Result<()> {
+/// Plot window of `app --bench-frames` unless --plot-window-tau says otherwise.
+const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
+
+type FrameBenchSlot = Arc<Mutex<Option<panel_flutter::app::frame_bench::FrameBenchResult>>>;
+
+fn run_app(
+    case: Option<Case>,
+    playback: Option<f64>,
+    plot_window_tau: Option<f64>,
+    bench: Option<(usize, FrameBenchSlot)>,
+) -> Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
             .with_inner_size([1280.0, 800.0])
             .with_min_inner_size([900.0, 600.0])
             .with_title("panel-flutter"),
+        // A benchmark leaves the user's saved settings alone.
+        persist_window: bench.is_none(),
         ..Default::default()
     };
     eframe::run_native(
@@ -767,7 +864,10 @@ fn run_app(case: Option<Case>, playback: Option<f64>, plot_window_tau: Option<f6
             if let Some(w) = plot_window_tau {
                 settings.window_tau = w;
             }
-            let app = panel_flutter::app::PanelApp::with_settings(cc, settings);
+            let mut app = panel_flutter::app::PanelApp::with_settings(cc, settings);
+            if let Some((frames, slot)) = bench {
+                app.bench_frames(frames, slot);
+            }
             Ok(Box::new(app))
         }),
     )
@@ -1116,5 +1216,35 @@ fn print_report(r: &AnalysisReport) {
     }
     for note in &r.notes {
         println!("  note: {note}");
+    }
+}
+
+fn print_integrators(r: &panel_flutter::integrators::IntegratorComparison) {
+    println!(
+        "lambda {}  {} tau ({:.3} s)  reference {} -> W/h = {:.7}  target |error| <= {:e}",
+        r.lambda,
+        r.duration_tau,
+        r.duration_s,
+        r.reference,
+        r.reference_amplitude_w_over_h,
+        r.target
+    );
+    println!(
+        "{:<10} {:<18} {:>11} {:>10} {:>12} {:>8} {:>9} {:>10}  ok",
+        "integrator", "setting", "dt_tau", "steps", "force evals", "wall s", "x real", "|error|"
+    );
+    for row in &r.rows {
+        println!(
+            "{:<10} {:<18} {:>11.3e} {:>10} {:>12} {:>8.3} {:>9.1} {:>10.2e}  {}",
+            row.integrator,
+            row.setting,
+            row.dt_tau,
+            row.steps,
+            row.force_evaluations,
+            row.wall_s,
+            row.real_time_factor,
+            row.error,
+            if row.meets_target { "yes" } else { "no" }
+        );
     }
 }

@@ -58,8 +58,16 @@ pub struct RunSummary {
     pub settled: bool,
     pub duration_tau: f64,
     pub duration_s: f64,
+    /// Steps on the output grid (for Newmark and RK4, the steps taken).
     pub steps: u64,
     pub dt_tau: f64,
+    /// "newmark", "rk4" or "adaptive".
+    pub integrator: String,
+    /// Evaluations of the nonlinear modal force (right-hand sides, Newton residuals).
+    pub force_evaluations: u64,
+    /// The adaptive integrator's own accepted and rejected steps.
+    pub adaptive_steps: Option<u64>,
+    pub rejected_steps: Option<u64>,
     pub lambda: f64,
     pub t0_c: f64,
     pub controller: String,
@@ -251,7 +259,7 @@ pub fn run_with(
     );
     let lookback =
         (SETTLED_WINDOW_FRACTION * duration).clamp(SUPPRESSION_CHECK_TAU, MAX_LOOKBACK_TAU);
-    let mut trace: std::collections::VecDeque<(f64, f64)> = std::collections::VecDeque::new();
+    let mut trace: std::collections::VecDeque<(f64, f64, f64)> = std::collections::VecDeque::new();
     let row = |sim: &Simulation| Row {
         tau: sim.tau(),
         w_over_h: sim.w_over_h(),
@@ -262,14 +270,15 @@ pub fn run_with(
     if every != usize::MAX {
         sink(&row(sim))?;
     }
-    let mut keep = |tau: f64, w: f64, trace: &mut std::collections::VecDeque<(f64, f64)>| {
+    let mut keep = |sim: &Simulation, trace: &mut std::collections::VecDeque<(f64, f64, f64)>| {
+        let (tau, w) = (sim.tau(), sim.w_over_h());
         online.add(tau, w);
-        trace.push_back((tau, w));
+        trace.push_back((tau, w, sim.w_dot_over_h()));
         while trace.front().is_some_and(|f| f.0 < tau - lookback) {
             trace.pop_front();
         }
     };
-    keep(sim.tau(), sim.w_over_h(), &mut trace);
+    keep(sim, &mut trace);
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -284,7 +293,7 @@ pub fn run_with(
             diverged = Some(reason);
             break;
         }
-        keep(sim.tau(), sim.w_over_h(), &mut trace);
+        keep(sim, &mut trace);
         if sim.controller_on() {
             stats.add(sim.voltages(), sim.v_max());
         }
@@ -316,12 +325,18 @@ pub fn run_with(
         let remaining = ((end - sim.tau()) / sim.dt()).round().max(0.0) as u64;
         stats.count += remaining;
     }
-    let (taus, ws): (Vec<f64>, Vec<f64>) = trace.into_iter().unzip();
+    let (mut taus, mut ws, mut rates) = (Vec::new(), Vec::new(), Vec::new());
+    for (t, w, r) in trace {
+        taus.push(t);
+        ws.push(w);
+        rates.push(r);
+    }
     Ok(summarise(
         &Trace {
             start_tau,
             taus: &taus,
             ws: &ws,
+            rates: &rates,
             online: &online,
         },
         &stats,
@@ -374,15 +389,77 @@ struct Trace<'a> {
     start_tau: f64,
     taus: &'a [f64],
     ws: &'a [f64],
+    /// d(w/h)/dtau at the same samples.
+    rates: &'a [f64],
     online: &'a OnlineWindows,
 }
 
-fn window_peak(taus: &[f64], ws: &[f64], from: f64, to: f64) -> f64 {
-    taus.iter()
-        .zip(ws)
-        .filter(|(t, _)| **t >= from && **t <= to)
-        .map(|(_, w)| w.abs())
-        .fold(0.0, f64::max)
+/// The case-file name of an integrator.
+pub fn integrator_name(kind: crate::case::IntegratorKind) -> &'static str {
+    match kind {
+        crate::case::IntegratorKind::Newmark => "newmark",
+        crate::case::IntegratorKind::Rk4 => "rk4",
+        crate::case::IntegratorKind::Adaptive => "adaptive",
+    }
+}
+
+/// Peak |w| over [from, to] of samples of w and its rate w'. Between two samples where w'
+/// changes sign the cubic Hermite interpolant (fourth-order accurate) gives the crest, so the
+/// peak does not depend on where the samples fall: at 40 samples a period the largest sample
+/// alone is up to 0.3 % low, and a parabola through three samples misses a limit cycle's crest
+/// (sharpened by its harmonics) by 2e-4.
+fn window_peak(taus: &[f64], ws: &[f64], rates: &[f64], from: f64, to: f64) -> f64 {
+    let mut peak = 0.0f64;
+    let inside = |t: f64| t >= from && t <= to;
+    for i in 0..taus.len() {
+        if !inside(taus[i]) {
+            continue;
+        }
+        peak = peak.max(ws[i].abs());
+        if i + 1 < taus.len() && inside(taus[i + 1]) && rates[i] * rates[i + 1] <= 0.0 {
+            peak = peak.max(hermite_extreme(
+                taus[i + 1] - taus[i],
+                (ws[i], rates[i]),
+                (ws[i + 1], rates[i + 1]),
+            ));
+        }
+    }
+    peak
+}
+
+/// The largest |p| at an interior stationary point of the cubic Hermite interpolant over one
+/// interval of length h with values and slopes (w0, r0), (w1, r1); 0 when it has none.
+fn hermite_extreme(h: f64, (w0, r0): (f64, f64), (w1, r1): (f64, f64)) -> f64 {
+    let (m0, m1) = (h * r0, h * r1);
+    // p(s) = w0 + m0 s + c2 s^2 + c3 s^3 on s in [0, 1].
+    let c2 = 3.0 * (w1 - w0) - 2.0 * m0 - m1;
+    let c3 = 2.0 * (w0 - w1) + m0 + m1;
+    let p = |s: f64| w0 + s * (m0 + s * (c2 + s * c3));
+    // p'(s) = m0 + 2 c2 s + 3 c3 s^2
+    let (a, b, c) = (3.0 * c3, 2.0 * c2, m0);
+    let mut best = 0.0f64;
+    let mut consider = |s: f64| {
+        if (0.0..=1.0).contains(&s) && s.is_finite() {
+            best = best.max(p(s).abs());
+        }
+    };
+    if a.abs() < 1e-14 * (b.abs() + c.abs()) {
+        if b != 0.0 {
+            consider(-c / b);
+        }
+    } else {
+        let disc = b * b - 4.0 * a * c;
+        if disc >= 0.0 {
+            let q = -0.5 * (b + b.signum() * disc.sqrt());
+            if q != 0.0 {
+                consider(q / a);
+                consider(c / q);
+            } else {
+                consider(0.0);
+            }
+        }
+    }
+    best
 }
 
 /// Fundamental frequency from upward crossings of the mean in [from, to], in omega0 units.
@@ -416,15 +493,15 @@ fn summarise(
     diverged: Option<String>,
     stopped_early: Option<String>,
 ) -> RunSummary {
-    let (taus, ws) = (trace.taus, trace.ws);
+    let (taus, ws, rates) = (trace.taus, trace.ws, trace.rates);
     let t_start = trace.start_tau;
     let t_end = *taus.last().unwrap_or(&t_start);
     let span = t_end - t_start;
     let lco_from = t_end - (SETTLED_WINDOW_FRACTION * span).min(MAX_LOOKBACK_TAU);
-    let lco_amplitude = window_peak(taus, ws, lco_from, t_end);
+    let lco_amplitude = window_peak(taus, ws, rates, lco_from, t_end);
     let c = (SETTLE_COMPARE_FRACTION * span).min(0.5 * MAX_LOOKBACK_TAU);
-    let last = window_peak(taus, ws, t_end - c, t_end);
-    let before = window_peak(taus, ws, t_end - 2.0 * c, t_end - c);
+    let last = window_peak(taus, ws, rates, t_end - c, t_end);
+    let before = window_peak(taus, ws, rates, t_end - 2.0 * c, t_end - c);
     let settled =
         diverged.is_none() && (last - before).abs() <= SETTLED_TOLERANCE * last.max(before) + 1e-9;
     let omega = if lco_amplitude > 1e-6 {
@@ -435,10 +512,11 @@ fn summarise(
     let final_amplitude = window_peak(
         taus,
         ws,
+        rates,
         t_end - (0.05 * span).min(0.25 * MAX_LOOKBACK_TAU).max(sim.dt()),
         t_end,
     );
-    let last_check = window_peak(taus, ws, t_end - SUPPRESSION_CHECK_TAU, t_end);
+    let last_check = window_peak(taus, ws, rates, t_end - SUPPRESSION_CHECK_TAU, t_end);
     let v_max = sim.v_max();
     let controlled = has_controller && stats.count > 0;
     let count = stats.count.max(1) as f64;
@@ -472,6 +550,10 @@ fn summarise(
         duration_s: span / sim.modal().omega0,
         steps: sim.steps(),
         dt_tau: sim.dt(),
+        integrator: integrator_name(sim.integrator()).to_string(),
+        force_evaluations: sim.force_evaluations(),
+        adaptive_steps: sim.adaptive_stats().map(|s| s.accepted),
+        rejected_steps: sim.adaptive_stats().map(|s| s.rejected),
         lambda: sim.lambda(),
         t0_c: sim.t0(),
         controller: String::new(),
@@ -668,6 +750,7 @@ pub fn note_experiment(
     // Open loop to the settled limit cycle, keeping its last stretch for the period.
     let mut taus = Vec::new();
     let mut ws = Vec::new();
+    let mut rates = Vec::new();
     let record_from = LMAX_SETTLE_TAU - 2.0 * SUPPRESSION_CHECK_TAU;
     let mut open_loop_diverged = None;
     while sim.tau() + 0.5 * sim.dt() < LMAX_SETTLE_TAU {
@@ -678,11 +761,13 @@ pub fn note_experiment(
         if sim.tau() >= record_from {
             taus.push(sim.tau());
             ws.push(sim.w_over_h());
+            rates.push(sim.w_dot_over_h());
         }
     }
     let open_loop_amplitude = window_peak(
         &taus,
         &ws,
+        &rates,
         LMAX_SETTLE_TAU - SUPPRESSION_CHECK_TAU,
         f64::INFINITY,
     );
@@ -1058,4 +1143,33 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         lambda_cr,
         rows,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A limit-cycle-like wave (a cosine with a third harmonic, which sharpens its crests)
+    /// sampled 40 times a period with no sample on a crest: the largest sample is 0.3 % low,
+    /// the Hermite-refined peak within 3e-5 of the crest found on a fine grid (its error bound,
+    /// h^4 max|w''''| / 384, is 2.8e-5 here).
+    #[test]
+    fn window_peak_does_not_depend_on_the_sampling() {
+        let w = |t: f64| 1.7 * t.cos() + 0.2 * (3.0 * t).cos();
+        let rate = |t: f64| -1.7 * t.sin() - 0.6 * (3.0 * t).sin();
+        let crest = (0..200_000)
+            .map(|i| w(i as f64 * 1e-5 - 1.0).abs())
+            .fold(0.0, f64::max);
+        let dt = 2.0 * std::f64::consts::PI / 40.0;
+        let taus: Vec<f64> = (0..400).map(|i| i as f64 * dt + 0.5 * dt).collect();
+        let ws: Vec<f64> = taus.iter().map(|&t| w(t)).collect();
+        let rates: Vec<f64> = taus.iter().map(|&t| rate(t)).collect();
+        let largest_sample = ws.iter().fold(0.0f64, |a, w| a.max(w.abs()));
+        assert!(crest - largest_sample > 2e-3 * crest);
+        let peak = window_peak(&taus, &ws, &rates, 0.0, f64::INFINITY);
+        assert!(
+            (peak - crest).abs() < 3e-5 * crest,
+            "peak {peak}, crest {crest}"
+        );
+    }
 }

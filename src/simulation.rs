@@ -11,6 +11,7 @@ use nalgebra::DMatrix;
 
 use crate::case::IntegratorKind;
 use crate::control::Controller;
+use crate::dopri::{AdaptiveStats, Dopri};
 use crate::error::{PanelError, Result};
 use crate::modal::{CubicWork, ModalModel};
 
@@ -22,6 +23,11 @@ pub const STEPS_PER_REFERENCE_PERIOD_RK4: f64 = 40.0;
 /// And at least this many steps per period of the highest linear frequency (RK4 stability),
 /// open loop and, with a controller installed, closed loop.
 pub const STEPS_PER_SHORTEST_PERIOD: f64 = 8.0;
+/// Output samples per period of the least-damped root for the adaptive integrator: its own
+/// steps follow its tolerance, and the run is reported (interpolated) on this grid.
+pub const OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE: f64 = 40.0;
+/// The adaptive step gives up below this fraction of the output interval.
+const ADAPTIVE_MIN_STEP_FRACTION: f64 = 1e-10;
 /// State components smaller than this (eta and its rates are of order one in a limit cycle)
 /// are set to zero after each step: a decayed state would otherwise reach subnormal numbers,
 /// on which every operation is many times slower.
@@ -141,6 +147,9 @@ pub struct Simulation {
     // Linear operators at the current lambda and T0, row-major.
     k: Vec<f64>,
     c: Vec<f64>,
+    /// K and C transposed (column-major), for the right-hand side.
+    k_t: Vec<f64>,
+    c_t: Vec<f64>,
     load: Vec<f64>,
     /// Per-volt geometric stiffness of each channel's in-plane actuation, row-major (one-face
     /// PZT; empty otherwise).
@@ -157,6 +166,10 @@ pub struct Simulation {
     newmark: [Vec<f64>; 5],
     /// Finite-difference scratch of the controller's slope: base voltages, perturbed eta, eta'.
     slope: [Vec<f64>; 3],
+    /// The adaptive integrator's own state (None for the fixed-step ones).
+    dopri: Option<Box<Dopri>>,
+    /// Evaluations of the nonlinear force (the cost of a right-hand side), since the start.
+    force_evaluations: u64,
 }
 
 impl Clone for Simulation {
@@ -184,6 +197,8 @@ impl Clone for Simulation {
             acc: self.acc.clone(),
             k: self.k.clone(),
             c: self.c.clone(),
+            k_t: self.k_t.clone(),
+            c_t: self.c_t.clone(),
             load: self.load.clone(),
             kgv: self.kgv.clone(),
             work: self.work.clone(),
@@ -195,6 +210,8 @@ impl Clone for Simulation {
             stage: self.stage.clone(),
             newmark: self.newmark.clone(),
             slope: self.slope.clone(),
+            dopri: self.dopri.clone(),
+            force_evaluations: self.force_evaluations,
         }
     }
 }
@@ -213,6 +230,8 @@ pub struct SimulationOptions {
     pub v_max: f64,
     /// 0: continuous control; above 0: sample-and-hold at this rate (Hz of physical time).
     pub sample_rate_hz: f64,
+    /// Relative tolerance of the adaptive integrator.
+    pub rtol: f64,
 }
 
 impl SimulationOptions {
@@ -226,13 +245,19 @@ impl SimulationOptions {
             divergence_w_over_h: case.simulation.divergence_w_over_h,
             v_max: case.v_max(),
             sample_rate_hz: case.control.sample_rate_hz,
+            rtol: case.simulation.rtol,
         }
     }
 }
 
 /// The step rule applied to one linear state matrix: `per_period` steps per period of the
 /// least-damped root and `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
-fn step_for_matrix(a: &DMatrix<f64>, per_period: f64, fallback_omega: f64) -> Result<f64> {
+fn step_for_matrix(
+    a: &DMatrix<f64>,
+    per_period: f64,
+    per_shortest_period: Option<f64>,
+    fallback_omega: f64,
+) -> Result<f64> {
     let eig = crate::flutter::eigenvalues(a, "time step")?;
     let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
     let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
@@ -247,13 +272,19 @@ fn step_for_matrix(a: &DMatrix<f64>, per_period: f64, fallback_omega: f64) -> Re
         fallback_omega
     };
     let two_pi = 2.0 * std::f64::consts::PI;
-    Ok((two_pi / reference / per_period).min(two_pi / rho / STEPS_PER_SHORTEST_PERIOD))
+    let step = two_pi / reference / per_period;
+    Ok(match per_shortest_period {
+        Some(k) => step.min(two_pi / rho / k),
+        None => step,
+    })
 }
 
 /// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
 /// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
 /// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one, for the open loop and, when
-/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins).
+/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins). For
+/// the adaptive integrator it is the output interval,
+/// `OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE` per period of the least-damped root.
 pub fn default_time_step(
     modal: &ModalModel,
     integrator: IntegratorKind,
@@ -261,14 +292,23 @@ pub fn default_time_step(
     t0: f64,
     closed_loop: Option<&DMatrix<f64>>,
 ) -> Result<f64> {
-    let per_period = match integrator {
-        IntegratorKind::Newmark => STEPS_PER_REFERENCE_PERIOD,
-        IntegratorKind::Rk4 => STEPS_PER_REFERENCE_PERIOD_RK4,
+    let (per_period, shortest) = match integrator {
+        IntegratorKind::Newmark => (STEPS_PER_REFERENCE_PERIOD, Some(STEPS_PER_SHORTEST_PERIOD)),
+        IntegratorKind::Rk4 => (
+            STEPS_PER_REFERENCE_PERIOD_RK4,
+            Some(STEPS_PER_SHORTEST_PERIOD),
+        ),
+        IntegratorKind::Adaptive => (OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE, None),
     };
     let fallback = modal.omega2[0].sqrt();
-    let open = step_for_matrix(&modal.state_matrix(lambda, t0), per_period, fallback)?;
+    let open = step_for_matrix(
+        &modal.state_matrix(lambda, t0),
+        per_period,
+        shortest,
+        fallback,
+    )?;
     match closed_loop {
-        Some(a) => Ok(open.min(step_for_matrix(a, per_period, fallback)?)),
+        Some(a) => Ok(open.min(step_for_matrix(a, per_period, shortest, fallback)?)),
         None => Ok(open),
     }
 }
@@ -311,6 +351,20 @@ impl Simulation {
             ControlTiming::Continuous
         };
         let work = modal.cubic.work();
+        let dopri = match options.integrator {
+            IntegratorKind::Adaptive => {
+                let rtol = options.rtol;
+                if !(rtol.is_finite() && (1e-13..=1e-1).contains(&rtol)) {
+                    return Err(PanelError::field(
+                        "simulation.rtol",
+                        rtol,
+                        "a number in [1e-13, 0.1]",
+                    ));
+                }
+                Some(Box::new(Dopri::new(rtol, 2 * n)))
+            }
+            _ => None,
+        };
         let mut sim = Simulation {
             integrator: options.integrator,
             dt: options.dt_tau,
@@ -333,6 +387,8 @@ impl Simulation {
             acc: vec![0.0; n],
             k: Vec::new(),
             c: Vec::new(),
+            k_t: Vec::new(),
+            c_t: Vec::new(),
             load: Vec::new(),
             kgv: modal.kgv.iter().map(flatten).collect(),
             work,
@@ -344,6 +400,8 @@ impl Simulation {
             stage: std::array::from_fn(|_| vec![0.0; n]),
             newmark: std::array::from_fn(|_| vec![0.0; n]),
             slope: [vec![0.0; m], vec![0.0; n], vec![0.0; n]],
+            dopri,
+            force_evaluations: 0,
             modal,
         };
         sim.update_operators();
@@ -354,8 +412,14 @@ impl Simulation {
 
     fn update_operators(&mut self) {
         self.jacobian_age = usize::MAX;
-        self.k = flatten(&self.modal.stiffness(self.lambda, self.t0));
-        self.c = flatten(&self.modal.damping(self.lambda));
+        let (k, c) = (
+            self.modal.stiffness(self.lambda, self.t0),
+            self.modal.damping(self.lambda),
+        );
+        self.k = flatten(&k);
+        self.c = flatten(&c);
+        self.k_t = flatten(&k.transpose());
+        self.c_t = flatten(&c.transpose());
         self.load = self.modal.thermal.iter().map(|v| v * self.t0).collect();
     }
 
@@ -423,8 +487,24 @@ impl Simulation {
         self.tau
     }
 
+    /// Steps on the output grid (for the fixed-step integrators, the steps taken).
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// The adaptive integrator's accepted and rejected steps (None for a fixed-step one).
+    pub fn adaptive_stats(&self) -> Option<AdaptiveStats> {
+        self.dopri.as_ref().map(|d| d.stats)
+    }
+
+    /// Evaluations of the nonlinear modal force since the start: right-hand sides of the
+    /// explicit integrators, residuals and tangents of Newmark's Newton iterations.
+    pub fn force_evaluations(&self) -> u64 {
+        self.force_evaluations
+    }
+
+    pub fn integrator(&self) -> IntegratorKind {
+        self.integrator
     }
 
     pub fn lambda(&self) -> f64 {
@@ -591,8 +671,12 @@ impl Simulation {
         self.perturb(initial_w_over_h);
     }
 
-    /// Voltages and acceleration at the current state.
+    /// Voltages and acceleration at the current state; the adaptive integrator starts over
+    /// from it (whatever called this changed the state or the equations).
     fn refresh_acceleration(&mut self) {
+        if let Some(d) = self.dopri.as_mut() {
+            d.restart = true;
+        }
         self.refresh_voltages();
         let mut acc = std::mem::take(&mut self.acc);
         let (eta, vel) = (std::mem::take(&mut self.eta), std::mem::take(&mut self.vel));
@@ -647,15 +731,28 @@ impl Simulation {
         let n = self.modal.n;
         self.evaluate_acting(eta, vel);
         self.modal.cubic.force(eta, &mut self.f, &mut self.work);
-        for i in 0..n {
-            let mut s = self.load[i] - self.f[i] - self.actuation_stiffness(i, eta);
-            for (ch, v) in self.acting.iter().enumerate() {
-                s += self.modal.input[(i, ch)] * v;
+        self.force_evaluations += 1;
+        let (eta, vel) = (&eta[..n], &vel[..n]);
+        let out = &mut out[..n];
+        for ((o, l), f) in out.iter_mut().zip(&self.load).zip(&self.f) {
+            *o = l - f;
+        }
+        // By columns of K and C (stored transposed): independent lanes, so it vectorises.
+        for j in 0..n {
+            let (kj, cj) = (&self.k_t[j * n..(j + 1) * n], &self.c_t[j * n..(j + 1) * n]);
+            let (e, v) = (eta[j], vel[j]);
+            for ((o, k), c) in out.iter_mut().zip(kj).zip(cj) {
+                *o -= k * e + c * v;
             }
-            for j in 0..n {
-                s -= self.k[i * n + j] * eta[j] + self.c[i * n + j] * vel[j];
+        }
+        if self.acting.iter().any(|v| *v != 0.0) {
+            for i in 0..n {
+                let mut s = -self.actuation_stiffness(i, eta);
+                for (ch, v) in self.acting.iter().enumerate() {
+                    s += self.modal.input[(i, ch)] * v;
+                }
+                out[i] += s;
             }
-            out[i] = s;
         }
     }
 
@@ -700,6 +797,7 @@ impl Simulation {
         match self.integrator {
             IntegratorKind::Newmark => self.newmark_step()?,
             IntegratorKind::Rk4 => self.rk4_step(),
+            IntegratorKind::Adaptive => self.adaptive_step()?,
         }
         self.tau += self.dt;
         self.steps += 1;
@@ -735,6 +833,107 @@ impl Simulation {
         while self.tau + 0.5 * self.dt < tau_end {
             self.step()?;
         }
+        Ok(())
+    }
+
+    /// The right-hand side of the first-order system y = [eta, eta'] into `out`.
+    fn first_order_rate(&mut self, y: &[f64], out: &mut [f64]) {
+        let n = self.modal.n;
+        let (eta, vel) = y.split_at(n);
+        let (d_eta, d_vel) = out.split_at_mut(n);
+        d_eta.copy_from_slice(vel);
+        self.rate(eta, vel, d_vel);
+    }
+
+    /// Advances the output grid by one interval: Dormand-Prince steps of the size its error
+    /// control picks (ahead of the grid, a sampled controller's next sample instant being a
+    /// step boundary), then the dense output at the grid point.
+    fn adaptive_step(&mut self) -> Result<()> {
+        let Some(mut d) = self.dopri.take() else {
+            return Err(PanelError::numerical(
+                "adaptive step",
+                "the integrator has no state",
+            ));
+        };
+        let n = self.modal.n;
+        let target = self.tau + self.dt;
+        if d.restart {
+            d.restart = false;
+            d.tau = self.tau;
+            d.y[..n].copy_from_slice(&self.eta);
+            d.y[n..].copy_from_slice(&self.vel);
+            let mut k1 = std::mem::take(&mut d.k[0]);
+            let y = std::mem::take(&mut d.y);
+            self.first_order_rate(&y, &mut k1);
+            d.y = y;
+            d.k[0] = k1;
+            d.h_last = 0.0;
+            if d.h <= 0.0 {
+                d.h = self.dt;
+            }
+        }
+        let limit = match self.timing {
+            ControlTiming::Sampled { .. } if self.controller_on() => self.next_sample_tau,
+            _ => f64::INFINITY,
+        };
+        let min_step = ADAPTIVE_MIN_STEP_FRACTION * self.dt;
+        let result = loop {
+            if d.tau >= target - 1e-12 * self.dt {
+                break Ok(());
+            }
+            let room = limit - d.tau;
+            let clamped = room > min_step && d.h >= room;
+            let h = if clamped { room } else { d.h };
+            for s in 2..=7 {
+                d.stage_point(s, h);
+                let mut k = std::mem::take(&mut d.k[s - 1]);
+                let y_stage = std::mem::take(&mut d.y_stage);
+                self.first_order_rate(&y_stage, &mut k);
+                d.y_stage = y_stage;
+                d.k[s - 1] = k;
+            }
+            std::mem::swap(&mut d.y_new, &mut d.y_stage);
+            let err = d.error_norm(h, 2);
+            if err <= 1.0 {
+                let grow = d.shrink_factor(err);
+                let rejected_before = d.last_rejected;
+                d.last_rejected = false;
+                d.accept(h, err);
+                flush_tiny(&mut d.y);
+                flush_tiny(&mut d.k[0]);
+                let next = h / grow;
+                d.h = if rejected_before { next.min(h) } else { next };
+                if clamped {
+                    // A clamped step says nothing about the step the tolerance allows.
+                    d.h = d.h.max(room);
+                }
+            } else {
+                d.stats.rejected += 1;
+                d.h = h / Dopri::reject_factor(err);
+                // The step after a rejection may not grow.
+                d.last_rejected = true;
+                if d.h < min_step {
+                    break Err(format!(
+                        "the adaptive step fell below {min_step:.3e} tau (error norm {err:.3e}) at tau = {:.6}",
+                        d.tau
+                    ));
+                }
+            }
+        };
+        if let Err(reason) = result {
+            self.dopri = Some(d);
+            return Err(self.diverged(reason));
+        }
+        let mut state = std::mem::take(&mut d.y_stage);
+        if (d.tau - target).abs() <= 1e-12 * self.dt || d.h_last <= 0.0 {
+            state.copy_from_slice(&d.y);
+        } else {
+            d.interpolate(target, &mut state);
+        }
+        self.eta.copy_from_slice(&state[..n]);
+        self.vel.copy_from_slice(&state[n..]);
+        d.y_stage = state;
+        self.dopri = Some(d);
         Ok(())
     }
 
@@ -813,6 +1012,7 @@ impl Simulation {
                 self.modal
                     .cubic
                     .force(&new_eta, &mut self.f, &mut self.work);
+                self.force_evaluations += 1;
             }
             if iteration >= 3 {
                 self.jacobian_age = usize::MAX;
@@ -876,6 +1076,7 @@ impl Simulation {
         self.modal
             .cubic
             .force_and_tangent(eta, &mut self.f, &mut self.tangent, &mut self.work);
+        self.force_evaluations += 1;
         for i in 0..n {
             for j in 0..n {
                 self.jac[i * n + j] =

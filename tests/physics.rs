@@ -495,6 +495,69 @@ fn both_integrators_converge_to_the_same_limit_cycle() {
     );
 }
 
+/// The adaptive Dormand-Prince integrator on the default panel's limit cycle (lambda 900):
+/// at its default tolerance the amplitude is within 1e-4 (w/h) of the same integrator at
+/// rtol 1e-10, a looser tolerance misses by more, and RK4 at its default step and Newmark at a
+/// quarter of its default step agree with it within 1e-3 of the amplitude. With LQR acting
+/// (continuously, and sampled at 50 kHz) it suppresses the limit cycle as the others do.
+#[test]
+fn the_adaptive_integrator_meets_its_tolerance_and_agrees_with_rk4_and_newmark() {
+    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let amplitude = |integrator: IntegratorKind, rtol: f64, dt_factor: f64| {
+        let mut c = Case::paper();
+        c.simulation.integrator = integrator;
+        c.simulation.rtol = rtol;
+        let mut sim = simulation_for(&built, &c).unwrap();
+        if dt_factor != 1.0 {
+            c.simulation.dt_tau = sim.dt() * dt_factor;
+            sim = simulation_for(&built, &c).unwrap();
+        }
+        run_summary(&mut sim, 400.0).unwrap().lco_amplitude_w_over_h
+    };
+    let reference = amplitude(IntegratorKind::Adaptive, 1e-10, 1.0);
+    let default = amplitude(
+        IntegratorKind::Adaptive,
+        panel_flutter::case::DEFAULT_RTOL,
+        1.0,
+    );
+    let loose = amplitude(IntegratorKind::Adaptive, 1e-3, 1.0);
+    assert!(
+        (default - reference).abs() < 1e-4,
+        "default rtol: {default} against {reference}"
+    );
+    assert!(
+        (loose - reference).abs() > (default - reference).abs(),
+        "rtol 1e-3 ({loose}) should miss by more than the default ({default})"
+    );
+    let rk4 = amplitude(IntegratorKind::Rk4, 1e-5, 1.0);
+    let newmark = amplitude(IntegratorKind::Newmark, 1e-5, 0.25);
+    for (name, a) in [("RK4", rk4), ("Newmark dt/4", newmark)] {
+        assert!(
+            (a - default).abs() < 1e-3 * default,
+            "{name}: {a} against adaptive {default}"
+        );
+    }
+    for rate in [0.0, 50_000.0] {
+        let mut c = Case::paper();
+        c.simulation.integrator = IntegratorKind::Adaptive;
+        c.control.controller = panel_flutter::case::ControllerKind::Lqr;
+        c.control.sample_rate_hz = rate;
+        let mut sim = simulation_for(&built, &c).unwrap();
+        let options = RunOptions {
+            record_every: usize::MAX,
+            stop_when_decided: true,
+            ..RunOptions::new(300.0)
+        };
+        let summary = run(&mut sim, &options, |_| {}).unwrap().1;
+        assert_eq!(
+            summary.suppressed,
+            Some(true),
+            "LQR at {rate} Hz: {summary:?}"
+        );
+        assert!(sim.adaptive_stats().unwrap().accepted > 0);
+    }
+}
+
 #[test]
 fn a_diverging_run_stops_with_a_typed_error() {
     // Far past buckling the nonlinear model has no bounded answer once w/h passes the limit.

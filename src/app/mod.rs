@@ -1,6 +1,7 @@
 //! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
 //! controls. The simulation runs in [`worker`]; this module only draws and sends commands.
 
+pub mod frame_bench;
 pub mod plots;
 pub mod view3d;
 pub mod worker;
@@ -115,6 +116,11 @@ pub struct PanelApp {
     frame_dt: f64,
     /// CPU time of the last frame's UI code, as eframe measures it.
     cpu_frame_s: Option<f64>,
+    /// `app --bench-frames`: measuring frame times, then closing.
+    frame_bench: Option<frame_bench::FrameBench>,
+    /// Set for the whole of a frame benchmark: the settings are not saved.
+    benchmarking: bool,
+    adapter: String,
 }
 
 impl PanelApp {
@@ -135,8 +141,8 @@ impl PanelApp {
 
     /// Starts with explicit settings (tests, and the command line's case options).
     pub fn with_settings(cc: &eframe::CreationContext<'_>, settings: AppSettings) -> PanelApp {
-        style_for_projector(&cc.egui_ctx);
         cc.egui_ctx.set_theme(egui::Theme::Light);
+        style_for_projector(&cc.egui_ctx);
         let render_available = match cc.wgpu_render_state.as_ref() {
             Some(rs) => {
                 view3d::install(rs);
@@ -144,6 +150,13 @@ impl PanelApp {
             }
             None => false,
         };
+        let adapter = cc.wgpu_render_state.as_ref().map_or_else(
+            || "none".to_string(),
+            |rs| {
+                let info = rs.adapter.get_info();
+                format!("{} ({:?})", info.name, info.backend)
+            },
+        );
         let mut case = settings.case.clone();
         case.control.controller = ControllerKind::None;
         #[cfg(not(target_arch = "wasm32"))]
@@ -191,7 +204,23 @@ impl PanelApp {
             render_available,
             frame_dt: 0.0,
             cpu_frame_s: None,
+            frame_bench: None,
+            benchmarking: false,
+            adapter,
         }
+    }
+
+    /// Measures `frames` frames once the simulation is live, puts the result in `result` and
+    /// closes the app (`app --bench-frames`).
+    pub fn bench_frames(
+        &mut self,
+        frames: usize,
+        result: Arc<Mutex<Option<frame_bench::FrameBenchResult>>>,
+    ) {
+        let mut bench = frame_bench::FrameBench::new(frames, result);
+        bench.adapter = self.adapter.clone();
+        self.frame_bench = Some(bench);
+        self.benchmarking = true;
     }
 
     fn notice(&mut self, text: impl Into<String>, error: bool) {
@@ -382,6 +411,22 @@ fn style_for_projector(ctx: &egui::Context) {
         .into();
         style.spacing.slider_width = 190.0;
     });
+    // On a software rasteriser (lavapipe, llvmpipe: a PC without a graphics card, a virtual
+    // machine, a remote desktop) every filled pixel costs: one full-window panel fill took
+    // 34 ms of a frame at 1280 x 800. The panels are therefore left unfilled and the frame is
+    // cleared to their colour instead (`clear_color`), which costs next to nothing.
+    ctx.all_styles_mut(|style| {
+        style.visuals.panel_fill = egui::Color32::TRANSPARENT;
+    });
+}
+
+/// What the panels would have been filled with: the frame is cleared to it.
+pub fn background_colour(visuals: &egui::Visuals) -> egui::Color32 {
+    if visuals.dark_mode {
+        egui::Color32::from_gray(27)
+    } else {
+        egui::Color32::from_gray(248)
+    }
 }
 
 /// Where lambda stands against lambda_cr and the controller's lambda_max.
@@ -416,6 +461,15 @@ impl eframe::App for PanelApp {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
+        if let Some(bench) = self.frame_bench.as_mut() {
+            let live = self.latest.as_ref().is_some_and(|s| !s.paused);
+            let size = ctx.content_rect().size() * ctx.pixels_per_point();
+            if bench.frame(live, self.cpu_frame_s, [size.x as u32, size.y as u32]) {
+                self.frame_bench = None;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+            ctx.request_repaint();
+        }
         self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
         self.pump();
         self.shortcuts(&ctx);
@@ -433,7 +487,14 @@ impl eframe::App for PanelApp {
         }
     }
 
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        background_colour(visuals).to_normalized_gamma_f32()
+    }
+
     fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        if self.benchmarking {
+            return;
+        }
         eframe::set_value(storage, eframe::APP_KEY, &self.settings);
     }
 

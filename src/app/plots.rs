@@ -78,6 +78,9 @@ pub fn plots_ui(
             .height(h)
             .x_axis_label("tau")
             .y_axis_label(y_label)
+            // The frame is cleared to the background: a filled plot area costs several ms a
+            // frame on a software rasteriser.
+            .show_background(false)
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
@@ -128,6 +131,7 @@ pub fn plots_ui(
             .height(h)
             .x_axis_label("w/h")
             .y_axis_label("d(w/h)/dtau")
+            .show_background(false)
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)

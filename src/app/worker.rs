@@ -285,6 +285,7 @@ impl WorkerCore {
     fn request_lambda_max(&mut self) {
         self.lambda_max_due = None;
         self.outbox.push_back(Message::LambdaMaxPending);
+
         #[cfg(not(target_arch = "wasm32"))]
         if let Some(info) = &self.info {
             // Results of superseded searches are dropped with their channels.
@@ -298,6 +299,7 @@ impl WorkerCore {
                 case.control.controller = kind;
                 let tx = tx.clone();
                 std::thread::spawn(move || {
+                    lower_this_threads_priority();
                     // The readout needs the interval that starts at lambda_cr only: a coarse
                     // scan (5 % of lambda_cr) that stops at the first unsuppressed lambda,
                     // bisected to 1 %.
@@ -307,12 +309,15 @@ impl WorkerCore {
                         first_interval_only: true,
                         ..Default::default()
                     };
-                    let result = crate::experiment::lambda_max(&built, &case, &options, &|_| {})
-                        .map_err(|e| e.to_string())
-                        .and_then(|r| {
-                            r.bracket
-                                .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
-                        });
+                    let search = || crate::experiment::lambda_max(&built, &case, &options, &|_| {});
+                    let result = match background_pool() {
+                        Some(pool) => pool.install(search),
+                        None => search(),
+                    };
+                    let result = result.map_err(|e| e.to_string()).and_then(|r| {
+                        r.bracket
+                            .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
+                    });
                     let _ = tx.send(Message::LambdaMax {
                         controller: kind,
                         result,
@@ -666,4 +671,35 @@ impl Drop for WorkerThread {
     fn drop(&mut self) {
         self.shutdown();
     }
+}
+
+/// Background analyses (the lambda_max searches) share the machine with the UI and, on a PC
+/// without a graphics card, with the software rasteriser: their threads run at a lower
+/// scheduling priority (nice 10), so the frames keep coming while they work.
+#[cfg(not(target_arch = "wasm32"))]
+fn lower_this_threads_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: gettid and setpriority take no pointers; on Linux PRIO_PROCESS with a
+        // thread id changes that thread's nice value only.
+        unsafe {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+        }
+    }
+}
+
+/// The thread pool of the background analyses (their parallel scans), at lower priority;
+/// None if it cannot be built (the global pool is used then).
+#[cfg(not(target_arch = "wasm32"))]
+fn background_pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .thread_name(|i| format!("background-{i}"))
+            .start_handler(|_| lower_this_threads_priority())
+            .build()
+            .ok()
+    })
+    .as_ref()
 }

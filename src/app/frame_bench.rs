@@ -1,0 +1,133 @@
+//! `app --bench-frames N`: the app runs as usual, with the simulation live, and measures N
+//! frames once the model is built and the first snapshot has arrived; then it closes itself
+//! and the command line prints what was measured.
+
+use std::sync::{Arc, Mutex};
+
+use serde::Serialize;
+
+/// Frames skipped after the simulation goes live (shader compilation, first uploads).
+pub const WARM_UP_FRAMES: usize = 10;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FrameBenchResult {
+    /// Wall time from one frame to the next (one presented frame to the next), ms.
+    pub median_frame_ms: f64,
+    pub p95_frame_ms: f64,
+    /// CPU time of the UI code per frame (eframe's `cpu_usage`), ms.
+    pub median_ui_cpu_ms: f64,
+    pub frames: usize,
+    /// The wgpu adapter, e.g. "llvmpipe (LLVM 19.1.7, 256 bits) (Vulkan)".
+    pub adapter: String,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Collects frame times; shared with the command line through `result`.
+pub struct FrameBench {
+    target: usize,
+    warm_up_left: usize,
+    last: Option<web_time::Instant>,
+    frame_ms: Vec<f64>,
+    cpu_ms: Vec<f64>,
+    pub adapter: String,
+    pub result: Arc<Mutex<Option<FrameBenchResult>>>,
+}
+
+/// The q-quantile of sorted values (nearest rank).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+impl FrameBench {
+    pub fn new(frames: usize, result: Arc<Mutex<Option<FrameBenchResult>>>) -> FrameBench {
+        FrameBench {
+            target: frames.max(1),
+            warm_up_left: WARM_UP_FRAMES,
+            last: None,
+            frame_ms: Vec::with_capacity(frames),
+            cpu_ms: Vec::with_capacity(frames),
+            adapter: String::new(),
+            result,
+        }
+    }
+
+    /// Called at the start of every frame; `live`: the simulation is running. Returns true
+    /// once enough frames are measured (the app then closes).
+    pub fn frame(&mut self, live: bool, ui_cpu_s: Option<f64>, size: [u32; 2]) -> bool {
+        let now = web_time::Instant::now();
+        if !live {
+            self.last = Some(now);
+            return false;
+        }
+        if self.warm_up_left > 0 {
+            self.warm_up_left -= 1;
+            self.last = Some(now);
+            return false;
+        }
+        if let Some(last) = self.last {
+            self.frame_ms.push((now - last).as_secs_f64() * 1e3);
+            if let Some(cpu) = ui_cpu_s {
+                self.cpu_ms.push(cpu * 1e3);
+            }
+        }
+        self.last = Some(now);
+        if self.frame_ms.len() < self.target {
+            return false;
+        }
+        let mut frames = self.frame_ms.clone();
+        frames.sort_by(f64::total_cmp);
+        let mut cpu = self.cpu_ms.clone();
+        cpu.sort_by(f64::total_cmp);
+        let result = FrameBenchResult {
+            median_frame_ms: quantile(&frames, 0.5),
+            p95_frame_ms: quantile(&frames, 0.95),
+            median_ui_cpu_ms: quantile(&cpu, 0.5),
+            frames: frames.len(),
+            adapter: self.adapter.clone(),
+            width: size[0],
+            height: size[1],
+        };
+        if let Ok(mut slot) = self.result.lock() {
+            *slot = Some(result);
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let v: Vec<f64> = (1..=20).map(f64::from).collect();
+        assert_eq!(quantile(&v, 0.5), 10.0);
+        assert_eq!(quantile(&v, 0.95), 19.0);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    /// Frames before the simulation is live and the warm-up frames are not counted; the
+    /// result appears after `target` measured frames.
+    #[test]
+    fn counts_only_live_frames_after_the_warm_up() {
+        let slot = Arc::new(Mutex::new(None));
+        let mut bench = FrameBench::new(5, slot.clone());
+        for _ in 0..3 {
+            assert!(!bench.frame(false, None, [100, 100]));
+        }
+        let mut calls = 0;
+        while !bench.frame(true, Some(0.002), [100, 100]) {
+            calls += 1;
+            assert!(calls < 100);
+        }
+        assert_eq!(calls, WARM_UP_FRAMES + 5 - 1);
+        let result = slot.lock().unwrap().clone().unwrap();
+        assert_eq!(result.frames, 5);
+        assert!((result.median_ui_cpu_ms - 2.0).abs() < 1e-9);
+    }
+}
