@@ -95,6 +95,12 @@ enum Command {
         /// With --bench-frames: print JSON.
         #[arg(long)]
         json: bool,
+        /// Start in presentation mode (the 3-D view large with one plot; F11 or Esc leaves).
+        #[arg(long)]
+        presentation: bool,
+        /// Without a GPU: draw lines and shapes without egui's anti-aliasing (faster, jagged).
+        #[arg(long)]
+        plain_lines: bool,
     },
     /// Simulate to --time-tau, then draw the panel view offscreen (no window) to a PNG.
     Render {
@@ -115,6 +121,18 @@ enum Command {
         /// Deflection exaggeration of the view.
         #[arg(long, default_value_t = 30.0)]
         exaggeration: f32,
+        /// |w/h| at full colour of the diverging map.
+        #[arg(long, default_value_t = 1.5)]
+        colour_range: f32,
+        /// Contour lines of w/h every this much (0: none).
+        #[arg(long, default_value_t = 0.0)]
+        contours: f32,
+        /// Samples per pixel: 4 (anti-aliased, the default) or 1.
+        #[arg(long, default_value_t = 4)]
+        msaa: u32,
+        /// Leave out the finite-element mesh lines.
+        #[arg(long)]
+        no_mesh: bool,
     },
     /// Print the resolved case as TOML (save it, edit it, load it with --case).
     Case {
@@ -302,6 +320,8 @@ pub fn run() -> Result<()> {
         plot_window_tau: None,
         bench_frames: None,
         json: false,
+        presentation: false,
+        plain_lines: false,
     });
     match command {
         Command::App {
@@ -311,6 +331,8 @@ pub fn run() -> Result<()> {
             plot_window_tau,
             bench_frames,
             json,
+            presentation,
+            plain_lines,
         } => {
             if json && bench_frames.is_none() {
                 bail!("--json applies to --bench-frames only");
@@ -336,7 +358,16 @@ pub fn run() -> Result<()> {
                 }
             }
             let Some(frames) = bench_frames else {
-                return run_app(explicit.then_some(case), playback, plot_window_tau, None);
+                return run_app(
+                    explicit.then_some(case),
+                    playback,
+                    plot_window_tau,
+                    None,
+                    AppStart {
+                        presentation,
+                        plain_lines,
+                    },
+                );
             };
             let result = Arc::new(Mutex::new(None));
             run_app(
@@ -344,6 +375,10 @@ pub fn run() -> Result<()> {
                 playback,
                 Some(plot_window_tau.unwrap_or(BENCH_PLOT_WINDOW_TAU)),
                 Some((frames, result.clone())),
+                AppStart {
+                    presentation,
+                    plain_lines,
+                },
             )?;
             let measured = result
                 .lock()
@@ -370,6 +405,10 @@ pub fn run() -> Result<()> {
             time_tau,
             controller,
             exaggeration,
+            colour_range,
+            contours,
+            msaa,
+            no_mesh,
         } => {
             let case = case.resolve_with_controller(controller.as_deref())?;
             if !(time_tau.is_finite() && time_tau >= 0.0) {
@@ -378,6 +417,24 @@ pub fn run() -> Result<()> {
             if !(exaggeration.is_finite() && exaggeration > 0.0) {
                 bail!("--exaggeration = {exaggeration}: expected a number > 0");
             }
+            if !(colour_range.is_finite() && colour_range > 0.0) {
+                bail!("--colour-range = {colour_range}: expected a number > 0");
+            }
+            if !(contours.is_finite() && contours >= 0.0) {
+                bail!("--contours = {contours}: expected a number >= 0 (0: no contours)");
+            }
+            if msaa != 1 && msaa != 4 {
+                bail!("--msaa = {msaa}: expected 1 or 4");
+            }
+            let view = panel_flutter::render::scene::ViewSettings {
+                exaggeration,
+                colour_range,
+                show_mesh: !no_mesh,
+                contours: contours > 0.0,
+                contour_spacing: contours,
+                multisampling: msaa == 4,
+                ..Default::default()
+            };
             let built = BuiltCase::build(&case)?;
             let mut sim = experiment::simulation_for(&built, &case)?;
             if case.control.controller != ControllerKind::None {
@@ -388,7 +445,7 @@ pub fn run() -> Result<()> {
                 &built,
                 sim.eta(),
                 sim.voltage() / case.v_max(),
-                exaggeration,
+                &view,
                 width,
                 height,
             )?;
@@ -822,6 +879,12 @@ pub fn run() -> Result<()> {
     }
 }
 
+/// How the app starts, beyond its settings.
+struct AppStart {
+    presentation: bool,
+    plain_lines: bool,
+}
+
 /// Plot window of `app --bench-frames` unless --plot-window-tau says otherwise.
 const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
 
@@ -832,6 +895,7 @@ fn run_app(
     playback: Option<f64>,
     plot_window_tau: Option<f64>,
     bench: Option<(usize, FrameBenchSlot)>,
+    start: AppStart,
 ) -> Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
@@ -864,9 +928,15 @@ fn run_app(
             if let Some(w) = plot_window_tau {
                 settings.window_tau = w;
             }
+            if start.plain_lines {
+                settings.view.plain_lines_in_software = true;
+            }
             let mut app = panel_flutter::app::PanelApp::with_settings(cc, settings);
             if let Some((frames, slot)) = bench {
                 app.bench_frames(frames, slot);
+            }
+            if start.presentation {
+                app.set_presentation(true);
             }
             Ok(Box::new(app))
         }),

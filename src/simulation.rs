@@ -17,7 +17,8 @@ use crate::modal::{CubicWork, ModalModel};
 
 /// Steps per period of the least-damped linear root (the one that grows into the limit cycle),
 /// when the case does not set dt_tau: 80 for Newmark (second order) and 40 for RK4 (fourth
-/// order) keep the limit-cycle amplitude within 0.5 % of the converged one for both presets.
+/// order) keep the default panel's limit-cycle amplitude within 0.6 % and 0.08 % of the
+/// converged one (see `integrators`).
 pub const STEPS_PER_REFERENCE_PERIOD: f64 = 80.0;
 pub const STEPS_PER_REFERENCE_PERIOD_RK4: f64 = 40.0;
 /// And at least this many steps per period of the highest linear frequency (RK4 stability),

@@ -48,7 +48,9 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
     // The first mode with w/h = 1.5 at the observation point, the actuator at +60 % of V_max.
     let mut eta = vec![0.0; built.modal.n];
     eta[0] = 1.5 / built.modal.observation[0];
-    let image = panel_flutter::render::offscreen_panel_image(&built, &eta, 0.6, 30.0, 480, 300)
+    let view = panel_flutter::render::scene::ViewSettings::default();
+    assert!(view.multisampling, "the default view is multisampled");
+    let image = panel_flutter::render::offscreen_panel_image(&built, &eta, 0.6, &view, 480, 300)
         .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
     let reference = snapshot_dir().join("render_first_mode.png");
     if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
@@ -74,6 +76,99 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
     assert!(reddish > 500, "only {reddish} strongly red pixels");
 }
 
+/// Box-filters an sRGB image down by `k` in each direction, averaging in linear light as a
+/// multisample resolve into an sRGB target does.
+fn downsample(image: &image::RgbaImage, k: u32) -> image::RgbaImage {
+    let to_linear = |c: u8| {
+        let c = f64::from(c) / 255.0;
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    let to_srgb = |c: f64| {
+        let c = if c <= 0.003_130_8 {
+            12.92 * c
+        } else {
+            1.055 * c.powf(1.0 / 2.4) - 0.055
+        };
+        (c * 255.0).round().clamp(0.0, 255.0) as u8
+    };
+    let (w, h) = (image.width() / k, image.height() / k);
+    image::RgbaImage::from_fn(w, h, |x, y| {
+        let mut sum = [0.0f64; 3];
+        for dy in 0..k {
+            for dx in 0..k {
+                let p = image.get_pixel(x * k + dx, y * k + dy);
+                for c in 0..3 {
+                    sum[c] += to_linear(p[c]);
+                }
+            }
+        }
+        let n = f64::from(k * k);
+        image::Rgba([
+            to_srgb(sum[0] / n),
+            to_srgb(sum[1] / n),
+            to_srgb(sum[2] / n),
+            255,
+        ])
+    })
+}
+
+/// 4x multisampling approximates supersampling: against the same frame rendered at 4x the
+/// size without multisampling and box-filtered down (16 samples a pixel), the multisampled
+/// image is closer on the edges. The mesh lines are off: a 1-pixel line is 1 pixel at any size, so it cannot match a
+/// downsampled one.
+#[test]
+fn multisampling_approaches_a_supersampled_render() {
+    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let mut eta = vec![0.0; built.modal.n];
+    eta[0] = 1.5 / built.modal.observation[0];
+    eta[1] = -0.8 / built.modal.observation[0];
+    let view = |multisampling| panel_flutter::render::scene::ViewSettings {
+        show_mesh: false,
+        multisampling,
+        ..Default::default()
+    };
+    let render = |multisampling, w, h| {
+        panel_flutter::render::offscreen_panel_image(&built, &eta, 0.0, &view(multisampling), w, h)
+            .expect("offscreen render")
+    };
+    let reference = downsample(&render(false, 4 * 240, 4 * 160), 4);
+    let msaa = render(true, 240, 160);
+    let single = render(false, 240, 160);
+    // Where either render is visibly off (more than 12/255 a channel on average): the
+    // jagged silhouette and the lines. There the multisampled render's error is at most 80 %
+    // of the single-sample one's (measured: 64 %).
+    let off = |a: &image::Rgba<u8>, r: &image::Rgba<u8>| {
+        (0..3)
+            .map(|c| (f64::from(a[c]) - f64::from(r[c])).abs())
+            .sum::<f64>()
+    };
+    let (mut single_error, mut msaa_error, mut count) = (0.0, 0.0, 0usize);
+    for ((p, q), r) in single.pixels().zip(msaa.pixels()).zip(reference.pixels()) {
+        let (e1, e4) = (off(p, r), off(q, r));
+        if e1 > 36.0 || e4 > 36.0 {
+            single_error += e1;
+            msaa_error += e4;
+            count += 1;
+        }
+    }
+    msaa.save(scratch("render_msaa.png")).unwrap();
+    single.save(scratch("render_single_sample.png")).unwrap();
+    assert!(
+        count > 100,
+        "only {count} pixels differ: the picture is nearly empty"
+    );
+    assert!(
+        msaa_error < 0.8 * single_error,
+        "mean error on {count} edge pixels: 4x {:.1}, 1x {:.1}",
+        msaa_error / count as f64,
+        single_error / count as f64
+    );
+}
+
 fn settings() -> AppSettings {
     AppSettings {
         playback: 0.002,
@@ -85,6 +180,8 @@ fn settings() -> AppSettings {
 fn the_app_moves_lambda_and_switches_the_controller() {
     let mut harness = egui_kittest::Harness::builder()
         .with_size(eframe::egui::vec2(1280.0, 720.0))
+        // The app's own theme (the harness defaults to dark).
+        .with_theme(eframe::egui::Theme::Light)
         .wgpu()
         .build_eframe(|cc| PanelApp::with_settings(cc, settings()));
     let mut steps = 0;
@@ -154,6 +251,22 @@ fn the_app_moves_lambda_and_switches_the_controller() {
     assert_eq!(harness.state().settings.controller.kind, ControllerKind::Fl);
     let image = harness.render().expect("the whole UI renders on lavapipe");
     image.save(scratch("app.png")).unwrap();
+    // Presentation mode: F11 enters (the controls show while the pointer is active), the
+    // plot can be chosen, Escape leaves.
+    harness.key_press(eframe::egui::Key::F11);
+    harness.run_steps(3);
+    assert!(harness.state().presenting());
+    harness.get_by_label("Leave presentation (Esc)");
+    assert!(
+        harness.query_by_label("Flow and temperature").is_none(),
+        "the control panel is hidden in presentation mode"
+    );
+    let image = harness.render().expect("presentation mode renders");
+    image.save(scratch("presentation.png")).unwrap();
+    harness.key_press(eframe::egui::Key::Escape);
+    harness.run_steps(3);
+    assert!(!harness.state().presenting());
+    harness.get_by_label("Flow and temperature");
 }
 
 fn controller(kind: ControllerKind) -> ControllerSettings {

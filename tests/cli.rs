@@ -282,6 +282,38 @@ fn a_controller_named_anywhere_acts_from_the_start() {
     assert!(v["suppressed"].is_null() && v["peak_voltage_v"].as_f64() == Some(0.0));
 }
 
+/// The adaptive integrator chosen through --set or a case file (it has no flag of its own),
+/// with its tolerance, reports its own steps; LQR through the flag acts with it.
+#[test]
+fn the_adaptive_integrator_is_chosen_by_set_or_case_file() {
+    let (_, toml, _) = panel(&[
+        "case",
+        "--set",
+        "simulation.integrator=\"adaptive\"",
+        "--set",
+        "simulation.rtol=1e-7",
+    ]);
+    assert!(toml.contains("integrator = \"adaptive\"") && toml.contains("rtol = 0.0000001"));
+    let path = scratch("adaptive.toml");
+    std::fs::write(&path, &toml).unwrap();
+    for extra in [
+        vec![
+            "--set",
+            "simulation.integrator=adaptive",
+            "--set",
+            "simulation.rtol=1e-7",
+        ],
+        vec!["--case", path.to_str().unwrap()],
+    ] {
+        let mut args = vec!["--controller", "lqr"];
+        args.extend_from_slice(&extra);
+        let v = simulate(&args);
+        assert_eq!(v["integrator"], "adaptive", "{extra:?}");
+        assert!(v["adaptive_steps"].as_u64().unwrap() > 0, "{v}");
+        assert_eq!(v["suppressed"], true, "{extra:?}: {v}");
+    }
+}
+
 #[test]
 fn a_digital_controller_is_set_by_flag_set_or_case_file_and_warns_when_slow() {
     let (_, toml, _) = panel(&["case", "--set", "control.sample_rate_hz=20000"]);
@@ -393,7 +425,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
 
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 19] = [
+    let bad: [(&[&str], &[&str]); 25] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -470,6 +502,27 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
             &["analyze", "--set", "pzt.faces=left"],
             &["faces", "left", "both", "top", "bottom"],
         ),
+        (
+            &["simulate", "--set", "simulation.integrator=\"euler\""],
+            &["integrator", "euler", "adaptive"],
+        ),
+        (
+            &["simulate", "--set", "simulation.rtol=0"],
+            &["simulation.rtol", "0", "[1e-13, 0.1]"],
+        ),
+        (
+            &["render", "--out", "x.png", "--msaa", "3"],
+            &["--msaa", "3", "1 or 4"],
+        ),
+        (
+            &["render", "--out", "x.png", "--contours=-1"],
+            &["--contours", "-1", ">= 0"],
+        ),
+        (
+            &["app", "--bench-frames", "0"],
+            &["--bench-frames", "0", ">= 1"],
+        ),
+        (&["integrators", "--target", "0"], &["--target", "0", "> 0"]),
     ];
     for (args, words) in bad {
         let (ok, _, err) = panel(args);

@@ -1,6 +1,6 @@
 //! `app --bench-frames N`: the app runs as usual, with the simulation live, and measures N
-//! frames once the model is built and the first snapshot has arrived; then it closes itself
-//! and the command line prints what was measured.
+//! frames once the model is built, the simulation runs and the start-up lambda_max searches
+//! are done; then it closes itself and the command line prints what was measured.
 
 use std::sync::{Arc, Mutex};
 

@@ -3,6 +3,7 @@
 
 pub mod frame_bench;
 pub mod plots;
+pub mod presentation;
 pub mod view3d;
 pub mod worker;
 
@@ -59,6 +60,8 @@ impl Default for AppSettings {
 /// Where screenshots and recordings go (relative to the working directory).
 pub const SCREENSHOT_DIR: &str = "screenshots";
 pub const RECORDING_DIR: &str = "recordings";
+/// The 3-D view's resolution scale on a software rasteriser (see `view_render_scale`).
+pub const SOFTWARE_VIEW_SCALE: f32 = 0.75;
 /// History kept for the plots.
 const HISTORY_CAPACITY: usize = 60_000;
 
@@ -112,6 +115,8 @@ pub struct PanelApp {
     recording: Option<PathBuf>,
     screenshot_result: Arc<Mutex<Option<Result<PathBuf, String>>>>,
     render_available: bool,
+    /// The adapter is a CPU rasteriser (lavapipe, llvmpipe, WARP).
+    software_adapter: bool,
     /// Wall-clock seconds between frames (for the lag and frame-time readouts).
     frame_dt: f64,
     /// CPU time of the last frame's UI code, as eframe measures it.
@@ -120,6 +125,12 @@ pub struct PanelApp {
     frame_bench: Option<frame_bench::FrameBench>,
     /// Set for the whole of a frame benchmark: the settings are not saved.
     benchmarking: bool,
+    /// Frame the camera on the panel at the next 3-D frame (after a model change or a reset).
+    pub(crate) frame_camera: bool,
+    /// Presentation mode: the 3-D view large, one plot, readouts overlaid.
+    pub(crate) presentation: Option<presentation::Presentation>,
+    presentation_zoom_pending: bool,
+    zoom_before_presentation: Option<f32>,
     adapter: String,
 }
 
@@ -150,6 +161,15 @@ impl PanelApp {
             }
             None => false,
         };
+        let software_adapter = cc.wgpu_render_state.as_ref().is_some_and(|rs| {
+            rs.adapter.get_info().device_type == eframe::egui_wgpu::wgpu::DeviceType::Cpu
+        });
+        if software_adapter && settings.view.plain_lines_in_software {
+            // Feathering (egui's anti-aliasing of lines and shapes) triples the triangles and
+            // widens every line: without a graphics card it costs 10 ms of a 43 ms frame.
+            cc.egui_ctx
+                .tessellation_options_mut(|t| t.feathering = false);
+        }
         let adapter = cc.wgpu_render_state.as_ref().map_or_else(
             || "none".to_string(),
             |rs| {
@@ -202,10 +222,15 @@ impl PanelApp {
             recording: None,
             screenshot_result: Arc::new(Mutex::new(None)),
             render_available,
+            software_adapter,
             frame_dt: 0.0,
             cpu_frame_s: None,
             frame_bench: None,
             benchmarking: false,
+            frame_camera: true,
+            presentation: None,
+            presentation_zoom_pending: false,
+            zoom_before_presentation: None,
             adapter,
         }
     }
@@ -462,7 +487,10 @@ impl eframe::App for PanelApp {
         self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
         if let Some(bench) = self.frame_bench.as_mut() {
-            let live = self.latest.as_ref().is_some_and(|s| !s.paused);
+            // Measured once the background lambda_max searches of the start are done: the
+            // steady state a class sees (during them the frames are slower; see the README).
+            let searches_done = self.lambda_max.iter().all(Option::is_some);
+            let live = self.latest.as_ref().is_some_and(|s| !s.paused) && searches_done;
             let size = ctx.content_rect().size() * ctx.pixels_per_point();
             if bench.frame(live, self.cpu_frame_s, [size.x as u32, size.y as u32]) {
                 self.frame_bench = None;
@@ -473,6 +501,14 @@ impl eframe::App for PanelApp {
         self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
         self.pump();
         self.shortcuts(&ctx);
+        self.apply_presentation_zoom(&ctx);
+        if self.presenting() {
+            self.presentation_ui(ui, &ctx);
+            if self.latest.as_ref().is_some_and(|s| !s.paused) {
+                ctx.request_repaint();
+            }
+            return;
+        }
         egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
         egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
         egui::Panel::left("controls")
@@ -485,6 +521,12 @@ impl eframe::App for PanelApp {
         if self.latest.as_ref().is_some_and(|s| !s.paused) {
             ctx.request_repaint();
         }
+    }
+
+    /// egui's own memory (its UI zoom among it) is not saved from a benchmark or from
+    /// presentation mode, whose zoom would otherwise greet the next session.
+    fn persist_egui_memory(&self) -> bool {
+        !self.benchmarking && !self.presenting()
     }
 
     fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
@@ -512,14 +554,21 @@ impl PanelApp {
         if ctx.memory(|m| m.focused().is_some()) {
             return;
         }
-        let (shot, pause, kick, reset) = ctx.input(|i| {
+        let (shot, pause, kick, reset, present, escape) = ctx.input(|i| {
             (
                 i.key_pressed(egui::Key::F12),
                 i.key_pressed(egui::Key::Space),
                 i.key_pressed(egui::Key::K),
                 i.key_pressed(egui::Key::R),
+                i.key_pressed(egui::Key::F11),
+                i.key_pressed(egui::Key::Escape),
             )
         });
+        if present {
+            self.set_presentation(!self.presenting());
+        } else if escape && self.presenting() {
+            self.set_presentation(false);
+        }
         #[cfg(not(target_arch = "wasm32"))]
         if shot {
             self.take_screenshot(ctx);
@@ -761,9 +810,48 @@ impl PanelApp {
                 .text("colour range |w/h|"),
         );
         ui.checkbox(&mut self.settings.view.show_mesh, "mesh lines");
-        if ui.button("Reset camera").clicked() {
-            self.settings.camera = OrbitCamera::default();
+        ui.horizontal(|ui| {
+            ui.checkbox(&mut self.settings.view.contours, "contours every");
+            ui.add_enabled(
+                self.settings.view.contours,
+                egui::DragValue::new(&mut self.settings.view.contour_spacing)
+                    .range(0.01..=2.0)
+                    .speed(0.01)
+                    .suffix(" w/h"),
+            );
+        });
+        ui.checkbox(
+            &mut self.settings.view.multisampling,
+            "anti-aliasing (4x multisampling)",
+        );
+        if self.software_adapter
+            && ui
+                .checkbox(
+                    &mut self.settings.view.plain_lines_in_software,
+                    "plain lines (faster without a GPU, jagged)",
+                )
+                .changed()
+        {
+            let smooth = !self.settings.view.plain_lines_in_software;
+            ui.ctx().tessellation_options_mut(|t| t.feathering = smooth);
         }
+        ui.horizontal(|ui| {
+            if ui
+                .button("Reset camera")
+                .on_hover_text("the default view, framed to fill the 3-D view")
+                .clicked()
+            {
+                self.settings.camera = OrbitCamera::default();
+                self.frame_camera = true;
+            }
+            if ui
+                .button("Presentation (F11)")
+                .on_hover_text("the 3-D view large with one plot, for a projector")
+                .clicked()
+            {
+                self.set_presentation(true);
+            }
+        });
         ui.separator();
         ui.heading("Model");
         let case = &mut self.settings.case;
@@ -932,6 +1020,17 @@ impl PanelApp {
 
     pub(crate) fn render_available(&self) -> bool {
         self.render_available
+    }
+
+    /// Pixels of the 3-D view's own image per screen pixel, per direction: on a software
+    /// rasteriser (no graphics card) it is drawn at `SOFTWARE_VIEW_SCALE` and scaled up with
+    /// linear filtering, which saves about a third of its cost; on a GPU at full resolution.
+    pub(crate) fn view_render_scale(&self) -> f32 {
+        if self.software_adapter {
+            SOFTWARE_VIEW_SCALE
+        } else {
+            1.0
+        }
     }
 
     pub(crate) fn sampler(&self) -> Option<&Arc<SurfaceSampler>> {

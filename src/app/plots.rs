@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 
 use eframe::egui;
 use egui_plot::{HLine, Legend, Line, Plot};
+use serde::{Deserialize, Serialize};
 
 use super::worker::{HistoryPoint, MAX_PLOTTED_MODES};
 use super::AppSettings;
@@ -48,23 +49,76 @@ const MODE_COLOURS: [egui::Color32; MAX_PLOTTED_MODES] = [
     egui::Color32::from_rgb(127, 127, 127),
 ];
 
+/// One of the live plots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LivePlot {
+    Deflection,
+    Voltage,
+    Modes,
+    Phase,
+}
+
+impl LivePlot {
+    pub const ALL: [LivePlot; 4] = [
+        LivePlot::Deflection,
+        LivePlot::Voltage,
+        LivePlot::Modes,
+        LivePlot::Phase,
+    ];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            LivePlot::Deflection => "w/h against tau",
+            LivePlot::Voltage => "voltage against tau",
+            LivePlot::Modes => "modal amplitudes",
+            LivePlot::Phase => "phase portrait",
+        }
+    }
+}
+
+/// The plotted stretch of the history: the last `window_tau`.
+pub fn window(history: &VecDeque<HistoryPoint>, window_tau: f64) -> Vec<&HistoryPoint> {
+    let now = history.back().map_or(0.0, |p| p.tau);
+    let start = history.partition_point(|p| p.tau < now - window_tau);
+    let (a, b) = history.as_slices();
+    a.iter().chain(b.iter()).skip(start).collect()
+}
+
+/// The four live plots, two by two.
 pub fn plots_ui(
     ui: &mut egui::Ui,
     history: &VecDeque<HistoryPoint>,
     settings: &AppSettings,
     modes: usize,
 ) {
-    let now = history.back().map_or(0.0, |p| p.tau);
-    let from = now - settings.window_tau;
-    let start = history.partition_point(|p| p.tau < from);
-    let (a, b) = history.as_slices();
-    let window: Vec<&HistoryPoint> = a.iter().chain(b.iter()).skip(start).collect();
+    let window = window(history, settings.window_tau);
     let avail = ui.available_size();
-    let (w, h) = (
+    let size = egui::vec2(
         ((avail.x - 16.0) / 2.0).max(100.0),
         ((avail.y - 24.0) / 2.0).max(80.0),
     );
-    let buckets = (w as usize).max(50);
+    for row in LivePlot::ALL.chunks(2) {
+        ui.horizontal(|ui| {
+            for &which in row {
+                plot_ui(ui, which, &window, settings, modes, size, 2.0);
+            }
+        });
+    }
+}
+
+/// One live plot of `size`; `line_width` in points.
+pub fn plot_ui(
+    ui: &mut egui::Ui,
+    which: LivePlot,
+    window: &[&HistoryPoint],
+    settings: &AppSettings,
+    modes: usize,
+    size: egui::Vec2,
+    line_width: f32,
+) {
+    // A min-max pair every two pixel columns: a line's look is kept, and its triangles, which
+    // a software rasteriser pays for one by one, are halved.
+    let buckets = ((0.5 * size.x) as usize).max(50);
     let series = |f: &dyn Fn(&HistoryPoint) -> f64| -> Vec<[f64; 2]> {
         decimate(
             &window.iter().map(|p| [p.tau, f(p)]).collect::<Vec<_>>(),
@@ -72,11 +126,11 @@ pub fn plots_ui(
         )
     };
     let v_max = settings.controller.v_max;
-    let fixed = |id: &str, y_label: &str| {
+    let fixed = |id: &str, x_label: &str, y_label: &str| {
         Plot::new(id)
-            .width(w)
-            .height(h)
-            .x_axis_label("tau")
+            .width(size.x)
+            .height(size.y)
+            .x_axis_label(x_label)
             .y_axis_label(y_label)
             // The frame is cleared to the background: a filled plot area costs several ms a
             // frame on a software rasteriser.
@@ -85,63 +139,63 @@ pub fn plots_ui(
             .allow_zoom(false)
             .allow_scroll(false)
     };
-    ui.horizontal(|ui| {
-        fixed("w_plot", "w/h at (0.75a, 0.5b)")
-            .include_y(-0.1)
-            .include_y(0.1)
-            .show(ui, |p| {
-                p.line(
-                    Line::new("w/h", series(&|q| q.w_over_h))
-                        .color(egui::Color32::from_rgb(31, 119, 180))
-                        .width(2.0),
-                );
-            });
-        fixed("v_plot", "actuator voltage (V)")
-            .include_y(-1.1 * v_max)
-            .include_y(1.1 * v_max)
-            .show(ui, |p| {
-                p.hline(HLine::new("+V_max", v_max).color(egui::Color32::from_rgb(200, 40, 40)));
-                p.hline(HLine::new("-V_max", -v_max).color(egui::Color32::from_rgb(200, 40, 40)));
-                p.line(
-                    Line::new("V", series(&|q| q.voltage_v))
-                        .color(egui::Color32::from_rgb(214, 120, 20))
-                        .width(2.0),
-                );
-            });
-    });
-    ui.horizontal(|ui| {
-        fixed("eta_plot", "modal amplitudes eta_i")
-            .legend(Legend::default())
-            .show(ui, |p| {
-                for i in 0..modes.min(MAX_PLOTTED_MODES) {
+    match which {
+        LivePlot::Deflection => {
+            fixed("w_plot", "tau", "w/h (observed)")
+                .include_y(-0.1)
+                .include_y(0.1)
+                .show(ui, |p| {
                     p.line(
-                        Line::new(format!("eta_{}", i + 1), series(&|q| q.eta[i]))
-                            .color(MODE_COLOURS[i]),
+                        Line::new("w/h", series(&|q| q.w_over_h))
+                            .color(egui::Color32::from_rgb(31, 119, 180))
+                            .width(line_width),
                     );
-                }
-            });
-        let phase: Vec<[f64; 2]> = window
-            .iter()
-            .map(|p| [p.w_over_h, p.w_dot_over_h])
-            .collect();
-        let step = phase.len().div_ceil(4 * buckets).max(1);
-        let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
-        Plot::new("phase_plot")
-            .width(w)
-            .height(h)
-            .x_axis_label("w/h")
-            .y_axis_label("d(w/h)/dtau")
-            .show_background(false)
-            .allow_drag(false)
-            .allow_zoom(false)
-            .allow_scroll(false)
-            .show(ui, |p| {
+                });
+        }
+        LivePlot::Voltage => {
+            fixed("v_plot", "tau", "voltage (V)")
+                .include_y(-1.1 * v_max)
+                .include_y(1.1 * v_max)
+                .show(ui, |p| {
+                    let limit = egui::Color32::from_rgb(200, 40, 40);
+                    p.hline(HLine::new("+V_max", v_max).color(limit));
+                    p.hline(HLine::new("-V_max", -v_max).color(limit));
+                    p.line(
+                        Line::new("V", series(&|q| q.voltage_v))
+                            .color(egui::Color32::from_rgb(214, 120, 20))
+                            .width(line_width),
+                    );
+                });
+        }
+        LivePlot::Modes => {
+            fixed("eta_plot", "tau", "modal eta_i")
+                .legend(Legend::default())
+                .show(ui, |p| {
+                    for i in 0..modes.min(MAX_PLOTTED_MODES) {
+                        p.line(
+                            Line::new(format!("eta_{}", i + 1), series(&|q| q.eta[i]))
+                                .color(MODE_COLOURS[i])
+                                .width(0.5 * line_width),
+                        );
+                    }
+                });
+        }
+        LivePlot::Phase => {
+            let phase: Vec<[f64; 2]> = window
+                .iter()
+                .map(|p| [p.w_over_h, p.w_dot_over_h])
+                .collect();
+            let step = phase.len().div_ceil(4 * buckets).max(1);
+            let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
+            fixed("phase_plot", "w/h", "d(w/h)/dtau").show(ui, |p| {
                 p.line(
                     Line::new("phase portrait", phase)
-                        .color(egui::Color32::from_rgb(148, 103, 189)),
+                        .color(egui::Color32::from_rgb(148, 103, 189))
+                        .width(0.5 * line_width),
                 );
             });
-    });
+        }
+    }
 }
 
 #[cfg(test)]

@@ -9,11 +9,13 @@ use eframe::egui_wgpu::{self, wgpu};
 
 use super::PanelApp;
 use crate::render::scene::{build_geometry, diverging_colour, uniforms, SceneGeometry, Uniforms};
-use crate::render::{PanelRenderer, COLOUR_FORMAT};
+use crate::render::{PanelRenderer, COLOUR_FORMAT, DEFAULT_MSAA};
 
 /// GPU state kept in egui-wgpu's callback resources.
 struct ViewResources {
     renderer: PanelRenderer,
+    /// Samples per pixel the adapter supports for the view (4, or 1).
+    max_samples: u32,
     blit: wgpu::RenderPipeline,
     blit_layout: wgpu::BindGroupLayout,
     sampler: wgpu::Sampler,
@@ -90,8 +92,10 @@ pub fn install(render_state: &egui_wgpu::RenderState) {
         ..Default::default()
     });
     let _ = COLOUR_FORMAT;
+    let max_samples = crate::render::supported_samples(&render_state.adapter, DEFAULT_MSAA);
     let resources = ViewResources {
-        renderer: PanelRenderer::new(device),
+        renderer: PanelRenderer::new(device, max_samples),
+        max_samples,
         blit,
         blit_layout,
         sampler,
@@ -108,6 +112,7 @@ struct PanelCallback {
     geometry: Arc<SceneGeometry>,
     uniforms: Uniforms,
     size_px: (u32, u32),
+    multisampling: bool,
 }
 
 impl egui_wgpu::CallbackTrait for PanelCallback {
@@ -122,6 +127,15 @@ impl egui_wgpu::CallbackTrait for PanelCallback {
         let Some(res) = resources.get_mut::<ViewResources>() else {
             return Vec::new();
         };
+        let samples = if self.multisampling {
+            res.max_samples
+        } else {
+            1
+        };
+        if res.renderer.samples() != samples {
+            res.renderer = PanelRenderer::new(device, samples);
+            res.blit_group = None;
+        }
         res.renderer
             .upload(device, queue, &self.geometry, &self.uniforms);
         res.renderer.draw(device, encoder, self.size_px);
@@ -205,6 +219,18 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
             let eta = app.latest().map(|s| s.eta.clone()).unwrap_or_default();
             let w = sampler.deflection(&eta);
             let view = app.settings.view;
+            let aspect = rect.width() / rect.height().max(1.0);
+            if app.frame_camera {
+                app.frame_camera = false;
+                // Framed for a deflection of the colour range (the expected amplitude).
+                let z = sampler.h_over_a * view.exaggeration * view.colour_range;
+                app.settings.camera = app.settings.camera.framed(
+                    sampler.centre(),
+                    &crate::render::scene::framing_points(&sampler, z),
+                    aspect,
+                    crate::render::FRAME_FILL,
+                );
+            }
             let geometry = Arc::new(build_geometry(&sampler, &w, &view));
             let voltage =
                 app.latest().map_or(0.0, |s| s.voltage_v) / app.settings.controller.v_max.max(1e-9);
@@ -212,10 +238,10 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
                 &sampler,
                 &app.settings.camera,
                 &view,
-                rect.width() / rect.height().max(1.0),
+                aspect,
                 voltage as f32,
             );
-            let ppp = ui.ctx().pixels_per_point();
+            let ppp = ui.ctx().pixels_per_point() * app.view_render_scale();
             let size_px = (
                 (rect.width() * ppp).round().max(1.0) as u32,
                 (rect.height() * ppp).round().max(1.0) as u32,
@@ -226,6 +252,7 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
                     geometry,
                     uniforms: u,
                     size_px,
+                    multisampling: view.multisampling,
                 },
             ));
             ui.painter().text(

@@ -2,6 +2,7 @@
 //! egui paint callback) and offscreen for `panel-flutter render` and the tests. The scene is
 //! computed on the CPU in [`scene`]; this module only uploads and draws it.
 
+pub mod colormap;
 pub mod scene;
 
 use eframe::egui_wgpu::wgpu;
@@ -31,10 +32,33 @@ pub enum RenderError {
     Size(u32, u32),
 }
 
+/// Samples per pixel of the 3-D view where the adapter supports them (lavapipe, WebGL2 and
+/// every desktop GPU do).
+pub const DEFAULT_MSAA: u32 = 4;
+
+/// `wanted` samples if the adapter can render the view's colour and depth formats with them,
+/// else 1.
+pub fn supported_samples(adapter: &wgpu::Adapter, wanted: u32) -> u32 {
+    let ok = |format| {
+        adapter
+            .get_texture_format_features(format)
+            .flags
+            .sample_count_supported(wanted)
+    };
+    if wanted > 1 && ok(COLOUR_FORMAT) && ok(DEPTH_FORMAT) {
+        wanted
+    } else {
+        1
+    }
+}
+
 struct Target {
     size: (u32, u32),
+    /// The single-sample image (what is shown or read back).
     colour: wgpu::Texture,
     colour_view: wgpu::TextureView,
+    /// The multisampled colour that resolves into `colour` (None without multisampling).
+    msaa_view: Option<wgpu::TextureView>,
     depth_view: wgpu::TextureView,
 }
 
@@ -50,6 +74,7 @@ pub struct PanelRenderer {
     index_count: u32,
     line_count: u32,
     target: Option<Target>,
+    samples: u32,
 }
 
 fn buffer(
@@ -75,6 +100,7 @@ struct PipelineKind<'a> {
     attributes: &'a [wgpu::VertexAttribute],
     topology: wgpu::PrimitiveTopology,
     depth_write: bool,
+    samples: u32,
 }
 
 fn pipeline(
@@ -113,7 +139,10 @@ fn pipeline(
             stencil: wgpu::StencilState::default(),
             bias: wgpu::DepthBiasState::default(),
         }),
-        multisample: wgpu::MultisampleState::default(),
+        multisample: wgpu::MultisampleState {
+            count: kind.samples,
+            ..Default::default()
+        },
         fragment: Some(wgpu::FragmentState {
             module: shader,
             entry_point: Some(kind.fragment_entry),
@@ -126,7 +155,10 @@ fn pipeline(
 }
 
 impl PanelRenderer {
-    pub fn new(device: &wgpu::Device) -> PanelRenderer {
+    /// A renderer drawing with `samples` samples per pixel (1 or a count from
+    /// [`supported_samples`]).
+    pub fn new(device: &wgpu::Device, samples: u32) -> PanelRenderer {
+        let samples = samples.max(1);
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("panel.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/panel.wgsl").into()),
@@ -163,8 +195,7 @@ impl PanelRenderer {
                 resource: uniform_buffer.as_entire_binding(),
             }],
         });
-        let surface_attributes =
-            wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32, 3 => Float32];
+        let surface_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32, 3 => Float32, 4 => Float32x3];
         let line_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4];
         let surface_pipeline = pipeline(
             device,
@@ -178,6 +209,7 @@ impl PanelRenderer {
                 attributes: &surface_attributes,
                 topology: wgpu::PrimitiveTopology::TriangleList,
                 depth_write: true,
+                samples,
             },
         );
         let line_pipeline = pipeline(
@@ -192,6 +224,7 @@ impl PanelRenderer {
                 attributes: &line_attributes,
                 topology: wgpu::PrimitiveTopology::LineList,
                 depth_write: false,
+                samples,
             },
         );
         PanelRenderer {
@@ -205,7 +238,12 @@ impl PanelRenderer {
             index_count: 0,
             line_count: 0,
             target: None,
+            samples,
         }
+    }
+
+    pub fn samples(&self) -> u32 {
+        self.samples
     }
 
     /// Uploads one frame's geometry and uniforms, growing the buffers when needed.
@@ -275,12 +313,12 @@ impl PanelRenderer {
             height: size.1.max(1),
             depth_or_array_layers: 1,
         };
-        let make = |format, usage, label| {
+        let make = |format, usage, label, sample_count| {
             device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size: extent,
                 mip_level_count: 1,
-                sample_count: 1,
+                sample_count,
                 dimension: wgpu::TextureDimension::D2,
                 format,
                 usage,
@@ -293,11 +331,22 @@ impl PanelRenderer {
                 | wgpu::TextureUsages::TEXTURE_BINDING
                 | wgpu::TextureUsages::COPY_SRC,
             "panel colour",
+            1,
         );
+        let msaa_view = (self.samples > 1).then(|| {
+            make(
+                COLOUR_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+                "panel colour (multisampled)",
+                self.samples,
+            )
+            .create_view(&Default::default())
+        });
         let depth = make(
             DEPTH_FORMAT,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
             "panel depth",
+            self.samples,
         );
         let colour_view = colour.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
@@ -305,6 +354,7 @@ impl PanelRenderer {
             size,
             colour,
             colour_view,
+            msaa_view,
             depth_view,
         });
     }
@@ -323,12 +373,17 @@ impl PanelRenderer {
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("panel view"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &target.colour_view,
+                view: target.msaa_view.as_ref().unwrap_or(&target.colour_view),
                 depth_slice: None,
-                resolve_target: None,
+                resolve_target: target.msaa_view.as_ref().map(|_| &target.colour_view),
                 ops: wgpu::Operations {
                     load: wgpu::LoadOp::Clear(BACKGROUND),
-                    store: wgpu::StoreOp::Store,
+                    // The multisampled image is resolved and not needed after the pass.
+                    store: if target.msaa_view.is_some() {
+                        wgpu::StoreOp::Discard
+                    } else {
+                        wgpu::StoreOp::Store
+                    },
                 },
             })],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
@@ -437,6 +492,7 @@ pub struct Headless {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub adapter_name: String,
+    pub adapter: wgpu::Adapter,
 }
 
 impl Headless {
@@ -459,6 +515,7 @@ impl Headless {
             device,
             queue,
             adapter_name,
+            adapter,
         })
     }
 
@@ -486,30 +543,37 @@ impl Headless {
     }
 }
 
-/// The panel view of a deflection, drawn offscreen with the app's renderer and default camera.
+/// The panel view of a deflection, drawn offscreen with the app's renderer: the default view
+/// direction, framed so the panel fills the picture, with `view`'s colours, contours and
+/// multisampling.
 pub fn offscreen_panel_image(
     built: &crate::analysis::BuiltCase,
     eta: &[f64],
     voltage_fraction: f64,
-    exaggeration: f32,
+    view: &scene::ViewSettings,
     width: u32,
     height: u32,
 ) -> Result<image::RgbaImage, RenderError> {
     let sampler = scene::SurfaceSampler::new(&built.model, &built.modal, 96);
-    let view = scene::ViewSettings {
-        exaggeration,
-        ..Default::default()
-    };
     let w = sampler.deflection(eta);
-    let geometry = scene::build_geometry(&sampler, &w, &view);
-    let u = scene::uniforms(
-        &sampler,
-        &scene::OrbitCamera::default(),
-        &view,
-        width as f32 / height.max(1) as f32,
-        voltage_fraction as f32,
+    let geometry = scene::build_geometry(&sampler, &w, view);
+    let aspect = width as f32 / height.max(1) as f32;
+    let camera = scene::OrbitCamera::default().framed(
+        sampler.centre(),
+        &scene::geometry_points(&geometry),
+        aspect,
+        FRAME_FILL,
     );
+    let u = scene::uniforms(&sampler, &camera, view, aspect, voltage_fraction as f32);
     let headless = Headless::new()?;
-    let mut renderer = PanelRenderer::new(&headless.device);
+    let samples = if view.multisampling {
+        supported_samples(&headless.adapter, DEFAULT_MSAA)
+    } else {
+        1
+    };
+    let mut renderer = PanelRenderer::new(&headless.device, samples);
     headless.render(&mut renderer, &geometry, &u, width, height)
 }
+
+/// A framed panel's outermost point reaches this fraction of the half-width or half-height.
+pub const FRAME_FILL: f32 = 0.92;

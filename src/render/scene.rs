@@ -16,6 +16,9 @@ pub struct SurfaceVertex {
     pub normal: [f32; 3],
     pub w_over_h: f32,
     pub pzt: f32,
+    /// The diverging map's colour of w/h here, linear RGB (interpolated across the triangle:
+    /// the map is looked up once a vertex, not once a pixel).
+    pub colour: [f32; 3],
 }
 
 #[repr(C)]
@@ -31,6 +34,8 @@ pub struct Uniforms {
     pub world_to_clip: [[f32; 4]; 4],
     pub light: [f32; 4],
     pub params: [f32; 4],
+    /// x: contour spacing in w/h (0: no contours), y: contour strength.
+    pub contours: [f32; 4],
 }
 
 /// An orbit camera around the panel centre.
@@ -97,16 +102,57 @@ impl OrbitCamera {
         );
         clip_from_view * view_from_world
     }
+
+    /// The same view direction at the distance where `points` (world) fill the view: the
+    /// outermost one at `fill` of the half-width or half-height, whichever binds.
+    pub fn framed(&self, centre: [f32; 3], points: &[[f32; 3]], aspect: f32, fill: f32) -> Self {
+        let fits = |distance: f32| {
+            let camera = OrbitCamera { distance, ..*self };
+            let m = camera.clip_from_world(centre, aspect);
+            points.iter().all(|p| {
+                let c = m * nalgebra::Vector4::new(p[0], p[1], p[2], 1.0);
+                c.w > 0.0 && c.x.abs() <= fill * c.w && c.y.abs() <= fill * c.w
+            })
+        };
+        let (mut near, mut far) = (0.3f32, 10.0f32);
+        if !fits(far) {
+            return OrbitCamera {
+                distance: far,
+                ..*self
+            };
+        }
+        for _ in 0..40 {
+            let mid = 0.5 * (near + far);
+            if fits(mid) {
+                far = mid;
+            } else {
+                near = mid;
+            }
+        }
+        OrbitCamera {
+            distance: far,
+            ..*self
+        }
+    }
 }
 
 /// How the scene is drawn (the app's view settings).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ViewSettings {
     /// Multiplier on the true deflection.
     pub exaggeration: f32,
     pub show_mesh: bool,
     /// |w/h| shown at full colour.
     pub colour_range: f32,
+    /// Contour lines of w/h every `contour_spacing`.
+    pub contours: bool,
+    pub contour_spacing: f32,
+    /// 4x multisampling (anti-aliased edges) where the adapter supports it.
+    pub multisampling: bool,
+    /// On a software rasteriser, switch egui's anti-aliasing of lines and shapes off: a
+    /// quarter of the frame time saved, at the price of jagged, broken steep plot lines.
+    pub plain_lines_in_software: bool,
 }
 
 impl Default for ViewSettings {
@@ -115,9 +161,48 @@ impl Default for ViewSettings {
             exaggeration: 30.0,
             show_mesh: true,
             colour_range: 1.5,
+            contours: false,
+            contour_spacing: 0.25,
+            multisampling: true,
+            plain_lines_in_software: false,
         }
     }
 }
+
+/// Points the camera frames: the panel's corners (a simply supported edge does not move),
+/// interior points at +-`z` (world units: the deflection the view should hold) and the flow
+/// arrow.
+pub fn framing_points(sampler: &SurfaceSampler, z: f32) -> Vec<[f32; 3]> {
+    let b = sampler.b_over_a;
+    let mut points = vec![
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, b, 0.0],
+        [1.0, b, 0.0],
+    ];
+    for x in [0.25, 0.5, 0.75] {
+        for y in [0.25 * b, 0.5 * b, 0.75 * b] {
+            points.push([x, y, z]);
+            points.push([x, y, -z]);
+        }
+    }
+    points.push([ARROW_START, 0.5 * b, 0.0]);
+    points
+}
+
+/// The surface as it is drawn and the flow arrow: what an offscreen picture frames.
+pub fn geometry_points(geometry: &SceneGeometry) -> Vec<[f32; 3]> {
+    geometry
+        .vertices
+        .iter()
+        .step_by(7)
+        .map(|v| v.position)
+        .chain(geometry.lines.iter().map(|l| l.position))
+        .collect()
+}
+
+/// The flow arrow starts this far upstream of the leading edge (x/a).
+const ARROW_START: f32 = -0.32;
 
 /// Mode shapes sampled on a fine grid, so that a frame costs one small matrix-vector product.
 #[derive(Debug, Clone)]
@@ -267,6 +352,8 @@ pub fn build_geometry(
     let (nc, nr) = (sampler.columns, sampler.rows);
     let z_scale = sampler.h_over_a * view.exaggeration;
     let z = |i: usize, j: usize| w_over_h[j * nc + i] * z_scale;
+    let lut = super::colormap::Lut::shared();
+    let range = view.colour_range.max(1e-6);
     let mut vertices = Vec::with_capacity(nc * nr);
     for j in 0..nr {
         for i in 0..nc {
@@ -280,6 +367,7 @@ pub fn build_geometry(
                 normal: [n.x, n.y, n.z],
                 w_over_h: w_over_h[j * nc + i],
                 pzt: sampler.pzt[j * nc + i],
+                colour: lut.linear(w_over_h[j * nc + i] / range),
             });
         }
     }
@@ -349,7 +437,7 @@ pub fn build_geometry(
     // Flow arrow upstream of the leading edge, along +x.
     let yc = 0.5 * sampler.b_over_a;
     let arrow = [
-        ([-0.32, yc, 0.0], [-0.06, yc, 0.0]),
+        ([ARROW_START, yc, 0.0], [-0.06, yc, 0.0]),
         ([-0.06, yc, 0.0], [-0.12, yc + 0.04, 0.0]),
         ([-0.06, yc, 0.0], [-0.12, yc - 0.04, 0.0]),
     ];
@@ -387,22 +475,21 @@ pub fn uniforms(
             0.65,
             0.0,
         ],
+        contours: [
+            if view.contours {
+                view.contour_spacing.max(0.0)
+            } else {
+                0.0
+            },
+            0.45,
+            0.0,
+            0.0,
+        ],
     }
 }
 
-/// The diverging map of the shader (-1 blue, 0 near white, +1 red), for legends and exports.
+/// The diverging map of the shader (Moreland's cool to warm: -1 blue, 0 near white, +1 red),
+/// sRGB, for legends and exports.
 pub fn diverging_colour(t: f32) -> [f32; 3] {
-    let s = t.clamp(-1.0, 1.0);
-    let white = [0.92, 0.92, 0.90];
-    let end = if s >= 0.0 {
-        [0.70, 0.02, 0.10]
-    } else {
-        [0.05, 0.20, 0.65]
-    };
-    let k = s.abs();
-    [
-        white[0] + (end[0] - white[0]) * k,
-        white[1] + (end[1] - white[1]) * k,
-        white[2] + (end[2] - white[2]) * k,
-    ]
+    super::colormap::Lut::shared().srgb(t)
 }
