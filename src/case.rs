@@ -259,6 +259,43 @@ pub struct Control {
     /// physical time) with a zero-order hold between samples.
     #[serde(default)]
     pub sample_rate_hz: f64,
+    /// How far the model the controller is designed on is from the true one (1: exact).
+    #[serde(default)]
+    pub design_error: DesignError,
+}
+
+/// The designer's model against the true one, as factors (1.1: 10 % above the truth). The
+/// controller (its design and, for feedback linearisation, its law) uses the perturbed model;
+/// the plant is simulated with the true one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DesignError {
+    /// Designed at lambda times this.
+    pub lambda: f64,
+    /// Designed at T0 times this (no effect at T0 = 0).
+    pub t0: f64,
+    /// The bending stiffness (the structural modal stiffness, Omega_i^2) times this.
+    pub stiffness: f64,
+    /// The actuator's modal load per volt times this.
+    pub actuator_gain: f64,
+}
+
+impl Default for DesignError {
+    fn default() -> Self {
+        DesignError {
+            lambda: 1.0,
+            t0: 1.0,
+            stiffness: 1.0,
+            actuator_gain: 1.0,
+        }
+    }
+}
+
+impl DesignError {
+    /// All factors 1: the controller is designed on the true model.
+    pub fn is_exact(&self) -> bool {
+        *self == DesignError::default()
+    }
 }
 
 /// The whole model: everything an analysis or a simulation needs.
@@ -406,6 +443,7 @@ impl Case {
                 omega_n: Vec::new(),
                 switch_on_tau: 0.0,
                 sample_rate_hz: 0.0,
+                design_error: DesignError::default(),
             },
         }
     }
@@ -614,6 +652,21 @@ impl Case {
         positive("control.zeta", self.control.zeta)?;
         non_negative("control.switch_on_tau", self.control.switch_on_tau)?;
         non_negative("control.sample_rate_hz", self.control.sample_rate_hz)?;
+        let e = self.control.design_error;
+        for (key, value) in [
+            ("control.design_error.lambda", e.lambda),
+            ("control.design_error.t0", e.t0),
+            ("control.design_error.stiffness", e.stiffness),
+            ("control.design_error.actuator_gain", e.actuator_gain),
+        ] {
+            if !(value.is_finite() && (0.1..=10.0).contains(&value)) {
+                return Err(PanelError::field(
+                    key,
+                    value,
+                    "a factor in [0.1, 10] (1: the true model)",
+                ));
+            }
+        }
         for (i, w) in self.control.omega_n.iter().enumerate() {
             positive(&format!("control.omega_n[{i}]"), *w)?;
         }

@@ -321,6 +321,19 @@ pub struct ModalModel {
 }
 
 impl ModalModel {
+    /// The model a controller is designed on when its designer's bending stiffness and
+    /// actuator gain are off by the given factors (lambda and T0 are applied at design time).
+    pub fn with_design_error(&self, error: &crate::case::DesignError) -> ModalModel {
+        let mut m = self.clone();
+        m.k0 *= error.stiffness;
+        m.omega2 *= error.stiffness;
+        m.input *= error.actuator_gain;
+        for k in &mut m.kgv {
+            *k *= error.actuator_gain;
+        }
+        m
+    }
+
     /// K~(lambda, T0) = Omega^2 + T0 K_G + lambda K_A (tau units).
     pub fn stiffness(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
         &self.k0 + &self.kg * t0 + &self.ka * lambda

@@ -169,6 +169,10 @@ pub struct Simulation {
     slope: [Vec<f64>; 3],
     /// The adaptive integrator's own state (None for the fixed-step ones).
     dopri: Option<Box<Dopri>>,
+    /// The model the controller is designed on and evaluates its law with, when it differs
+    /// from the true one (`control.design_error`), and the factors on lambda and T0.
+    design_modal: Option<Box<ModalModel>>,
+    design_error: crate::case::DesignError,
     /// Evaluations of the nonlinear force (the cost of a right-hand side), since the start.
     force_evaluations: u64,
 }
@@ -212,6 +216,8 @@ impl Clone for Simulation {
             newmark: self.newmark.clone(),
             slope: self.slope.clone(),
             dopri: self.dopri.clone(),
+            design_modal: self.design_modal.clone(),
+            design_error: self.design_error,
             force_evaluations: self.force_evaluations,
         }
     }
@@ -233,6 +239,8 @@ pub struct SimulationOptions {
     pub sample_rate_hz: f64,
     /// Relative tolerance of the adaptive integrator.
     pub rtol: f64,
+    /// The controller's model against the true one.
+    pub design_error: crate::case::DesignError,
 }
 
 impl SimulationOptions {
@@ -247,6 +255,7 @@ impl SimulationOptions {
             v_max: case.v_max(),
             sample_rate_hz: case.control.sample_rate_hz,
             rtol: case.simulation.rtol,
+            design_error: case.control.design_error,
         }
     }
 }
@@ -402,6 +411,9 @@ impl Simulation {
             newmark: std::array::from_fn(|_| vec![0.0; n]),
             slope: [vec![0.0; m], vec![0.0; n], vec![0.0; n]],
             dopri,
+            design_modal: (!options.design_error.is_exact())
+                .then(|| Box::new(modal.with_design_error(&options.design_error))),
+            design_error: options.design_error,
             force_evaluations: 0,
             modal,
         };
@@ -427,7 +439,9 @@ impl Simulation {
     /// The linearised closed loop A + B G of the installed controller (None without one).
     pub fn closed_loop_matrix(&mut self) -> Option<DMatrix<f64>> {
         let c = self.controller.as_mut()?;
-        let gain = crate::control::linearised_gain(c.as_mut(), &self.modal);
+        // The law as the controller evaluates it (on its own model), closing the true plant.
+        let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+        let gain = crate::control::linearised_gain(c.as_mut(), law_model);
         Some(crate::control::closed_loop_matrix(
             &self.modal,
             self.lambda,
@@ -633,7 +647,9 @@ impl Simulation {
 
     fn retune_controller(&mut self) -> Result<()> {
         if let Some(c) = self.controller.as_mut() {
-            c.design(&self.modal, self.lambda, self.t0)?;
+            let e = self.design_error;
+            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            c.design(law_model, self.lambda * e.lambda, self.t0 * e.t0)?;
         }
         self.update_time_step()?;
         self.refresh_acceleration();
@@ -645,7 +661,8 @@ impl Simulation {
     pub fn commanded_voltages(&mut self, out: &mut [f64]) {
         out.iter_mut().for_each(|v| *v = 0.0);
         if let Some(c) = self.controller.as_mut() {
-            c.voltages(&self.modal, &self.eta, &self.vel, out);
+            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            c.voltages(law_model, &self.eta, &self.vel, out);
         }
     }
 
@@ -709,7 +726,8 @@ impl Simulation {
         };
         match self.timing {
             ControlTiming::Continuous => {
-                c.voltages(&self.modal, eta, vel, &mut self.acting);
+                let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+                c.voltages(law_model, eta, vel, &mut self.acting);
                 saturate(&mut self.acting, self.v_max);
             }
             ControlTiming::Sampled { .. } => self.acting.copy_from_slice(&self.held),
@@ -781,7 +799,8 @@ impl Simulation {
             return;
         }
         if let Some(c) = self.controller.as_mut() {
-            c.voltages(&self.modal, &self.eta, &self.vel, &mut self.held);
+            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            c.voltages(law_model, &self.eta, &self.vel, &mut self.held);
             saturate(&mut self.held, self.v_max);
         }
         while self.next_sample_tau <= self.tau + 1e-9 * self.dt {

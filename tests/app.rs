@@ -230,9 +230,10 @@ fn the_app_moves_lambda_and_switches_the_controller() {
         harness.state().settings.controller.kind,
         ControllerKind::Lqr
     );
-    // lambda_max of LQR arrives from the background search; 900 is inside it for the paper panel.
+    // lambda_max of LQR arrives from the background search (at a lower priority, so a busy
+    // machine slows it: up to 60 s); 900 is inside it for the paper panel.
     let mut waited = 0;
-    while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 1500 {
+    while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 6000 {
         harness.run_steps(1);
         std::thread::sleep(std::time::Duration::from_millis(10));
         waited += 1;

@@ -425,7 +425,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
 
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 25] = [
+    let bad: [(&[&str], &[&str]); 27] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -523,6 +523,14 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
             &["--bench-frames", "0", ">= 1"],
         ),
         (&["integrators", "--target", "0"], &["--target", "0", "> 0"]),
+        (
+            &["lambda-max", "--set", "control.design_error.lambda=0"],
+            &["control.design_error.lambda", "0", "[0.1, 10]"],
+        ),
+        (
+            &["compare", "--set", "control.design_error.gain=1.1"],
+            &["control.design_error.gain", "actuator_gain"],
+        ),
     ];
     for (args, words) in bad {
         let (ok, _, err) = panel(args);

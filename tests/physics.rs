@@ -1413,3 +1413,53 @@ fn a_pzt_layer_on_one_face_pushes_in_plane_like_a_uniform_temperature() {
     assert!(s.open_loop_amplitude_w_over_h.unwrap() > 0.5, "{s:?}");
     assert_eq!(s.suppressed, Some(true), "{s:?}");
 }
+
+/// A controller designed on a wrong model (`control.design_error`), checked against identities
+/// that hold exactly: designing LQR for an actuator thought twice as strong gives half the
+/// gain of the exact design with R/4 (substitute u = 2 u'); designing at 1.1 lambda gives the
+/// gain of the exact design at 1.1 lambda. The plant stays the true one in both.
+#[test]
+fn a_design_error_changes_the_law_and_not_the_plant() {
+    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let law = |overrides: &[&str], lambda: f64, r: f64| {
+        let mut c = Case::paper()
+            .with_overrides(&overrides.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+            .unwrap();
+        c.aero.lambda = lambda;
+        c.control.controller = panel_flutter::case::ControllerKind::Lqr;
+        c.control.r = r;
+        let mut sim = simulation_for(&built, &c).unwrap();
+        let closed = sim.closed_loop_matrix().unwrap();
+        // B G: the closed loop less the true open loop.
+        closed - built.modal.state_matrix(lambda, 0.0)
+    };
+    let r = Case::paper().control.r;
+    let doubled = law(&["control.design_error.actuator_gain=2"], 900.0, r);
+    let exact_quarter_r = law(&[], 900.0, r / 4.0);
+    let diff = (&doubled - &exact_quarter_r * 0.5).norm();
+    assert!(
+        diff < 1e-6 * exact_quarter_r.norm(),
+        "actuator gain x2: |B G - B G(R/4)/2| = {diff:.3e} of {:.3e}",
+        exact_quarter_r.norm()
+    );
+    let high = law(&["control.design_error.lambda=1.1"], 900.0, r);
+    let exact_high = law(&[], 990.0, r);
+    let diff = (&high - &exact_high).norm();
+    assert!(
+        diff < 1e-6 * exact_high.norm(),
+        "lambda x1.1: {diff:.3e} of {:.3e}",
+        exact_high.norm()
+    );
+    // And the error is not a no-op: the law differs from the exact design at 900.
+    let exact = law(&[], 900.0, r);
+    assert!((&high - &exact).norm() > 1e-3 * exact.norm());
+    // The stiffness factor scales the designer's Omega^2 and nothing else.
+    let e = panel_flutter::case::DesignError {
+        stiffness: 0.9,
+        ..Default::default()
+    };
+    let m = built.modal.with_design_error(&e);
+    assert!((&m.omega2 - &built.modal.omega2 * 0.9).norm() < 1e-12 * m.omega2.norm());
+    assert_eq!(m.input, built.modal.input);
+    assert_eq!(m.ka, built.modal.ka);
+}
