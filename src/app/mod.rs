@@ -4,6 +4,7 @@
 pub mod frame_bench;
 pub mod plots;
 pub mod presentation;
+pub mod share;
 pub mod view3d;
 pub mod worker;
 
@@ -125,6 +126,8 @@ pub struct PanelApp {
     frame_bench: Option<frame_bench::FrameBench>,
     /// Set for the whole of a frame benchmark: the settings are not saved.
     benchmarking: bool,
+    /// The page's address without its query (the web build): enables "Copy link".
+    share_base: Option<String>,
     /// Frame the camera on the panel at the next 3-D frame (after a model change or a reset).
     pub(crate) frame_camera: bool,
     /// Presentation mode: the 3-D view large, one plot, readouts overlaid.
@@ -227,12 +230,23 @@ impl PanelApp {
             cpu_frame_s: None,
             frame_bench: None,
             benchmarking: false,
+            share_base: None,
             frame_camera: true,
             presentation: None,
             presentation_zoom_pending: false,
             zoom_before_presentation: None,
             adapter,
         }
+    }
+
+    /// Enables "Copy link": links are `base?query` (see [`share`]).
+    pub fn set_share_base(&mut self, base: impl Into<String>) {
+        self.share_base = Some(base.into());
+    }
+
+    /// Shows a line in the status area (e.g. a link parameter that was ignored).
+    pub fn push_notice(&mut self, text: impl Into<String>, error: bool) {
+        self.notice(text, error);
     }
 
     /// Measures `frames` frames once the simulation is live, puts the result in `result` and
@@ -666,6 +680,19 @@ impl PanelApp {
 
     fn status_ui(&mut self, ui: &mut egui::Ui) {
         ui.horizontal_wrapped(|ui| {
+            if let Some(base) = self.share_base.clone() {
+                if ui
+                    .button("Copy link")
+                    .on_hover_text(
+                        "a link that opens this state: lambda, controller, V_max, camera",
+                    )
+                    .clicked()
+                {
+                    let url = format!("{base}?{}", share::encode(&self.settings));
+                    ui.ctx().copy_text(url.clone());
+                    self.notice(format!("link copied: {url}"), false);
+                }
+            }
             if let Some(s) = &self.latest {
                 ui.label(format!(
                     "tau = {:.2}  t = {:.4} s  steps {}",

@@ -1,10 +1,48 @@
 //! The web entry point: the same app as the desktop, started on the page's canvas. There are no
 //! threads in the browser, so the simulation worker runs inside each frame in time slices
 //! (`app::worker::WorkerCore::tick`). Build with `scripts/build-web.sh`.
+//!
+//! The page's query is a share link (`?lambda=500&controller=lqr`, see
+//! `panel_flutter::app::share`): it is applied over the settings kept in the browser, a bad
+//! parameter shows a notice, and the page title follows the state
+//! (`panel-flutter - lambda 500 - LQR`), which also lets a test read it.
 
 #[cfg(target_arch = "wasm32")]
 mod entry {
+    use eframe::egui;
+    use panel_flutter::app::{share, PanelApp};
     use wasm_bindgen::prelude::*;
+
+    /// The app, with the page title kept in step with its state.
+    struct WebApp {
+        inner: PanelApp,
+        title: String,
+    }
+
+    impl eframe::App for WebApp {
+        fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
+            self.inner.ui(ui, frame);
+            let title = share::title(&self.inner.settings);
+            if title != self.title {
+                if let Some(document) = web_sys::window().and_then(|w| w.document()) {
+                    document.set_title(&title);
+                }
+                self.title = title;
+            }
+        }
+
+        fn save(&mut self, storage: &mut dyn eframe::Storage) {
+            self.inner.save(storage);
+        }
+
+        fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+            self.inner.clear_color(visuals)
+        }
+
+        fn persist_egui_memory(&self) -> bool {
+            self.inner.persist_egui_memory()
+        }
+    }
 
     /// Called by the generated JavaScript when the module loads.
     #[wasm_bindgen(start)]
@@ -23,7 +61,35 @@ mod entry {
                 .start(
                     canvas,
                     eframe::WebOptions::default(),
-                    Box::new(|cc| Ok(Box::new(panel_flutter::app::PanelApp::new(cc)))),
+                    Box::new(|cc| {
+                        let stored = PanelApp::stored_settings(cc);
+                        let location = web_sys::window().map(|w| w.location());
+                        let query = location
+                            .as_ref()
+                            .and_then(|l| l.search().ok())
+                            .unwrap_or_default();
+                        let (settings, notices) = if query.len() > 1 {
+                            share::decode(&query, &stored)
+                        } else {
+                            (stored, Vec::new())
+                        };
+                        let mut app = PanelApp::with_settings(cc, settings);
+                        for n in notices {
+                            app.push_notice(n, true);
+                        }
+                        if let Some(l) = location {
+                            let base = format!(
+                                "{}{}",
+                                l.origin().unwrap_or_default(),
+                                l.pathname().unwrap_or_default()
+                            );
+                            app.set_share_base(base);
+                        }
+                        Ok(Box::new(WebApp {
+                            inner: app,
+                            title: String::new(),
+                        }))
+                    }),
                 )
                 .await;
             if let (Err(e), Some(status)) = (result, document.get_element_by_id("status")) {
