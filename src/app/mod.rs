@@ -492,6 +492,10 @@ pub fn regime_text(
             format!("beyond lambda_max: not suppressible (lambda {lambda:.0} > {lo:.0})")
         }
         (_, Some(Err(e))) => format!("beyond lambda_cr; lambda_max unknown ({e})"),
+        // The web build has no background search (yet).
+        (_, None) if cfg!(target_arch = "wasm32") => {
+            "beyond lambda_cr; lambda_max is searched in the desktop app only".into()
+        }
         (_, None) => "beyond lambda_cr; lambda_max being computed".into(),
     }
 }
