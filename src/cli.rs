@@ -519,6 +519,7 @@ pub fn run() -> Result<()> {
             rrd,
         } => {
             let case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
+            note_design_error(&case);
             let switch_on_tau = switch_on_tau
                 .or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
             if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
@@ -739,6 +740,7 @@ pub fn run() -> Result<()> {
             json,
         } => {
             let mut case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
+            note_design_error(&case);
             if controller.is_none() && case.control.controller == ControllerKind::None {
                 case.control.controller = ControllerKind::Lqr;
             }
@@ -782,6 +784,7 @@ pub fn run() -> Result<()> {
             json,
         } => {
             let case = case.resolve_with(None, sample_rate_hz)?;
+            note_design_error(&case);
             if phases == 0 {
                 bail!("--phases = 0: expected an integer >= 1");
             }
@@ -1315,6 +1318,18 @@ fn print_integrators(r: &panel_flutter::integrators::IntegratorComparison) {
             row.real_time_factor,
             row.error,
             if row.meets_target { "yes" } else { "no" }
+        );
+    }
+}
+
+/// Says on stderr when the controller is designed on a perturbed model, so that a result is
+/// never read as the exact design's.
+fn note_design_error(case: &Case) {
+    let e = case.control.design_error;
+    if !e.is_exact() {
+        eprintln!(
+            "note: the controller is designed on a perturbed model (control.design_error: lambda x{}, T0 x{}, bending stiffness x{}, actuator gain x{}); the plant is the true one",
+            e.lambda, e.t0, e.stiffness, e.actuator_gain
         );
     }
 }
