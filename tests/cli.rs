@@ -282,6 +282,33 @@ fn a_controller_named_anywhere_acts_from_the_start() {
     assert!(v["suppressed"].is_null() && v["peak_voltage_v"].as_f64() == Some(0.0));
 }
 
+/// `integrators` on a short run (the limit cycle is reached within 50 tau at lambda 900): each
+/// integrator's default row and a row that meets the 1e-4 target, and the defaults ordered by
+/// accuracy as their orders say (Newmark 2 at 80 steps a period, RK4 4 at 40, adaptive 5(4)).
+#[test]
+fn integrators_compares_the_three_at_equal_accuracy() {
+    let v = json(&["integrators", "--duration-tau", "50", "--json"]);
+    let rows = v["rows"].as_array().unwrap();
+    let reference = v["reference_amplitude_w_over_h"].as_f64().unwrap();
+    assert!((reference - 1.647).abs() < 0.01, "{reference}");
+    let mut default_error = std::collections::BTreeMap::new();
+    for name in ["newmark", "rk4", "adaptive"] {
+        let mine: Vec<&serde_json::Value> =
+            rows.iter().filter(|r| r["integrator"] == name).collect();
+        assert_eq!(mine[0]["setting"], "default", "{name}: {mine:?}");
+        default_error.insert(name, mine[0]["error"].as_f64().unwrap());
+        let last = mine.last().unwrap();
+        assert_eq!(last["meets_target"], true, "{name}: {last}");
+        assert!(last["error"].as_f64().unwrap() <= 1e-4);
+        assert!(last["force_evaluations"].as_u64().unwrap() > 0);
+    }
+    assert!(
+        default_error["adaptive"] < default_error["rk4"]
+            && default_error["rk4"] < default_error["newmark"],
+        "{default_error:?}"
+    );
+}
+
 /// The adaptive integrator chosen through --set or a case file (it has no flag of its own),
 /// with its tolerance, reports its own steps; LQR through the flag acts with it.
 #[test]
