@@ -216,6 +216,19 @@ fn default_rtol() -> f64 {
     DEFAULT_RTOL
 }
 
+/// The adaptive integrator's relative tolerance must lie in [1e-13, 0.1].
+pub fn check_rtol(rtol: f64) -> Result<()> {
+    if rtol.is_finite() && (1e-13..=1e-1).contains(&rtol) {
+        Ok(())
+    } else {
+        Err(PanelError::field(
+            "simulation.rtol",
+            rtol,
+            "a number in [1e-13, 0.1]",
+        ))
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationSettings {
@@ -632,14 +645,7 @@ impl Case {
         unit_interval("observation.x_over_a", self.observation.x_over_a)?;
         unit_interval("observation.y_over_b", self.observation.y_over_b)?;
         non_negative("simulation.dt_tau", self.simulation.dt_tau)?;
-        let rtol = self.simulation.rtol;
-        if !(rtol.is_finite() && (1e-13..=1e-1).contains(&rtol)) {
-            return Err(PanelError::field(
-                "simulation.rtol",
-                rtol,
-                "a number in [1e-13, 0.1]",
-            ));
-        }
+        check_rtol(self.simulation.rtol)?;
         finite(
             "simulation.initial_w_over_h",
             self.simulation.initial_w_over_h,

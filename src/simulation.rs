@@ -334,6 +334,13 @@ fn saturate(voltages: &mut [f64], v_max: f64) {
     }
 }
 
+/// The model the controller designs on and evaluates its law with: the perturbed one of
+/// `control.design_error`, or the true one (a free function, so the controller field can be
+/// borrowed mutably beside it).
+fn law_model<'a>(design: &'a Option<Box<ModalModel>>, modal: &'a ModalModel) -> &'a ModalModel {
+    design.as_deref().unwrap_or(modal)
+}
+
 fn flush_tiny(values: &mut [f64]) {
     for v in values {
         if v.abs() < FLUSH_TO_ZERO_BELOW {
@@ -363,15 +370,8 @@ impl Simulation {
         let work = modal.cubic.work();
         let dopri = match options.integrator {
             IntegratorKind::Adaptive => {
-                let rtol = options.rtol;
-                if !(rtol.is_finite() && (1e-13..=1e-1).contains(&rtol)) {
-                    return Err(PanelError::field(
-                        "simulation.rtol",
-                        rtol,
-                        "a number in [1e-13, 0.1]",
-                    ));
-                }
-                Some(Box::new(Dopri::new(rtol, 2 * n)))
+                crate::case::check_rtol(options.rtol)?;
+                Some(Box::new(Dopri::new(options.rtol, 2 * n)))
             }
             _ => None,
         };
@@ -440,7 +440,7 @@ impl Simulation {
     pub fn closed_loop_matrix(&mut self) -> Option<DMatrix<f64>> {
         let c = self.controller.as_mut()?;
         // The law as the controller evaluates it (on its own model), closing the true plant.
-        let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+        let law_model = law_model(&self.design_modal, &self.modal);
         let gain = crate::control::linearised_gain(c.as_mut(), law_model);
         Some(crate::control::closed_loop_matrix(
             &self.modal,
@@ -648,7 +648,7 @@ impl Simulation {
     fn retune_controller(&mut self) -> Result<()> {
         if let Some(c) = self.controller.as_mut() {
             let e = self.design_error;
-            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            let law_model = law_model(&self.design_modal, &self.modal);
             c.design(law_model, self.lambda * e.lambda, self.t0 * e.t0)?;
         }
         self.update_time_step()?;
@@ -661,7 +661,7 @@ impl Simulation {
     pub fn commanded_voltages(&mut self, out: &mut [f64]) {
         out.iter_mut().for_each(|v| *v = 0.0);
         if let Some(c) = self.controller.as_mut() {
-            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            let law_model = law_model(&self.design_modal, &self.modal);
             c.voltages(law_model, &self.eta, &self.vel, out);
         }
     }
@@ -726,7 +726,7 @@ impl Simulation {
         };
         match self.timing {
             ControlTiming::Continuous => {
-                let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+                let law_model = law_model(&self.design_modal, &self.modal);
                 c.voltages(law_model, eta, vel, &mut self.acting);
                 saturate(&mut self.acting, self.v_max);
             }
@@ -799,7 +799,7 @@ impl Simulation {
             return;
         }
         if let Some(c) = self.controller.as_mut() {
-            let law_model = self.design_modal.as_deref().unwrap_or(&self.modal);
+            let law_model = law_model(&self.design_modal, &self.modal);
             c.voltages(law_model, &self.eta, &self.vel, &mut self.held);
             saturate(&mut self.held, self.v_max);
         }

@@ -79,22 +79,9 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
 /// Box-filters an sRGB image down by `k` in each direction, averaging in linear light as a
 /// multisample resolve into an sRGB target does.
 fn downsample(image: &image::RgbaImage, k: u32) -> image::RgbaImage {
-    let to_linear = |c: u8| {
-        let c = f64::from(c) / 255.0;
-        if c <= 0.04045 {
-            c / 12.92
-        } else {
-            ((c + 0.055) / 1.055).powf(2.4)
-        }
-    };
-    let to_srgb = |c: f64| {
-        let c = if c <= 0.003_130_8 {
-            12.92 * c
-        } else {
-            1.055 * c.powf(1.0 / 2.4) - 0.055
-        };
-        (c * 255.0).round().clamp(0.0, 255.0) as u8
-    };
+    use panel_flutter::render::colormap::{linear_to_srgb, srgb_to_linear};
+    let to_linear = |c: u8| srgb_to_linear(f64::from(c) / 255.0);
+    let to_srgb = |c: f64| (linear_to_srgb(c) * 255.0).round() as u8;
     let (w, h) = (image.width() / k, image.height() / k);
     image::RgbaImage::from_fn(w, h, |x, y| {
         let mut sum = [0.0f64; 3];

@@ -468,6 +468,25 @@ pub fn background_colour(visuals: &egui::Visuals) -> egui::Color32 {
     }
 }
 
+/// The range of lambda the app's sliders and share links allow.
+pub const LAMBDA_RANGE: std::ops::RangeInclusive<f64> = 0.0..=1500.0;
+
+/// Amplitude, peak voltage and saturated fraction over the recent history.
+pub(crate) struct Recent {
+    pub amplitude: f64,
+    pub peak_v: f64,
+    pub saturated_fraction: f64,
+}
+
+/// Green for a regime where the panel is safe (below lambda_cr, or suppressible), red else.
+pub fn regime_colour(regime: &str) -> egui::Color32 {
+    if regime.starts_with("below") || regime.starts_with("between") {
+        egui::Color32::from_rgb(20, 120, 40)
+    } else {
+        egui::Color32::from_rgb(190, 60, 20)
+    }
+}
+
 /// Where lambda stands against lambda_cr and the controller's lambda_max.
 pub fn regime_text(
     lambda: f64,
@@ -616,28 +635,11 @@ impl PanelApp {
         let tcr = self.model.as_ref().and_then(|m| m.t0_cr);
         let kind = self.settings.controller.kind;
         let lmax = self.lambda_max_of(kind).cloned();
-        let window = (self.settings.window_tau * 0.5).max(0.2);
-        let now = self.history.back().map_or(0.0, |p| p.tau);
-        let recent = self
-            .history
-            .iter()
-            .rev()
-            .take_while(|p| p.tau >= now - window);
-        let (mut amp, mut peak_v, mut sat, mut count) = (0.0f64, 0.0f64, 0usize, 0usize);
-        let v_max = self.settings.controller.v_max;
-        for p in recent {
-            amp = amp.max(p.w_over_h.abs());
-            peak_v = peak_v.max(p.voltage_v.abs());
-            if p.voltage_v.abs() >= v_max * (1.0 - 1e-9) {
-                sat += 1;
-            }
-            count += 1;
-        }
-        let sat_frac = if count > 0 {
-            sat as f64 / count as f64
-        } else {
-            0.0
-        };
+        let Recent {
+            amplitude: amp,
+            peak_v,
+            saturated_fraction: sat_frac,
+        } = self.recent();
         ui.horizontal_wrapped(|ui| {
             ui.heading("panel-flutter");
             ui.separator();
@@ -673,13 +675,58 @@ impl PanelApp {
             }
         }
         let regime = regime_text(lambda, lcr, lmax.as_ref(), kind);
-        let safe = regime.starts_with("below") || regime.starts_with("between");
-        let colour = if safe {
-            egui::Color32::from_rgb(20, 120, 40)
-        } else {
-            egui::Color32::from_rgb(190, 60, 20)
-        };
+        let colour = regime_colour(&regime);
         ui.label(egui::RichText::new(regime).color(colour).strong());
+    }
+
+    /// The readouts over the last half plot window (at least 0.2 tau).
+    pub(crate) fn recent(&self) -> Recent {
+        let window = (self.settings.window_tau * 0.5).max(0.2);
+        let now = self.history.back().map_or(0.0, |p| p.tau);
+        let v_max = self.settings.controller.v_max;
+        let (mut amplitude, mut peak_v, mut saturated, mut count) = (0.0f64, 0.0f64, 0usize, 0);
+        for p in self
+            .history
+            .iter()
+            .rev()
+            .take_while(|p| p.tau >= now - window)
+        {
+            amplitude = amplitude.max(p.w_over_h.abs());
+            peak_v = peak_v.max(p.voltage_v.abs());
+            if p.voltage_v.abs() >= v_max * (1.0 - 1e-9) {
+                saturated += 1;
+            }
+            count += 1;
+        }
+        Recent {
+            amplitude,
+            peak_v,
+            saturated_fraction: if count > 0 {
+                saturated as f64 / count as f64
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// The lambda slider; a change goes to the worker.
+    pub(crate) fn lambda_slider(&mut self, ui: &mut egui::Ui, label: &str) {
+        let mut lambda = self.settings.case.aero.lambda;
+        if ui
+            .add(egui::Slider::new(&mut lambda, LAMBDA_RANGE).text(label))
+            .changed()
+        {
+            self.settings.case.aero.lambda = lambda;
+            self.send(Command::SetLambda(lambda));
+        }
+    }
+
+    /// Takes edited controller settings: a change goes to the worker.
+    pub(crate) fn apply_controller_settings(&mut self, c: ControllerSettings) {
+        if c != self.settings.controller {
+            self.settings.controller = c.clone();
+            self.send(Command::SetController(c));
+        }
     }
 
     fn status_ui(&mut self, ui: &mut egui::Ui) {
@@ -744,14 +791,7 @@ impl PanelApp {
 
     fn controls_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
         ui.heading("Flow and temperature");
-        let mut lambda = self.settings.case.aero.lambda;
-        if ui
-            .add(egui::Slider::new(&mut lambda, 0.0..=1500.0).text("lambda (dynamic pressure)"))
-            .changed()
-        {
-            self.settings.case.aero.lambda = lambda;
-            self.send(Command::SetLambda(lambda));
-        }
+        self.lambda_slider(ui, "lambda (dynamic pressure)");
         let mut ratio = self.settings.t0_ratio;
         if ui
             .add(egui::Slider::new(&mut ratio, 0.0..=0.95).text("T0 / T0_cr"))
@@ -785,10 +825,7 @@ impl PanelApp {
                 .suffix(" V")
                 .text("V_max"),
         );
-        if c != self.settings.controller {
-            self.settings.controller = c.clone();
-            self.send(Command::SetController(c));
-        }
+        self.apply_controller_settings(c);
         ui.separator();
         ui.heading("Playback");
         let mut rate = self.settings.playback;

@@ -115,23 +115,13 @@ impl PanelApp {
                 self.set_presentation(false);
             }
             ui.separator();
-            let mut lambda = self.settings.case.aero.lambda;
-            if ui
-                .add(egui::Slider::new(&mut lambda, 0.0..=1500.0).text("lambda"))
-                .changed()
-            {
-                self.settings.case.aero.lambda = lambda;
-                self.send(Command::SetLambda(lambda));
-            }
+            self.lambda_slider(ui, "lambda");
             ui.separator();
             let mut c = self.settings.controller.clone();
             ui.radio_value(&mut c.kind, ControllerKind::None, "None");
             ui.radio_value(&mut c.kind, ControllerKind::Lqr, "LQR");
             ui.radio_value(&mut c.kind, ControllerKind::Fl, "FL");
-            if c != self.settings.controller {
-                self.settings.controller = c.clone();
-                self.send(Command::SetController(c));
-            }
+            self.apply_controller_settings(c);
             ui.separator();
             if let Some(p) = self.presentation.as_mut() {
                 egui::ComboBox::from_id_salt("presented plot")
@@ -181,17 +171,13 @@ impl PanelApp {
             medium.clone(),
             ink,
         );
-        let safe = regime.starts_with("below") || regime.starts_with("between");
+        let colour = super::regime_colour(&regime);
         painter.text(
             origin + egui::vec2(0.0, 72.0),
             egui::Align2::LEFT_TOP,
             regime,
             medium,
-            if safe {
-                egui::Color32::from_rgb(20, 120, 40)
-            } else {
-                egui::Color32::from_rgb(190, 60, 20)
-            },
+            colour,
         );
     }
 }

@@ -8,7 +8,7 @@ use super::AppSettings;
 use crate::case::{Case, ControllerKind, MAX_CHANNELS, PRESET_NAMES};
 
 /// Ranges a link may set (the app's own slider ranges).
-const LAMBDA: (f64, f64) = (0.0, 1500.0);
+const LAMBDA: (f64, f64) = (*super::LAMBDA_RANGE.start(), *super::LAMBDA_RANGE.end());
 const T0_RATIO: (f64, f64) = (-2.0, 2.0);
 const R: (f64, f64) = (1e-6, 1e3);
 const ZETA: (f64, f64) = (0.01, 5.0);

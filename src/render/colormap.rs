@@ -16,7 +16,8 @@ const WHITE: [f64; 3] = [0.95047, 1.0, 1.08883];
 /// between 257 entries is within 1e-4 of it).
 pub const LUT_SIZE: usize = 257;
 
-fn srgb_to_linear(c: f64) -> f64 {
+/// The sRGB transfer function, inverted: an encoded value in [0, 1] to linear light.
+pub fn srgb_to_linear(c: f64) -> f64 {
     if c <= 0.04045 {
         c / 12.92
     } else {
@@ -24,7 +25,8 @@ fn srgb_to_linear(c: f64) -> f64 {
     }
 }
 
-fn linear_to_srgb(c: f64) -> f64 {
+/// Linear light in [0, 1] (clamped) to the sRGB-encoded value.
+pub fn linear_to_srgb(c: f64) -> f64 {
     let c = c.clamp(0.0, 1.0);
     if c <= 0.003_130_8 {
         12.92 * c
