@@ -197,6 +197,120 @@ pub struct Observation {
     pub y_over_b: f64,
 }
 
+/// A sensor on the plate (`[[sensors]]`), read by the observer at the controller's rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Sensor {
+    /// w/h at (x_over_a a, y_over_b b); `noise` is the standard deviation of each reading, in
+    /// w/h.
+    Displacement {
+        x_over_a: f64,
+        y_over_b: f64,
+        #[serde(default)]
+        noise: f64,
+    },
+    /// The mean over the rectangle [x0, x1] x [y0, y1] (metres) of eps_x + eps_y at the
+    /// laminate's top face, from bending (what a PZT film with d31 = d32 bonded there
+    /// integrates; the membrane strain is left out, see README "Observers"); `noise` is the
+    /// standard deviation of each reading, in strain.
+    Strain {
+        x0: f64,
+        x1: f64,
+        y0: f64,
+        y1: f64,
+        #[serde(default)]
+        noise: f64,
+    },
+}
+
+impl Sensor {
+    pub fn noise(&self) -> f64 {
+        match self {
+            Sensor::Displacement { noise, .. } | Sensor::Strain { noise, .. } => *noise,
+        }
+    }
+
+    /// What one reading is, in words, for tables and plots.
+    pub fn describe(&self) -> String {
+        match self {
+            Sensor::Displacement {
+                x_over_a, y_over_b, ..
+            } => format!("w/h at ({x_over_a}, {y_over_b})"),
+            Sensor::Strain { x0, x1, y0, y1, .. } => {
+                format!("strain over [{x0}, {x1}] x [{y0}, {y1}] m")
+            }
+        }
+    }
+
+    /// Parses the command line's `--sensor`: `displacement:X_OVER_A,Y_OVER_B[:NOISE]` or
+    /// `strain:X0,X1,Y0,Y1[:NOISE]` (metres); the case checks the ranges.
+    pub fn parse_spec(spec: &str) -> Result<Sensor> {
+        let allowed = "displacement:X_OVER_A,Y_OVER_B[:NOISE] or strain:X0,X1,Y0,Y1[:NOISE] (metres), e.g. displacement:0.3,0.5:0.001";
+        let bad = || PanelError::field("--sensor", format!("\"{spec}\""), allowed);
+        let mut parts = spec.split(':');
+        let kind = parts.next().unwrap_or_default().trim();
+        let coords: Vec<f64> = parts
+            .next()
+            .ok_or_else(bad)?
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| bad())?;
+        let noise = match parts.next() {
+            Some(v) => v.trim().parse::<f64>().map_err(|_| bad())?,
+            None => 0.0,
+        };
+        if parts.next().is_some() {
+            return Err(bad());
+        }
+        match (kind, coords.as_slice()) {
+            ("displacement", [x, y]) => Ok(Sensor::Displacement {
+                x_over_a: *x,
+                y_over_b: *y,
+                noise,
+            }),
+            ("strain", [x0, x1, y0, y1]) => Ok(Sensor::Strain {
+                x0: *x0,
+                x1: *x1,
+                y0: *y0,
+                y1: *y1,
+                noise,
+            }),
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// How the controller learns the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObserverKind {
+    /// The exact modal state (the note's assumption).
+    #[default]
+    None,
+    /// A steady-state Kalman filter on the linear modal model.
+    Kalman,
+    /// An extended Kalman filter on the nonlinear modal model.
+    Ekf,
+}
+
+impl ObserverKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ObserverKind::None => "none",
+            ObserverKind::Kalman => "kalman",
+            ObserverKind::Ekf => "ekf",
+        }
+    }
+}
+
+/// Default intensity of the modal acceleration noise the observers assume (tau units).
+pub const DEFAULT_PROCESS_NOISE: f64 = 1e-2;
+
+fn default_process_noise() -> f64 {
+    DEFAULT_PROCESS_NOISE
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum IntegratorKind {
@@ -244,6 +358,9 @@ pub struct SimulationSettings {
     pub initial_w_over_h: f64,
     /// A run whose |w|/h at the observation point exceeds this is stopped as diverged.
     pub divergence_w_over_h: f64,
+    /// Seed of the sensor noise: the same seed gives bit-identical runs.
+    #[serde(default)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -275,6 +392,14 @@ pub struct Control {
     /// How far the model the controller is designed on is from the true one (1: exact).
     #[serde(default)]
     pub design_error: DesignError,
+    /// Where the controller's state comes from: the exact modal state, or an observer
+    /// reading `[[sensors]]` at `sample_rate_hz`.
+    #[serde(default)]
+    pub observer: ObserverKind,
+    /// Intensity of the white modal acceleration noise the observers assume (tau units):
+    /// larger trusts the sensors more (faster, noisier estimates).
+    #[serde(default = "default_process_noise")]
+    pub process_noise: f64,
 }
 
 /// The designer's model against the true one, as factors (1.1: 10 % above the truth). The
@@ -330,6 +455,9 @@ pub struct Case {
     pub observation: Observation,
     pub simulation: SimulationSettings,
     pub control: Control,
+    /// Sensors the observer reads (none: the controllers read the exact modal state).
+    #[serde(default)]
+    pub sensors: Vec<Sensor>,
 }
 
 pub const PRESET_NAMES: [&str; 3] = ["paper", "paper-6ch", "isotropic-square"];
@@ -448,6 +576,7 @@ impl Case {
                 rtol: DEFAULT_RTOL,
                 initial_w_over_h: 0.01,
                 divergence_w_over_h: 20.0,
+                seed: 0,
             },
             control: Control {
                 controller: ControllerKind::None,
@@ -457,7 +586,10 @@ impl Case {
                 switch_on_tau: 0.0,
                 sample_rate_hz: 0.0,
                 design_error: DesignError::default(),
+                observer: ObserverKind::None,
+                process_noise: DEFAULT_PROCESS_NOISE,
             },
+            sensors: Vec::new(),
         }
     }
 
@@ -542,6 +674,16 @@ impl Case {
     /// Applies `key=value` overrides (dotted keys of the TOML document). The value is read as
     /// TOML (a number, bool, string or array); a bare word is taken as a string.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Case> {
+        let case = self.with_overrides_unchecked(overrides)?;
+        if !overrides.is_empty() {
+            case.validate()?;
+        }
+        Ok(case)
+    }
+
+    /// `with_overrides` without the final check, for front ends that change more fields
+    /// (command-line flags) before validating once.
+    pub fn with_overrides_unchecked(&self, overrides: &[String]) -> Result<Case> {
         if overrides.is_empty() {
             return Ok(self.clone());
         }
@@ -560,10 +702,7 @@ impl Case {
             set_dotted(&mut doc, key, value)?;
         }
         let text = toml::to_string(&doc).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
-        let case: Case =
-            toml::from_str(&text).map_err(|e| PanelError::CaseSyntax(e.to_string()))?;
-        case.validate()?;
-        Ok(case)
+        toml::from_str(&text).map_err(|e| PanelError::CaseSyntax(e.to_string()))
     }
 
     /// Total PZT layer thickness check aside, V_max = E_max h_p.
@@ -673,6 +812,7 @@ impl Case {
                 ));
             }
         }
+        self.validate_sensors()?;
         for (i, w) in self.control.omega_n.iter().enumerate() {
             positive(&format!("control.omega_n[{i}]"), *w)?;
         }
@@ -753,6 +893,60 @@ impl Case {
                     format!(
                         "channels numbered 0..m-1 with at least one patch each; channel {missing} has no patch"
                     ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_sensors(&self) -> Result<()> {
+        let (a, b) = (self.plate.a, self.plate.b);
+        for (i, sensor) in self.sensors.iter().enumerate() {
+            let key = format!("sensors[{i}]");
+            non_negative(&format!("{key}.noise"), sensor.noise())?;
+            match sensor {
+                Sensor::Displacement {
+                    x_over_a, y_over_b, ..
+                } => {
+                    unit_interval(&format!("{key}.x_over_a"), *x_over_a)?;
+                    unit_interval(&format!("{key}.y_over_b"), *y_over_b)?;
+                }
+                Sensor::Strain { x0, x1, y0, y1, .. } => {
+                    let inside = |lo: f64, hi: f64, side: f64| {
+                        lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi && hi <= side
+                    };
+                    if !inside(*x0, *x1, a) {
+                        return Err(PanelError::field(
+                            &format!("{key}.x0..x1"),
+                            format!("{x0}..{x1}"),
+                            format!("0 <= x0 < x1 <= plate.a = {a} (metres, on the plate)"),
+                        ));
+                    }
+                    if !inside(*y0, *y1, b) {
+                        return Err(PanelError::field(
+                            &format!("{key}.y0..y1"),
+                            format!("{y0}..{y1}"),
+                            format!("0 <= y0 < y1 <= plate.b = {b} (metres, on the plate)"),
+                        ));
+                    }
+                }
+            }
+        }
+        positive("control.process_noise", self.control.process_noise)?;
+        if self.control.observer != ObserverKind::None {
+            let name = self.control.observer.name();
+            if self.sensors.is_empty() {
+                return Err(PanelError::field(
+                    "control.observer",
+                    format!("\"{name}\""),
+                    "\"none\" while the case has no [[sensors]]: an observer needs at least one (e.g. --sensor displacement:0.3,0.5)",
+                ));
+            }
+            if self.control.sample_rate_hz <= 0.0 {
+                return Err(PanelError::field(
+                    "control.sample_rate_hz",
+                    self.control.sample_rate_hz,
+                    format!("a rate > 0 Hz while control.observer = \"{name}\": the sensors are read and the observer updated at this rate (10000 is a good start)"),
                 ));
             }
         }

@@ -9,7 +9,7 @@ use clap::{Args, Parser, Subcommand};
 
 use panel_flutter::analysis::{analyze, AnalysisReport, BuiltCase};
 use panel_flutter::case::Case;
-use panel_flutter::case::ControllerKind;
+use panel_flutter::case::{ControllerKind, ObserverKind};
 use panel_flutter::experiment::{self, RunOptions};
 use panel_flutter::flutter::root_loci;
 
@@ -36,10 +36,20 @@ struct CaseArgs {
     /// Override one case key, e.g. --set aero.lambda=900 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// A sensor the observer reads (repeatable; replaces the case's [[sensors]]):
+    /// displacement:X_OVER_A,Y_OVER_B[:NOISE] (w/h) or strain:X0,X1,Y0,Y1[:NOISE] (metres, strain).
+    #[arg(long = "sensor", value_name = "SPEC")]
+    sensors: Vec<String>,
+    /// Where the controller's state comes from: none (the exact state), kalman or ekf (from
+    /// the sensors, at control.sample_rate_hz).
+    #[arg(long)]
+    observer: Option<String>,
 }
 
 impl CaseArgs {
-    fn resolve(&self) -> Result<Case> {
+    /// The case file or preset with `--set`, `--sensor` and `--observer` applied, not yet
+    /// checked (more flags may follow).
+    fn resolve_unchecked(&self) -> Result<Case> {
         let base = match &self.case {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
@@ -48,7 +58,25 @@ impl CaseArgs {
             }
             None => Case::preset(&self.preset)?,
         };
-        Ok(base.with_overrides(&self.set)?)
+        let mut case = base.with_overrides_unchecked(&self.set)?;
+        if !self.sensors.is_empty() {
+            case.sensors = self
+                .sensors
+                .iter()
+                .map(|spec| panel_flutter::case::Sensor::parse_spec(spec))
+                .collect::<std::result::Result<_, _>>()?;
+        }
+        if let Some(o) = &self.observer {
+            case.control.observer = parse_observer(o)?;
+        }
+        Ok(case)
+    }
+
+    /// The resolved and checked case (flags applied).
+    fn resolve(&self) -> Result<Case> {
+        let case = self.resolve_unchecked()?;
+        case.validate()?;
+        Ok(case)
     }
 
     /// The resolved case with `--controller` (none, lqr or fl) applied when given.
@@ -59,7 +87,7 @@ impl CaseArgs {
     /// The resolved case with `--controller` and `--sample-rate-hz` applied when given (the
     /// flags win over the case file and `--set`).
     fn resolve_with(&self, controller: Option<&str>, sample_rate_hz: Option<f64>) -> Result<Case> {
-        let mut case = self.resolve()?;
+        let mut case = self.resolve_unchecked()?;
         if let Some(c) = controller {
             case.control.controller = parse_controller(c)?;
         }
@@ -69,6 +97,7 @@ impl CaseArgs {
             }
             case.control.sample_rate_hz = rate;
         }
+        case.validate()?;
         Ok(case)
     }
 }
@@ -294,6 +323,15 @@ fn parse_controller(text: &str) -> Result<ControllerKind> {
     }
 }
 
+fn parse_observer(text: &str) -> Result<ObserverKind> {
+    match text {
+        "none" => Ok(ObserverKind::None),
+        "kalman" => Ok(ObserverKind::Kalman),
+        "ekf" => Ok(ObserverKind::Ekf),
+        other => bail!("--observer = \"{other}\": expected none, kalman or ekf"),
+    }
+}
+
 fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(len),
@@ -314,6 +352,8 @@ pub fn run() -> Result<()> {
             preset: "paper".into(),
             case: None,
             set: Vec::new(),
+            sensors: Vec::new(),
+            observer: None,
         },
         fresh: false,
         playback: None,
@@ -519,7 +559,7 @@ pub fn run() -> Result<()> {
             rrd,
         } => {
             let case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
-            note_design_error(&case);
+            note_model_assumptions(&case);
             let switch_on_tau = switch_on_tau
                 .or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
             if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
@@ -726,7 +766,32 @@ pub fn run() -> Result<()> {
                 &case.control.omega_n,
                 stable_scan,
             )?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
+            let mut value = serde_json::to_value(&report)?;
+            if !case.sensors.is_empty() {
+                // The filter runs at the case's rate; a continuous case is reported at 10 kHz.
+                let rate = if case.control.sample_rate_hz > 0.0 {
+                    case.control.sample_rate_hz
+                } else {
+                    panel_flutter::observer::REPORT_SAMPLE_RATE_HZ
+                };
+                let lqr_gain = nalgebra::DMatrix::from_fn(
+                    report.lqr.gain.len(),
+                    report.lqr.gain.first().map_or(0, Vec::len),
+                    |i, j| report.lqr.gain[i][j],
+                );
+                let observer = panel_flutter::observer::ObserverReport::new(
+                    &built.modal,
+                    case.aero.lambda,
+                    case.thermal.t0,
+                    case.control.process_noise,
+                    rate,
+                    &lqr_gain,
+                )?;
+                if let Some(map) = value.as_object_mut() {
+                    map.insert("observer".into(), serde_json::to_value(&observer)?);
+                }
+            }
+            println!("{}", serde_json::to_string_pretty(&value)?);
             Ok(())
         }
         Command::LambdaMax {
@@ -740,7 +805,7 @@ pub fn run() -> Result<()> {
             json,
         } => {
             let mut case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
-            note_design_error(&case);
+            note_model_assumptions(&case);
             if controller.is_none() && case.control.controller == ControllerKind::None {
                 case.control.controller = ControllerKind::Lqr;
             }
@@ -784,7 +849,7 @@ pub fn run() -> Result<()> {
             json,
         } => {
             let case = case.resolve_with(None, sample_rate_hz)?;
-            note_design_error(&case);
+            note_model_assumptions(&case);
             if phases == 0 {
                 bail!("--phases = 0: expected an integer >= 1");
             }
@@ -1068,6 +1133,12 @@ fn print_summary(s: &experiment::RunSummary) {
             println!("  peak voltage per channel {} V", per.join(", "));
         }
     }
+    if let Some(e) = s.estimation_rms_error_w_over_h {
+        println!(
+            "  observer                {}  (RMS estimation error of w/h {e:.3e})",
+            s.observer
+        );
+    }
     if let Some(e) = &s.stopped_early {
         println!("  stopped early: {e}");
     }
@@ -1172,6 +1243,9 @@ fn csv_header(built: &BuiltCase) -> String {
     for i in 1..=built.modal.n {
         text.push_str(&format!(",eta_{i}"));
     }
+    if built.model.case.control.observer != ObserverKind::None {
+        text.push_str(",w_over_h_estimate");
+    }
     text.push('\n');
     text
 }
@@ -1191,6 +1265,9 @@ fn csv_line(r: &experiment::Row, omega0: f64) -> String {
     }
     for e in &r.eta {
         text.push_str(&format!(",{e:.9e}"));
+    }
+    if let Some(w) = r.estimate_w_over_h {
+        text.push_str(&format!(",{w:.9e}"));
     }
     text.push('\n');
     text
@@ -1324,12 +1401,23 @@ fn print_integrators(r: &panel_flutter::integrators::IntegratorComparison) {
 
 /// Says on stderr when the controller is designed on a perturbed model, so that a result is
 /// never read as the exact design's.
-fn note_design_error(case: &Case) {
+fn note_model_assumptions(case: &Case) {
     let e = case.control.design_error;
     if !e.is_exact() {
         eprintln!(
             "note: the controller is designed on a perturbed model (control.design_error: lambda x{}, T0 x{}, bending stiffness x{}, actuator gain x{}); the plant is the true one",
             e.lambda, e.t0, e.stiffness, e.actuator_gain
+        );
+    }
+    if case.control.observer != ObserverKind::None {
+        let sensors: Vec<String> = case.sensors.iter().map(|s| s.describe()).collect();
+        eprintln!(
+            "note: the controller reads the state from the {} observer (process noise {}), {} sensor(s) read at {} Hz: {}",
+            case.control.observer.name(),
+            case.control.process_noise,
+            case.sensors.len(),
+            case.control.sample_rate_hz,
+            sensors.join("; ")
         );
     }
 }

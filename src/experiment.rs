@@ -46,6 +46,8 @@ pub struct Row {
     /// Every channel's voltage, V.
     pub voltages_v: Vec<f64>,
     pub eta: Vec<f64>,
+    /// The observer's estimate of w/h at the latest reading (None without an observer).
+    pub estimate_w_over_h: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -96,6 +98,11 @@ pub struct RunSummary {
     pub stopped_early: Option<String>,
     /// Settings that make the answer doubtful (see [`warnings`]).
     pub warnings: Vec<String>,
+    /// "none" (the exact state), "kalman" or "ekf".
+    pub observer: String,
+    /// RMS over the run's steps of the estimated minus the true w/h at the observation point
+    /// (the estimate held since the latest reading), when an observer runs.
+    pub estimation_rms_error_w_over_h: Option<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -266,6 +273,7 @@ pub fn run_with(
         voltage_v: sim.voltage(),
         voltages_v: sim.voltages().to_vec(),
         eta: sim.eta().to_vec(),
+        estimate_w_over_h: sim.estimated_w_over_h(),
     };
     if every != usize::MAX {
         sink(&row(sim))?;
@@ -279,6 +287,7 @@ pub fn run_with(
         }
     };
     keep(sim, &mut trace);
+    let (mut estimation_sq, mut estimation_count) = (0.0, 0u64);
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -294,6 +303,10 @@ pub fn run_with(
             break;
         }
         keep(sim, &mut trace);
+        if let Some(w_hat) = sim.estimated_w_over_h() {
+            estimation_sq += (w_hat - sim.w_over_h()).powi(2);
+            estimation_count += 1;
+        }
         if sim.controller_on() {
             stats.add(sim.voltages(), sim.v_max());
         }
@@ -331,7 +344,7 @@ pub fn run_with(
         ws.push(w);
         rates.push(r);
     }
-    Ok(summarise(
+    let mut summary = summarise(
         &Trace {
             start_tau,
             taus: &taus,
@@ -345,7 +358,10 @@ pub fn run_with(
         has_controller,
         diverged,
         stopped_early,
-    ))
+    );
+    summary.estimation_rms_error_w_over_h =
+        (estimation_count > 0).then(|| (estimation_sq / estimation_count as f64).sqrt());
+    Ok(summary)
 }
 
 /// What the summary needs from the whole run, gathered step by step.
@@ -557,6 +573,8 @@ fn summarise(
         lambda: sim.lambda(),
         t0_c: sim.t0(),
         controller: String::new(),
+        observer: sim.observer_kind().name().to_string(),
+        estimation_rms_error_w_over_h: None,
         control,
         channels: stats.peak.len(),
         switch_on_tau: has_controller.then_some(controlled_from),

@@ -18,10 +18,12 @@ pub mod integrators;
 pub mod laminate;
 pub mod modal;
 pub mod model;
+pub mod observer;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod record;
 pub mod render;
 pub mod scan;
+pub mod sensing;
 pub mod simulation;
 
 pub use error::{PanelError, Result};

@@ -314,6 +314,10 @@ pub struct ModalModel {
     pub cubic: CubicTensor,
     /// w/h at the observation point is observation . eta.
     pub observation: DVector<f64>,
+    /// What each sensor of `[[sensors]]` reads per unit eta, p x N (w/h or strain).
+    pub sensors: DMatrix<f64>,
+    /// Standard deviation of each sensor's readings (same units as its row of `sensors`).
+    pub sensor_noise: Vec<f64>,
     /// Mode shapes over all bending dofs (w in units of h per unit eta).
     pub shapes: Vec<Vec<f64>>,
     pub omega0: f64,
@@ -968,6 +972,7 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
             .iter()
             .map(|(m, _)| model.deflection_at(&m.shape, xo, yo)),
     );
+    let shapes: Vec<Vec<f64>> = selected.into_iter().map(|(m, _)| m.shape).collect();
     Ok(ModalModel {
         n,
         modes,
@@ -981,7 +986,9 @@ fn reduce_basis(model: &PanelModel, basis: Basis, with_cubic: bool) -> Result<Mo
         thermal,
         cubic,
         observation,
-        shapes: selected.into_iter().map(|(m, _)| m.shape).collect(),
+        sensors: crate::sensing::measurement_matrix(model, &shapes),
+        sensor_noise: case.sensors.iter().map(|s| s.noise()).collect(),
+        shapes,
         omega0,
         ca: case.aero.ca,
     })

@@ -9,11 +9,13 @@
 
 use nalgebra::DMatrix;
 
-use crate::case::IntegratorKind;
+use crate::case::{IntegratorKind, ObserverKind};
 use crate::control::Controller;
 use crate::dopri::{AdaptiveStats, Dopri};
 use crate::error::{PanelError, Result};
 use crate::modal::{CubicWork, ModalModel};
+use crate::observer::{ObserverSettings, StateObserver};
+use crate::sensing::SeededNoise;
 
 /// Steps per period of the least-damped linear root (the one that grows into the limit cycle),
 /// when the case does not set dt_tau: 80 for Newmark (second order) and 40 for RK4 (fourth
@@ -175,6 +177,15 @@ pub struct Simulation {
     design_error: crate::case::DesignError,
     /// Evaluations of the nonlinear force (the cost of a right-hand side), since the start.
     force_evaluations: u64,
+    /// The observer the controller reads its state from (None: the exact state), designed on
+    /// the controller's model, and how it is tuned.
+    observer: Option<Box<StateObserver>>,
+    observer_settings: ObserverSettings,
+    /// The sensors' latest readings (true state plus noise) and the noise behind them.
+    readings: Vec<f64>,
+    noise: SeededNoise,
+    /// Scratch: the estimate the controller reads at a sample.
+    estimate_scratch: Vec<f64>,
 }
 
 impl Clone for Simulation {
@@ -219,6 +230,11 @@ impl Clone for Simulation {
             design_modal: self.design_modal.clone(),
             design_error: self.design_error,
             force_evaluations: self.force_evaluations,
+            observer: self.observer.clone(),
+            observer_settings: self.observer_settings,
+            readings: self.readings.clone(),
+            noise: self.noise.clone(),
+            estimate_scratch: self.estimate_scratch.clone(),
         }
     }
 }
@@ -241,6 +257,12 @@ pub struct SimulationOptions {
     pub rtol: f64,
     /// The controller's model against the true one.
     pub design_error: crate::case::DesignError,
+    /// Where the controller's state comes from; an observer needs `sample_rate_hz` > 0.
+    pub observer: ObserverKind,
+    /// Intensity of the modal acceleration noise the observer assumes (tau units).
+    pub process_noise: f64,
+    /// Seed of the sensor noise.
+    pub seed: u64,
 }
 
 impl SimulationOptions {
@@ -256,6 +278,9 @@ impl SimulationOptions {
             sample_rate_hz: case.control.sample_rate_hz,
             rtol: case.simulation.rtol,
             design_error: case.control.design_error,
+            observer: case.control.observer,
+            process_noise: case.control.process_noise,
+            seed: case.simulation.seed,
         }
     }
 }
@@ -367,6 +392,27 @@ impl Simulation {
         } else {
             ControlTiming::Continuous
         };
+        let period_tau = match timing {
+            ControlTiming::Sampled { period_tau } => period_tau,
+            ControlTiming::Continuous => 0.0,
+        };
+        if options.observer != ObserverKind::None && period_tau <= 0.0 {
+            return Err(PanelError::field(
+                "control.sample_rate_hz",
+                options.sample_rate_hz,
+                format!(
+                    "a rate > 0 Hz while control.observer = \"{}\": the sensors are read at this rate",
+                    options.observer.name()
+                ),
+            ));
+        }
+        if !(options.process_noise.is_finite() && options.process_noise > 0.0) {
+            return Err(PanelError::field(
+                "control.process_noise",
+                options.process_noise,
+                "a finite number > 0",
+            ));
+        }
         let work = modal.cubic.work();
         let dopri = match options.integrator {
             IntegratorKind::Adaptive => {
@@ -415,9 +461,19 @@ impl Simulation {
                 .then(|| Box::new(modal.with_design_error(&options.design_error))),
             design_error: options.design_error,
             force_evaluations: 0,
+            observer: None,
+            observer_settings: ObserverSettings {
+                kind: options.observer,
+                process_noise: options.process_noise,
+                period_tau,
+            },
+            readings: vec![0.0; modal.sensors.nrows()],
+            noise: SeededNoise::new(options.seed),
+            estimate_scratch: vec![0.0; 2 * n],
             modal,
         };
         sim.update_operators();
+        sim.design_observer()?;
         sim.update_time_step()?;
         sim.perturb(options.initial_w_over_h);
         Ok(sim)
@@ -636,7 +692,12 @@ impl Simulation {
     pub fn switch_controller(&mut self, on: bool) {
         let was_on = self.controller_on();
         self.controller_on = on;
-        if self.controller_on() && !was_on {
+        if !self.controller_on() {
+            self.held.iter_mut().for_each(|v| *v = 0.0);
+        }
+        // With an observer the sensors are read on a fixed grid: the controller acts from
+        // the next reading.
+        if self.controller_on() && !was_on && self.observer.is_none() {
             // A digital controller takes its first sample when it comes on.
             self.next_sample_tau = self.tau;
             self.sample_if_due();
@@ -651,6 +712,7 @@ impl Simulation {
             let law_model = law_model(&self.design_modal, &self.modal);
             c.design(law_model, self.lambda * e.lambda, self.t0 * e.t0)?;
         }
+        self.design_observer()?;
         self.update_time_step()?;
         self.refresh_acceleration();
         Ok(())
@@ -664,6 +726,59 @@ impl Simulation {
             let law_model = law_model(&self.design_modal, &self.modal);
             c.voltages(law_model, &self.eta, &self.vel, out);
         }
+    }
+
+    /// (Re)designs the observer on the controller's model at the design lambda and T0,
+    /// keeping its estimate.
+    fn design_observer(&mut self) -> Result<()> {
+        if self.observer_settings.kind == ObserverKind::None {
+            return Ok(());
+        }
+        let e = self.design_error;
+        let (lambda, t0) = (self.lambda * e.lambda, self.t0 * e.t0);
+        let law_model = law_model(&self.design_modal, &self.modal);
+        match self.observer.as_mut() {
+            Some(o) => o.redesign(law_model, lambda, t0, &self.observer_settings)?,
+            None => {
+                self.observer =
+                    StateObserver::design(law_model, lambda, t0, &self.observer_settings)?
+                        .map(Box::new)
+            }
+        }
+        Ok(())
+    }
+
+    /// The observer in use (None: the controller reads the exact state).
+    pub fn observer(&self) -> Option<&StateObserver> {
+        self.observer.as_deref()
+    }
+
+    pub fn observer_kind(&self) -> ObserverKind {
+        self.observer_settings.kind
+    }
+
+    /// The observer's estimate [eta; eta'] at the latest reading: what the controller acted on
+    /// (held until the next reading).
+    pub fn estimate(&self) -> Option<&[f64]> {
+        self.observer
+            .as_ref()
+            .map(|_| self.estimate_scratch.as_slice())
+    }
+
+    /// The estimated w/h at the observation point (at the latest reading).
+    pub fn estimated_w_over_h(&self) -> Option<f64> {
+        let n = self.modal.n;
+        self.estimate().map(|x| self.observed(&x[..n]))
+    }
+
+    /// The sensors' latest readings, noise included (w/h or strain, as in `[[sensors]]`).
+    pub fn readings(&self) -> &[f64] {
+        &self.readings
+    }
+
+    /// Sensors are read (or the digital controller samples) on the sample grid now.
+    fn sampling(&self) -> bool {
+        self.controller_on() || self.observer.is_some()
     }
 
     /// Adds a deflection of `w_over_h` at the observation point in the shape of the first mode.
@@ -686,6 +801,11 @@ impl Simulation {
         self.steps = 0;
         self.next_sample_tau = 0.0;
         self.held.iter_mut().for_each(|v| *v = 0.0);
+        if let Some(o) = self.observer.as_mut() {
+            o.reset();
+        }
+        self.estimate_scratch.iter_mut().for_each(|v| *v = 0.0);
+        self.noise.restart();
         self.perturb(initial_w_over_h);
     }
 
@@ -795,11 +915,31 @@ impl Simulation {
         let ControlTiming::Sampled { period_tau } = self.timing else {
             return;
         };
-        if !self.controller_on() || self.tau + 1e-9 * self.dt < self.next_sample_tau {
+        if !self.sampling() || self.tau + 1e-9 * self.dt < self.next_sample_tau {
             return;
         }
-        if let Some(c) = self.controller.as_mut() {
-            let law_model = law_model(&self.design_modal, &self.modal);
+        let acting = self.controller_on();
+        let law_model = law_model(&self.design_modal, &self.modal);
+        if let Some(observer) = self.observer.as_mut() {
+            self.readings.copy_from_slice(
+                (&self.modal.sensors * nalgebra::DVector::from_column_slice(&self.eta)).as_slice(),
+            );
+            for (y, sigma) in self.readings.iter_mut().zip(&self.modal.sensor_noise) {
+                if *sigma > 0.0 {
+                    *y += sigma * self.noise.normal();
+                }
+            }
+            observer.correct(&self.readings);
+            self.estimate_scratch.copy_from_slice(observer.estimate());
+            self.held.iter_mut().for_each(|v| *v = 0.0);
+            if let (true, Some(c)) = (acting, self.controller.as_mut()) {
+                let n = self.modal.n;
+                let (eta, vel) = self.estimate_scratch.split_at(n);
+                c.voltages(law_model, eta, vel, &mut self.held);
+                saturate(&mut self.held, self.v_max);
+            }
+            observer.predict(law_model, &self.held);
+        } else if let Some(c) = self.controller.as_mut() {
             c.voltages(law_model, &self.eta, &self.vel, &mut self.held);
             saturate(&mut self.held, self.v_max);
         }
@@ -893,7 +1033,7 @@ impl Simulation {
             }
         }
         let limit = match self.timing {
-            ControlTiming::Sampled { .. } if self.controller_on() => self.next_sample_tau,
+            ControlTiming::Sampled { .. } if self.sampling() => self.next_sample_tau,
             _ => f64::INFINITY,
         };
         let min_step = ADAPTIVE_MIN_STEP_FRACTION * self.dt;

@@ -638,3 +638,115 @@ fn a_failed_export_leaves_no_file_behind() {
     assert!(!ok && err.contains("cannot write"), "{err}");
     assert!(!target.exists() && !dir.join("nested").exists());
 }
+
+/// Sensors and observers through the flags, `--set` and a case file reach the run; wrong ones
+/// are errors naming the field.
+#[test]
+fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
+    let sensor = "sensors=[{kind=\"displacement\", x_over_a=0.3, y_over_b=0.5, noise=0.0001}]";
+    let (_, toml, _) = panel(&[
+        "case",
+        "--set",
+        "control.observer=ekf",
+        "--set",
+        sensor,
+        "--set",
+        "control.sample_rate_hz=10000",
+    ]);
+    let path = scratch("ekf.toml");
+    std::fs::write(&path, &toml).unwrap();
+    for (how, extra) in [
+        (
+            "flags",
+            vec![
+                "--observer",
+                "ekf",
+                "--sensor",
+                "displacement:0.3,0.5:0.0001",
+                "--sample-rate-hz",
+                "10000",
+            ],
+        ),
+        (
+            "--set",
+            vec![
+                "--set",
+                "control.observer=ekf",
+                "--set",
+                sensor,
+                "--set",
+                "control.sample_rate_hz=10000",
+            ],
+        ),
+        ("case file", vec!["--case", path.to_str().unwrap()]),
+    ] {
+        let mut args = vec!["--controller", "lqr"];
+        args.extend_from_slice(&extra);
+        let v = simulate(&args);
+        assert_eq!(v["observer"], "ekf", "{how}: {v}");
+        assert_eq!(v["control"], "sampled at 10000.000000 Hz", "{how}");
+        // The estimate starts at rest, 0.01 w/h from the truth, and converges (rate 1.2 per
+        // tau): its RMS error over the run stays below that first 0.01.
+        let e = v["estimation_rms_error_w_over_h"].as_f64().unwrap();
+        assert!(e > 1e-6 && e < 1e-2, "{how}: {e}");
+        assert_eq!(v["suppressed"], true, "{how}: {v}");
+    }
+    // The estimate goes to the CSV beside the truth.
+    let csv = scratch("observed.csv");
+    let (ok, _, err) = panel(&[
+        "simulate",
+        "--duration-tau",
+        "5",
+        "--observer",
+        "kalman",
+        "--sensor",
+        "strain:0,0.075,0.05,0.25",
+        "--sample-rate-hz",
+        "10000",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.lines().next().unwrap().ends_with(",w_over_h_estimate"));
+    let bad: [(&[&str], &[&str]); 7] = [
+        (
+            &["--sensor", "displacement:1.2,0.5"],
+            &["sensors[0].x_over_a", "1.2", "0 to 1"],
+        ),
+        (
+            &["--sensor", "displacement:0.3,0.5:-0.1"],
+            &["sensors[0].noise", "-0.1", ">= 0"],
+        ),
+        (
+            &["--sensor", "strain:0.2,0.4,0.05,0.25"],
+            &["sensors[0].x0..x1", "0.2..0.4", "plate.a = 0.3"],
+        ),
+        (
+            &["--sensor", "pressure:0.3,0.5"],
+            &["--sensor", "pressure", "displacement:X_OVER_A"],
+        ),
+        (
+            &["--observer", "kalman", "--sample-rate-hz", "10000"],
+            &["control.observer", "kalman", "[[sensors]]"],
+        ),
+        (
+            &["--observer", "ekf", "--sensor", "displacement:0.3,0.5"],
+            &["control.sample_rate_hz", "0", "> 0 Hz"],
+        ),
+        (
+            &["--observer", "luenberger"],
+            &["--observer", "luenberger", "kalman"],
+        ),
+    ];
+    for (extra, words) in bad {
+        let mut args = vec!["simulate", "--duration-tau", "1"];
+        args.extend_from_slice(extra);
+        let (ok, _, err) = panel(&args);
+        assert!(!ok, "{extra:?} should fail");
+        assert!(!err.contains("panicked"), "{extra:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{extra:?}: `{w}` missing from: {err}");
+        }
+    }
+}
