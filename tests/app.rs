@@ -402,3 +402,58 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
         );
     }
 }
+
+/// The observer controls: an EKF on one displacement sensor, applied (the model is rebuilt),
+/// then LQR acting on the estimate, which the plots receive beside the true w/h.
+#[test]
+fn the_app_sets_sensors_and_an_observer_and_plots_the_estimate() {
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(eframe::egui::vec2(1280.0, 900.0))
+        .with_theme(eframe::egui::Theme::Light)
+        .wgpu()
+        .build_eframe(|cc| PanelApp::with_settings(cc, settings()));
+    let wait_for = |harness: &mut egui_kittest::Harness<'_, PanelApp>,
+                    done: &dyn Fn(&PanelApp) -> bool| {
+        let mut steps = 0;
+        while !done(harness.state()) && steps < 2000 {
+            harness.run_steps(1);
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            steps += 1;
+        }
+        assert!(done(harness.state()), "timed out");
+    };
+    wait_for(&mut harness, &|app| app.model().is_some());
+    harness.get_by_label("EKF").click();
+    harness.run_steps(2);
+    harness.get_by_label("+ displacement sensor").click();
+    harness.run_steps(2);
+    // Choosing an observer on a continuous case sets the default sensor rate.
+    let control = &harness.state().settings.case.control;
+    assert_eq!(control.observer, panel_flutter::case::ObserverKind::Ekf);
+    assert_eq!(
+        control.sample_rate_hz,
+        panel_flutter::app::observer_panel::DEFAULT_OBSERVER_RATE_HZ
+    );
+    harness.get_by_label("not applied yet");
+    harness.get_by_label("Apply (restarts the run)").click();
+    wait_for(&mut harness, &|app| {
+        app.model().is_some_and(|m| {
+            let case = &m.built.model.case;
+            case.control.observer == panel_flutter::case::ObserverKind::Ekf
+                && case.sensors.len() == 1
+        })
+    });
+    harness.get_by_label("LQR").click();
+    wait_for(&mut harness, &|app| {
+        app.history()
+            .iter()
+            .rev()
+            .take(50)
+            .filter(|p| p.estimate_w_over_h.is_finite())
+            .count()
+            == 50
+    });
+    assert!(harness.query_by_label("not applied yet").is_none());
+    let image = harness.render().expect("the app renders with the observer");
+    image.save(scratch("observer.png")).unwrap();
+}

@@ -2,6 +2,7 @@
 //! controls. The simulation runs in [`worker`]; this module only draws and sends commands.
 
 pub mod frame_bench;
+pub mod observer_panel;
 pub mod plots;
 pub mod presentation;
 pub mod share;
@@ -274,6 +275,11 @@ impl PanelApp {
 
     pub fn model(&self) -> Option<&ModelInfo> {
         self.model.as_ref()
+    }
+
+    /// The plotted history (the last `HISTORY_CAPACITY` kept steps).
+    pub fn history(&self) -> &VecDeque<HistoryPoint> {
+        &self.history
     }
 
     pub fn latest(&self) -> Option<&Snapshot> {
@@ -826,6 +832,8 @@ impl PanelApp {
                 .text("V_max"),
         );
         self.apply_controller_settings(c);
+        ui.separator();
+        self.observer_ui(ui);
         ui.separator();
         ui.heading("Playback");
         let mut rate = self.settings.playback;

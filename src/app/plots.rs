@@ -144,12 +144,21 @@ pub fn plot_ui(
             fixed("w_plot", "tau", "w/h (observed)")
                 .include_y(-0.1)
                 .include_y(0.1)
+                .legend(Legend::default())
                 .show(ui, |p| {
                     p.line(
                         Line::new("w/h", series(&|q| q.w_over_h))
                             .color(egui::Color32::from_rgb(31, 119, 180))
                             .width(line_width),
                     );
+                    if window.iter().any(|q| q.estimate_w_over_h.is_finite()) {
+                        p.line(
+                            Line::new("observer estimate", series(&|q| q.estimate_w_over_h))
+                                .color(egui::Color32::from_rgb(230, 85, 13))
+                                .style(egui_plot::LineStyle::dashed_dense())
+                                .width(0.75 * line_width),
+                        );
+                    }
                 });
         }
         LivePlot::Voltage => {

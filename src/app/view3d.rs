@@ -314,7 +314,58 @@ fn legend_ui(ui: &mut egui::Ui, range: f32, size: egui::Vec2) {
     }
 }
 
-/// Top view: plate, elements, PZT patches tinted by voltage, observation point, flow direction.
+/// The sensors the observer reads: a displacement sensor as a diamond, a strain sensor as its
+/// rectangle, each numbered as in `[[sensors]]`.
+fn draw_sensors(
+    painter: &egui::Painter,
+    sensors: &[crate::case::Sensor],
+    b_over_a: f32,
+    a: f32,
+    to_screen: &dyn Fn(f32, f32) -> egui::Pos2,
+    font: &egui::FontId,
+) {
+    let colour = egui::Color32::from_rgb(20, 110, 200);
+    let stroke = egui::Stroke::new(2.0, colour);
+    for (i, sensor) in sensors.iter().enumerate() {
+        let label_at = match *sensor {
+            crate::case::Sensor::Displacement {
+                x_over_a, y_over_b, ..
+            } => {
+                let c = to_screen(x_over_a as f32, y_over_b as f32 * b_over_a);
+                let r = 6.0;
+                painter.add(egui::Shape::convex_polygon(
+                    vec![
+                        c + egui::vec2(0.0, -r),
+                        c + egui::vec2(r, 0.0),
+                        c + egui::vec2(0.0, r),
+                        c + egui::vec2(-r, 0.0),
+                    ],
+                    colour,
+                    egui::Stroke::NONE,
+                ));
+                c + egui::vec2(8.0, 0.0)
+            }
+            crate::case::Sensor::Strain { x0, x1, y0, y1, .. } => {
+                let r = egui::Rect::from_two_pos(
+                    to_screen(x0 as f32 / a, y0 as f32 / a),
+                    to_screen(x1 as f32 / a, y1 as f32 / a),
+                );
+                painter.rect_stroke(r.shrink(3.0), 0.0, stroke, egui::StrokeKind::Inside);
+                r.right_top() + egui::vec2(4.0, 8.0)
+            }
+        };
+        painter.text(
+            label_at,
+            egui::Align2::LEFT_CENTER,
+            format!("s{}", i + 1),
+            font.clone(),
+            colour,
+        );
+    }
+}
+
+/// Top view: plate, elements, PZT patches tinted by voltage, observation point, sensors, flow
+/// direction.
 pub fn top_view_ui(ui: &mut egui::Ui, app: &PanelApp, size: egui::Vec2) {
     ui.label(egui::RichText::new("PZT layout (top view)").strong());
     let (rect, _) = ui.allocate_exact_size(
@@ -368,6 +419,18 @@ pub fn top_view_ui(ui: &mut egui::Ui, app: &PanelApp, size: egui::Vec2) {
     let obs = to_screen(s.observation[0], s.observation[1]);
     painter.circle_filled(obs, 5.0, egui::Color32::from_rgb(200, 20, 20));
     let font = egui::FontId::proportional(13.0);
+    if let Some(info) = app.model() {
+        let case = &info.built.model.case;
+        let a = case.plate.a as f32;
+        draw_sensors(
+            painter,
+            &case.sensors,
+            case.plate.b as f32 / a,
+            a,
+            &to_screen,
+            &font,
+        );
+    }
     painter.text(
         obs + egui::vec2(7.0, -7.0),
         egui::Align2::LEFT_BOTTOM,

@@ -55,6 +55,8 @@ pub struct HistoryPoint {
     pub w_dot_over_h: f64,
     pub voltage_v: f64,
     pub eta: [f64; MAX_PLOTTED_MODES],
+    /// The observer's estimate of w/h at the latest reading; NaN without an observer.
+    pub estimate_w_over_h: f64,
 }
 
 /// Modal coordinates beyond this are simulated but not plotted.
@@ -479,6 +481,7 @@ impl WorkerCore {
                     w_dot_over_h: sim.w_dot_over_h(),
                     voltage_v: sim.voltage(),
                     eta,
+                    estimate_w_over_h: sim.estimated_w_over_h().unwrap_or(f64::NAN),
                 });
             }
             #[cfg(not(target_arch = "wasm32"))]
