@@ -3,8 +3,25 @@
 # index.html). Needs the wasm32 target and wasm-bindgen-cli of the version in Cargo.lock:
 #   rustup target add wasm32-unknown-unknown
 #   cargo install wasm-bindgen-cli --version 0.2.130
+# and, to shrink the module, wasm-opt (Debian: binaryen; scripts/install-system-deps.sh --web).
+# Uses the `web` profile of Cargo.toml (no debug info, size-optimised, LTO).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build -p panel-flutter-web --release --target wasm32-unknown-unknown
-wasm-bindgen --target web --no-typescript --out-dir web/pkg target/wasm32-unknown-unknown/release/panel_flutter_web.wasm
-echo "built web/pkg; serve it with e.g.: python3 -m http.server -d web 8080"
+cargo build -p panel-flutter-web --profile web --target wasm32-unknown-unknown
+module=target/wasm32-unknown-unknown/web/panel_flutter_web.wasm
+if command -v wasm-opt >/dev/null; then
+  # Before wasm-bindgen, not after: Debian's binaryen 108 breaks the externref table that
+  # wasm-bindgen adds ("WebAssembly.Table.set(): Argument 1 is invalid for table").
+  wasm-opt -Oz --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext \
+    --enable-mutable-globals --enable-reference-types --enable-multivalue \
+    --strip-debug --strip-producers -o "$module.opt" "$module"
+  module="$module.opt"
+else
+  echo "note: wasm-opt not found (Debian package binaryen): the module is not shrunk further"
+fi
+wasm-bindgen --target web --no-typescript --out-name panel_flutter_web --out-dir web/pkg "$module"
+wasm=web/pkg/panel_flutter_web_bg.wasm
+raw=$(stat -c %s "$wasm")
+gz=$(gzip -9 -c "$wasm" | wc -c)
+echo "built web/pkg: wasm $((raw / 1024)) KiB, $((gz / 1024)) KiB gzipped"
+echo "serve it with e.g.: python3 -m http.server -d web 8080"

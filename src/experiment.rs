@@ -100,8 +100,8 @@ pub struct RunSummary {
     pub warnings: Vec<String>,
     /// "none" (the exact state), "kalman" or "ekf".
     pub observer: String,
-    /// RMS over the run's steps of the estimated minus the true w/h at the observation point
-    /// (the estimate held since the latest reading), when an observer runs.
+    /// RMS over the run's sensor readings of the estimated minus the true w/h at the
+    /// observation point at each reading, when an observer runs.
     pub estimation_rms_error_w_over_h: Option<f64>,
 }
 
@@ -287,7 +287,7 @@ pub fn run_with(
         }
     };
     keep(sim, &mut trace);
-    let (mut estimation_sq, mut estimation_count) = (0.0, 0u64);
+    let (mut estimation_sq, mut estimation_count, mut readings_seen) = (0.0, 0u64, 0u64);
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -303,9 +303,12 @@ pub fn run_with(
             break;
         }
         keep(sim, &mut trace);
-        if let Some(w_hat) = sim.estimated_w_over_h() {
-            estimation_sq += (w_hat - sim.w_over_h()).powi(2);
-            estimation_count += 1;
+        if let Some((readings, error)) = sim.estimation_error() {
+            if readings != readings_seen {
+                readings_seen = readings;
+                estimation_sq += error * error;
+                estimation_count += 1;
+            }
         }
         if sim.controller_on() {
             stats.add(sim.voltages(), sim.v_max());

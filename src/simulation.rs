@@ -186,6 +186,9 @@ pub struct Simulation {
     noise: SeededNoise,
     /// Scratch: the estimate the controller reads at a sample.
     estimate_scratch: Vec<f64>,
+    /// Readings taken since the start, and the estimated minus the true w/h at the latest.
+    readings_taken: u64,
+    reading_error_w_over_h: f64,
 }
 
 impl Clone for Simulation {
@@ -235,6 +238,8 @@ impl Clone for Simulation {
             readings: self.readings.clone(),
             noise: self.noise.clone(),
             estimate_scratch: self.estimate_scratch.clone(),
+            readings_taken: self.readings_taken,
+            reading_error_w_over_h: self.reading_error_w_over_h,
         }
     }
 }
@@ -470,6 +475,8 @@ impl Simulation {
             readings: vec![0.0; modal.sensors.nrows()],
             noise: SeededNoise::new(options.seed),
             estimate_scratch: vec![0.0; 2 * n],
+            readings_taken: 0,
+            reading_error_w_over_h: 0.0,
             modal,
         };
         sim.update_operators();
@@ -771,6 +778,14 @@ impl Simulation {
         self.estimate().map(|x| self.observed(&x[..n]))
     }
 
+    /// Readings taken since the start, and the observer's error in w/h at the observation
+    /// point at the latest one (estimate after that reading minus the truth at that instant).
+    pub fn estimation_error(&self) -> Option<(u64, f64)> {
+        self.observer
+            .as_ref()
+            .map(|_| (self.readings_taken, self.reading_error_w_over_h))
+    }
+
     /// The sensors' latest readings, noise included (w/h or strain, as in `[[sensors]]`).
     pub fn readings(&self) -> &[f64] {
         &self.readings
@@ -931,6 +946,18 @@ impl Simulation {
             }
             observer.correct(&self.readings);
             self.estimate_scratch.copy_from_slice(observer.estimate());
+            let n = self.modal.n;
+            let observed = |v: &[f64]| -> f64 {
+                self.modal
+                    .observation
+                    .iter()
+                    .zip(v)
+                    .map(|(o, e)| o * e)
+                    .sum()
+            };
+            self.reading_error_w_over_h =
+                observed(&self.estimate_scratch[..n]) - observed(&self.eta);
+            self.readings_taken += 1;
             self.held.iter_mut().for_each(|v| *v = 0.0);
             if let (true, Some(c)) = (acting, self.controller.as_mut()) {
                 let n = self.modal.n;

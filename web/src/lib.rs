@@ -17,11 +17,43 @@ mod entry {
     struct WebApp {
         inner: PanelApp,
         title: String,
+        /// Notices the share link raised (for the page's test hook).
+        link_notices: usize,
+        /// The first frame that drew the live simulation has been reported.
+        first_frame_reported: bool,
+    }
+
+    impl WebApp {
+        /// Once the simulation is live: the time since the page started loading goes to the
+        /// console and, with the state from the link, to `data-*` attributes of the body, so
+        /// that a headless browser test can read them (scripts/web-test.sh).
+        fn report_first_frame(&mut self) {
+            if self.first_frame_reported || self.inner.latest().is_none() {
+                return;
+            }
+            self.first_frame_reported = true;
+            let Some(window) = web_sys::window() else {
+                return;
+            };
+            let ms = window.performance().map_or(f64::NAN, |p| p.now());
+            web_sys::console::log_1(&format!("panel-flutter first frame at {ms:.0} ms").into());
+            if let Some(body) = window.document().and_then(|d| d.body()) {
+                let s = &self.inner.settings;
+                let _ = body.set_attribute("data-first-frame-ms", &format!("{ms:.0}"));
+                let _ = body.set_attribute("data-lambda", &format!("{}", s.case.aero.lambda));
+                let _ = body.set_attribute(
+                    "data-controller",
+                    &format!("{:?}", s.controller.kind).to_lowercase(),
+                );
+                let _ = body.set_attribute("data-link-notices", &self.link_notices.to_string());
+            }
+        }
     }
 
     impl eframe::App for WebApp {
         fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
             self.inner.ui(ui, frame);
+            self.report_first_frame();
             let title = share::title(&self.inner.settings);
             if title != self.title {
                 if let Some(document) = web_sys::window().and_then(|w| w.document()) {
@@ -74,6 +106,7 @@ mod entry {
                             (stored, Vec::new())
                         };
                         let mut app = PanelApp::with_settings(cc, settings);
+                        let link_notices = notices.len();
                         for n in notices {
                             app.push_notice(n, true);
                         }
@@ -88,6 +121,8 @@ mod entry {
                         Ok(Box::new(WebApp {
                             inner: app,
                             title: String::new(),
+                            link_notices,
+                            first_frame_reported: false,
                         }))
                     }),
                 )

@@ -1,0 +1,157 @@
+#!/usr/bin/env bash
+# The browser build, tested in headless Chromium: builds web/pkg (scripts/build-web.sh), serves
+# web/ on localhost, opens a share link and checks that
+#   1. the state from the link reached the app (the page title and the body's data-* hook),
+#      and the link's bad parameter raised a notice;
+#   2. the canvas is drawn: a screenshot is not blank (many colours, the plot and panel areas
+#      not one flat colour);
+#   3. the first frame comes within WEB_FIRST_FRAME_LIMIT_MS of the page starting to load
+#      (wall clock, measured by the page: performance.now() at the first live frame).
+# Installs what it needs when missing: the wasm32 target, wasm-bindgen-cli, chromium and
+# binaryen (scripts/install-system-deps.sh --web). Fails (exit 1) when a check fails.
+# Writes the screenshot to target/web-test/chromium.png.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+limit_ms=${WEB_FIRST_FRAME_LIMIT_MS:-3000}
+out=target/web-test
+mkdir -p "$out"
+
+bash scripts/install-system-deps.sh --web
+rustup target list --installed | grep -q wasm32-unknown-unknown || rustup target add wasm32-unknown-unknown
+if ! wasm-bindgen --version 2>/dev/null | grep -q "0.2.130"; then
+  cargo install wasm-bindgen-cli --version 0.2.130
+fi
+bash scripts/build-web.sh
+
+port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+python3 -m http.server --bind 127.0.0.1 -d web "$port" >"$out/server.log" 2>&1 &
+server=$!
+profile=$(mktemp -d)
+cleanup() {
+  kill "$server" 2>/dev/null || true
+  rm -rf "$profile"
+}
+trap cleanup EXIT
+for _ in $(seq 50); do
+  python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$port/index.html')" 2>/dev/null && break
+  sleep 0.1
+done
+
+url="http://127.0.0.1:$port/index.html?lambda=500&controller=lqr&zeta=abc"
+flags=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run
+  --disable-background-networking --disable-component-update --disable-sync
+  --enable-unsafe-swiftshader --window-size=1280,800)
+fresh_profile() {
+  rm -rf "$profile"
+  mkdir -p "$profile"
+  echo "--user-data-dir=$profile"
+}
+
+# 1. The state from the link: the title and the data-* attributes in the final DOM.
+timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 --dump-dom "$url" \
+  >"$out/dom.html" 2>"$out/chromium-dom.log" || true
+# 2. A screenshot of the drawn page.
+timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 \
+  --screenshot="$out/chromium.png" "$url" >"$out/chromium-shot.log" 2>&1 || true
+# 3. Wall-clock start: no virtual time; the page logs its first live frame to the console.
+timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
+  --remote-debugging-port=0 "$url" >"$out/chromium-start.log" 2>&1 &
+browser=$!
+for _ in $(seq 600); do
+  grep -q "panel-flutter first frame at" "$out/chromium-start.log" && break
+  sleep 0.1
+done
+kill "$browser" 2>/dev/null || true
+wait "$browser" 2>/dev/null || true
+
+python3 - "$out" "$limit_ms" <<'EOF'
+import re, struct, sys, zlib
+
+out, limit_ms = sys.argv[1], float(sys.argv[2])
+failures = []
+
+dom = open(f"{out}/dom.html", encoding="utf-8", errors="replace").read()
+title = re.search(r"<title>(.*?)</title>", dom, re.S)
+title = title.group(1).strip() if title else ""
+body = re.search(r"<body([^>]*)>", dom)
+attrs = dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1) if body else ""))
+print(f"title: {title!r}; hook: {attrs}")
+if title != "panel-flutter - lambda 500 - LQR":
+    failures.append(f"the page title is {title!r}, not the link's state")
+if attrs.get("lambda") != "500" or attrs.get("controller") != "lqr":
+    failures.append(f"the app's state {attrs} is not the link's lambda=500, controller=lqr")
+if attrs.get("link-notices") != "1":
+    failures.append("the bad parameter zeta=abc raised no notice")
+
+
+def png_pixels(path):
+    data = open(path, "rb").read()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError("not a PNG")
+    pos, idat, header = 8, b"", None
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind, chunk = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", chunk)
+        elif kind == b"IDAT":
+            idat += chunk
+        pos += 12 + length
+    width, height, depth, colour = header[:4]
+    if depth != 8 or colour not in (2, 6):
+        raise ValueError(f"unsupported PNG (depth {depth}, colour type {colour})")
+    bpp = 3 if colour == 2 else 4
+    raw, stride = zlib.decompress(idat), width * bpp
+    rows, prev = [], bytearray(stride)
+    for y in range(height):
+        kind, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1 : (y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - bpp] if i >= bpp else 0
+            b = prev[i]
+            c = prev[i - bpp] if i >= bpp else 0
+            if kind == 1:
+                line[i] = (line[i] + a) & 255
+            elif kind == 2:
+                line[i] = (line[i] + b) & 255
+            elif kind == 3:
+                line[i] = (line[i] + (a + b) // 2) & 255
+            elif kind == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        rows.append(bytes(line))
+        prev = line
+    return width, height, bpp, rows
+
+
+try:
+    width, height, bpp, rows = png_pixels(f"{out}/chromium.png")
+    colours, counts = set(), {}
+    for row in rows[::4]:
+        for x in range(0, width * bpp, 4 * bpp):
+            px = row[x : x + 3]
+            colours.add(px)
+            counts[px] = counts.get(px, 0) + 1
+    sampled = sum(counts.values())
+    flat = max(counts.values()) / sampled
+    print(f"screenshot {width} x {height}: {len(colours)} colours in {sampled} samples, the commonest {100 * flat:.1f} %")
+    if len(colours) < 200 or flat > 0.9:
+        failures.append("the screenshot is blank or nearly so: the canvas was not drawn")
+except (OSError, ValueError, TypeError) as e:
+    failures.append(f"no usable screenshot: {e}")
+
+log = open(f"{out}/chromium-start.log", encoding="utf-8", errors="replace").read()
+m = re.search(r"panel-flutter first frame at (\d+) ms", log)
+if m:
+    ms = float(m.group(1))
+    print(f"first frame {ms:.0f} ms after the page started loading (limit {limit_ms:.0f} ms)")
+    if ms > limit_ms:
+        failures.append(f"the first frame took {ms:.0f} ms, over {limit_ms:.0f} ms")
+else:
+    failures.append("the page never logged its first frame")
+
+if failures:
+    print("web test FAILED:\n  " + "\n  ".join(failures))
+    sys.exit(1)
+print("web test passed")
+EOF
