@@ -1096,6 +1096,8 @@ pub struct Comparison {
     pub v_max_v: f64,
     pub phases: usize,
     pub lambda_cr: Option<f64>,
+    /// Where the controllers' state comes from: "none" (exact), "kalman" or "ekf".
+    pub observer: String,
     pub rows: Vec<CompareRow>,
 }
 
@@ -1162,6 +1164,7 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         v_max_v: case.v_max(),
         phases,
         lambda_cr,
+        observer: case.control.observer.name().to_string(),
         rows,
     })
 }

@@ -709,6 +709,38 @@ fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
     assert!(ok, "{err}");
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.lines().next().unwrap().ends_with(",w_over_h_estimate"));
+    // lambda-max and compare run with the observer and say so.
+    let observed = [
+        "--observer",
+        "kalman",
+        "--sensor",
+        "displacement:0.3,0.5",
+        "--sample-rate-hz",
+        "10000",
+    ];
+    let mut args = vec![
+        "lambda-max",
+        "--controller",
+        "lqr",
+        "--lambda-to",
+        "600",
+        "--resolution",
+        "100",
+        "--json",
+    ];
+    args.extend_from_slice(&observed);
+    let (ok, out, err) = panel(&args);
+    assert!(ok, "{err}");
+    assert!(err.contains("the kalman observer"), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let lmax = v["lambda_max"].as_f64().unwrap();
+    // The README's table: 540 for this layout at the default resolution (coarser here).
+    assert!(lmax > 300.0 && lmax < 600.0, "{lmax}");
+    let mut args = vec!["compare", "--phases", "1", "--json"];
+    args.extend_from_slice(&observed);
+    let v = json(&args);
+    assert_eq!(v["observer"], "kalman", "{v}");
+    assert_eq!(v["rows"].as_array().map(Vec::len), Some(3), "{v}");
     let bad: [(&[&str], &[&str]); 7] = [
         (
             &["--sensor", "displacement:1.2,0.5"],
