@@ -1,6 +1,7 @@
 //! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
 //! controls. The simulation runs in [`worker`]; this module only draws and sends commands.
 
+pub mod files;
 pub mod frame_bench;
 pub mod observer_panel;
 pub mod plots;
@@ -116,6 +117,10 @@ pub struct PanelApp {
     notices: VecDeque<Notice>,
     recording: Option<PathBuf>,
     screenshot_result: Arc<Mutex<Option<Result<PathBuf, String>>>>,
+    /// A screenshot for download (the web build), encoded as PNG.
+    screenshot_png: files::PendingPng,
+    /// The page's download and file-picker hooks (the web build).
+    web_files: Option<files::WebFiles>,
     render_available: bool,
     /// The adapter is a CPU rasteriser (lavapipe, llvmpipe, WARP).
     software_adapter: bool,
@@ -225,6 +230,8 @@ impl PanelApp {
             notices: VecDeque::new(),
             recording: None,
             screenshot_result: Arc::new(Mutex::new(None)),
+            screenshot_png: Arc::new(Mutex::new(None)),
+            web_files: None,
             render_available,
             software_adapter,
             frame_dt: 0.0,
@@ -380,6 +387,7 @@ impl PanelApp {
             Some(Err(e)) => self.notice(format!("screenshot failed: {e}"), true),
             None => {}
         }
+        self.poll_web_files();
     }
 
     fn send(&mut self, c: Command) {
@@ -417,11 +425,13 @@ fn save_screenshot(image: &egui::ColorImage) -> Result<PathBuf, String> {
         .map(|d| d.as_millis())
         .unwrap_or(0);
     let path = PathBuf::from(SCREENSHOT_DIR).join(format!("panel-flutter-{stamp}.png"));
-    let [w, h] = image.size;
-    let bytes: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
-    let rgba = image::RgbaImage::from_raw(w as u32, h as u32, bytes)
-        .ok_or("screenshot has the wrong size")?;
-    save_png_atomically(&rgba, &path)?;
+    let bytes = files::encode_png(image)?;
+    let tmp = path.with_extension("png.partial");
+    let result = std::fs::write(&tmp, &bytes).and_then(|_| std::fs::rename(&tmp, &path));
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(format!("cannot write {}: {e}", path.display()));
+    }
     Ok(path)
 }
 
@@ -956,8 +966,7 @@ impl PanelApp {
         }
         #[cfg(not(target_arch = "wasm32"))]
         self.files_ui(ui, ctx);
-        #[cfg(target_arch = "wasm32")]
-        let _ = ctx;
+        self.web_files_ui(ui, ctx);
     }
 
     #[cfg(not(target_arch = "wasm32"))]
@@ -1043,11 +1052,7 @@ impl PanelApp {
     #[cfg(not(target_arch = "wasm32"))]
     fn save_case(&mut self) {
         let path = PathBuf::from(&self.settings.case_path);
-        let mut case = self.settings.case.clone();
-        case.control.controller = self.settings.controller.kind;
-        case.control.r = self.settings.controller.r;
-        case.control.zeta = self.settings.controller.zeta;
-        case.actuator.e_max = self.settings.controller.v_max / case.pzt.thickness;
+        let case = self.case_for_saving();
         let result = case.to_toml().map_err(|e| e.to_string()).and_then(|text| {
             let tmp = path.with_extension("toml.partial");
             std::fs::write(&tmp, text)

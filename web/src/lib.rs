@@ -76,6 +76,72 @@ mod entry {
         }
     }
 
+    /// Downloads and the case-file picker for the app (`panel_flutter::app::files::WebFiles`):
+    /// a download is a Blob behind a temporary object URL clicked through an `<a download>`;
+    /// a picked file's text arrives asynchronously in a slot the app polls.
+    fn web_files() -> panel_flutter::app::files::WebFiles {
+        use std::cell::RefCell;
+        use std::rc::Rc;
+        let picked: Rc<RefCell<Option<String>>> = Rc::new(RefCell::new(None));
+        let slot = picked.clone();
+        panel_flutter::app::files::WebFiles {
+            download: Box::new(|name, mime, bytes| {
+                let _ = download(name, mime, bytes);
+            }),
+            pick_case: Box::new(move || {
+                let _ = pick_file(slot.clone());
+            }),
+            picked_case: Box::new(move || picked.borrow_mut().take()),
+        }
+    }
+
+    fn download(name: &str, mime: &str, bytes: &[u8]) -> Option<()> {
+        let document = web_sys::window()?.document()?;
+        let parts = js_sys::Array::new();
+        parts.push(&js_sys::Uint8Array::from(bytes));
+        let options = web_sys::BlobPropertyBag::new();
+        options.set_type(mime);
+        let blob = web_sys::Blob::new_with_u8_array_sequence_and_options(&parts, &options).ok()?;
+        let url = web_sys::Url::create_object_url_with_blob(&blob).ok()?;
+        let anchor = document
+            .create_element("a")
+            .ok()?
+            .dyn_into::<web_sys::HtmlAnchorElement>()
+            .ok()?;
+        anchor.set_href(&url);
+        anchor.set_download(name);
+        anchor.click();
+        web_sys::Url::revoke_object_url(&url).ok()
+    }
+
+    fn pick_file(slot: std::rc::Rc<std::cell::RefCell<Option<String>>>) -> Option<()> {
+        let document = web_sys::window()?.document()?;
+        let input = document
+            .create_element("input")
+            .ok()?
+            .dyn_into::<web_sys::HtmlInputElement>()
+            .ok()?;
+        input.set_type("file");
+        input.set_accept(".toml,text/plain");
+        let chosen = input.clone();
+        let on_change = Closure::<dyn FnMut(web_sys::Event)>::new(move |_: web_sys::Event| {
+            let Some(file) = chosen.files().and_then(|f| f.get(0)) else {
+                return;
+            };
+            let slot = slot.clone();
+            wasm_bindgen_futures::spawn_local(async move {
+                if let Ok(text) = wasm_bindgen_futures::JsFuture::from(file.text()).await {
+                    *slot.borrow_mut() = text.as_string();
+                }
+            });
+        });
+        input.set_onchange(Some(on_change.as_ref().unchecked_ref()));
+        // The input lives as long as the page may still fire its change event.
+        on_change.forget();
+        input.click();
+        Some(())
+    }
+
     /// Called by the generated JavaScript when the module loads.
     #[wasm_bindgen(start)]
     pub fn start() {
@@ -106,6 +172,7 @@ mod entry {
                             (stored, Vec::new())
                         };
                         let mut app = PanelApp::with_settings(cc, settings);
+                        app.set_web_files(web_files());
                         let link_notices = notices.len();
                         for n in notices {
                             app.push_notice(n, true);
