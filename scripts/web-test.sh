@@ -6,7 +6,10 @@
 #   2. the canvas is drawn: a screenshot is not blank (many colours, the plot and panel areas
 #      not one flat colour);
 #   3. the first frame comes within WEB_FIRST_FRAME_LIMIT_MS of the page starting to load
-#      (wall clock, measured by the page: performance.now() at the first live frame).
+#      (wall clock, measured by the page: performance.now() at the first live frame);
+#   4. the LQR lambda_max readout, searched in a Web Worker, arrives and agrees within the
+#      search's 1 % bisection tolerance with the same search run natively (the command line's
+#      scan on the app's grid: 5 % of lambda_cr).
 # Installs what it needs when missing: the wasm32 target, wasm-bindgen-cli, chromium and
 # binaryen (scripts/install-system-deps.sh --web). Fails (exit 1) when a check fails.
 # Writes the screenshot to target/web-test/chromium.png.
@@ -54,20 +57,27 @@ timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=2000
 timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 \
   --screenshot="$out/chromium.png" "$url" >"$out/chromium-shot.log" 2>&1 || true
 # 3. Wall-clock start: no virtual time; the page logs its first live frame to the console.
-timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
+timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
   --remote-debugging-port=0 "$url" >"$out/chromium-start.log" 2>&1 &
 browser=$!
-for _ in $(seq 600); do
-  grep -q "panel-flutter first frame at" "$out/chromium-start.log" && break
+for _ in $(seq 3000); do
+  grep -q "panel-flutter lambda_max lqr" "$out/chromium-start.log" && break
   sleep 0.1
 done
 kill "$browser" 2>/dev/null || true
 wait "$browser" 2>/dev/null || true
 
-python3 - "$out" "$limit_ms" <<'EOF'
+# The same readout natively: the first interval of the scan on the app's grid.
+[ -x target/release/panel-flutter ] || cargo build --release
+lambda_cr=$(target/release/panel-flutter analyze --json | python3 -c 'import json, sys; print(json.load(sys.stdin)["lambda_cr"])')
+resolution=$(python3 -c "print(0.05 * $lambda_cr)")
+native=$(target/release/panel-flutter lambda-max --controller lqr --resolution "$resolution" --tolerance 0.01 --json 2>/dev/null \
+  | python3 -c 'import json, sys; print(json.load(sys.stdin)["lambda_max"])')
+
+python3 - "$out" "$limit_ms" "$native" <<'EOF'
 import re, struct, sys, zlib
 
-out, limit_ms = sys.argv[1], float(sys.argv[2])
+out, limit_ms, native = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 failures = []
 
 dom = open(f"{out}/dom.html", encoding="utf-8", errors="replace").read()
@@ -149,6 +159,15 @@ if m:
         failures.append(f"the first frame took {ms:.0f} ms, over {limit_ms:.0f} ms")
 else:
     failures.append("the page never logged its first frame")
+
+m = re.search(r"panel-flutter lambda_max lqr = ([0-9.eE+-]+)", log)
+if m:
+    web = float(m.group(1))
+    print(f"lambda_max (LQR) from the Web Worker {web:.1f}, natively {native:.1f}")
+    if abs(web - native) > 0.01 * native:
+        failures.append(f"lambda_max in the browser {web:.1f} differs from the native {native:.1f} by more than 1 %")
+else:
+    failures.append("the LQR lambda_max readout never arrived from the Web Worker")
 
 if failures:
     print("web test FAILED:\n  " + "\n  ".join(failures))

@@ -121,6 +121,9 @@ pub struct PanelApp {
     screenshot_png: files::PendingPng,
     /// The page's download and file-picker hooks (the web build).
     web_files: Option<files::WebFiles>,
+    /// The page's lambda_max search (the web build) and its progress per controller.
+    searcher: Option<LambdaMaxSearcher>,
+    search_progress: [Option<(usize, f64)>; 2],
     render_available: bool,
     /// The adapter is a CPU rasteriser (lavapipe, llvmpipe, WARP).
     software_adapter: bool,
@@ -232,6 +235,8 @@ impl PanelApp {
             screenshot_result: Arc::new(Mutex::new(None)),
             screenshot_png: Arc::new(Mutex::new(None)),
             web_files: None,
+            searcher: None,
+            search_progress: [None, None],
             render_available,
             software_adapter,
             frame_dt: 0.0,
@@ -294,6 +299,11 @@ impl PanelApp {
     }
 
     /// lambda_max bracket of the selected controller, when known.
+    /// Installs the page's lambda_max search (the web build: a Web Worker per controller).
+    pub fn set_lambda_max_searcher(&mut self, searcher: LambdaMaxSearcher) {
+        self.searcher = Some(searcher);
+    }
+
     pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
         match kind {
             ControllerKind::Lqr => self.lambda_max[0].as_ref(),
@@ -347,14 +357,19 @@ impl PanelApp {
                         ..s
                     });
                 }
-                Message::LambdaMaxPending => self.lambda_max = [None, None],
+                Message::LambdaMaxPending => {
+                    self.lambda_max = [None, None];
+                    self.search_progress = [None, None];
+                }
+                Message::LambdaMaxSearch { controller, case } => match &self.searcher {
+                    Some(s) => (s.start)(controller, &case),
+                    None => {
+                        self.lambda_max[lambda_max_slot(controller)] =
+                            Some(Err("no background search in this build".into()))
+                    }
+                },
                 Message::LambdaMax { controller, result } => {
-                    let slot = if controller == ControllerKind::Lqr {
-                        0
-                    } else {
-                        1
-                    };
-                    self.lambda_max[slot] = Some(result);
+                    self.lambda_max[lambda_max_slot(controller)] = Some(result);
                 }
                 Message::Diverged(text) => {
                     self.notice(text.clone(), true);
@@ -388,6 +403,23 @@ impl PanelApp {
             None => {}
         }
         self.poll_web_files();
+        let events = self
+            .searcher
+            .as_mut()
+            .map(|s| (s.poll)())
+            .unwrap_or_default();
+        for event in events {
+            match event {
+                SearchEvent::Progress {
+                    controller,
+                    trials,
+                    lambda,
+                } => self.search_progress[lambda_max_slot(controller)] = Some((trials, lambda)),
+                SearchEvent::Done { controller, result } => {
+                    self.lambda_max[lambda_max_slot(controller)] = Some(result)
+                }
+            }
+        }
     }
 
     fn send(&mut self, c: Command) {
@@ -503,6 +535,39 @@ pub fn regime_colour(regime: &str) -> egui::Color32 {
     }
 }
 
+/// What a lambda_max search off the page's thread reports (the web build).
+#[derive(Debug, Clone, PartialEq)]
+pub enum SearchEvent {
+    Progress {
+        controller: ControllerKind,
+        /// Trials done so far, and the lambda of the latest.
+        trials: usize,
+        lambda: f64,
+    },
+    Done {
+        controller: ControllerKind,
+        result: Result<[f64; 2], String>,
+    },
+}
+
+/// Begins a lambda_max search for a controller on a case.
+pub type StartSearch = Box<dyn Fn(ControllerKind, &Case)>;
+
+/// The page's lambda_max search: `start` begins one for a controller on a case (superseding the
+/// previous one of that controller), `poll` hands over what has been reported since.
+pub struct LambdaMaxSearcher {
+    pub start: StartSearch,
+    pub poll: Box<dyn FnMut() -> Vec<SearchEvent>>,
+}
+
+/// The slot of a controller in `lambda_max` (LQR 0, FL 1; none shares FL's, never read).
+fn lambda_max_slot(kind: ControllerKind) -> usize {
+    match kind {
+        ControllerKind::Lqr => 0,
+        _ => 1,
+    }
+}
+
 /// Where lambda stands against lambda_cr and the controller's lambda_max.
 pub fn regime_text(
     lambda: f64,
@@ -527,10 +592,6 @@ pub fn regime_text(
             format!("beyond lambda_max: not suppressible (lambda {lambda:.0} > {lo:.0})")
         }
         (_, Some(Err(e))) => format!("beyond lambda_cr; lambda_max unknown ({e})"),
-        // The web build has no background search (yet).
-        (_, None) if cfg!(target_arch = "wasm32") => {
-            "beyond lambda_cr; lambda_max is searched in the desktop app only".into()
-        }
         (_, None) => "beyond lambda_cr; lambda_max being computed".into(),
     }
 }
@@ -672,10 +733,26 @@ impl PanelApp {
                 Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
                 Some(Err(_)) => "lambda_max = n/a".into(),
                 None if kind == ControllerKind::None => "lambda_max: choose a controller".into(),
-                None if cfg!(target_arch = "wasm32") => "lambda_max: desktop app only".into(),
-                None => "lambda_max = ...".into(),
+                None => match self.search_progress[lambda_max_slot(kind)] {
+                    Some((trials, at)) => {
+                        format!("lambda_max = ... (trial {trials}, lambda {at:.0})")
+                    }
+                    None => "lambda_max = ...".into(),
+                },
             };
             ui.label(lmax_text);
+            // The web build's search reports its progress: how far up the lambda range it is.
+            if let (None, Some((_, at)), Some(lcr)) = (
+                lmax.as_ref(),
+                self.search_progress[lambda_max_slot(kind)],
+                lcr,
+            ) {
+                let span = (crate::experiment::LMAX_SCAN_TO - lcr).max(1e-9);
+                ui.add(
+                    egui::ProgressBar::new(((at - lcr) / span).clamp(0.0, 1.0) as f32)
+                        .desired_width(120.0),
+                );
+            }
             ui.label(format!("T0_cr = {} C", fmt_opt(tcr, 2)));
             ui.separator();
             ui.label(format!("amplitude |w/h| = {amp:.3}"));

@@ -106,6 +106,12 @@ pub enum Message {
         controller: ControllerKind,
         result: Result<[f64; 2], String>,
     },
+    /// The web build: lambda_max of this controller should be searched off the page's thread
+    /// (the app hands it to a Web Worker, see `PanelApp::set_lambda_max_searcher`).
+    LambdaMaxSearch {
+        controller: ControllerKind,
+        case: Box<Case>,
+    },
     /// The run stopped; the text says when and why. The worker pauses.
     Diverged(String),
     Error(String),
@@ -114,6 +120,29 @@ pub enum Message {
         path: Option<std::path::PathBuf>,
         finished: Option<Result<std::path::PathBuf, String>>,
     },
+}
+
+/// The app's lambda_max readout: the interval that starts at lambda_cr only, so a coarse scan
+/// (5 % of lambda_cr) that stops at the first unsuppressed lambda, bisected to 1 %; the
+/// bracket of lambda_max, or why there is none. The same search natively (background thread)
+/// and on the web (a Web Worker).
+pub fn readout_lambda_max(
+    built: &BuiltCase,
+    case: &Case,
+    progress: &(dyn Fn(&crate::experiment::TrialPoint) + Sync),
+) -> Result<[f64; 2], String> {
+    let options = crate::experiment::LambdaMaxOptions {
+        resolution_of_lambda_cr: 0.05,
+        tolerance: 0.01,
+        first_interval_only: true,
+        ..Default::default()
+    };
+    crate::experiment::lambda_max(built, case, &options, progress)
+        .map_err(|e| e.to_string())
+        .and_then(|r| {
+            r.bracket
+                .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
+        })
 }
 
 /// Quiet time after a settings change before lambda_max is searched again.
@@ -302,24 +331,11 @@ impl WorkerCore {
                 let tx = tx.clone();
                 std::thread::spawn(move || {
                     lower_this_threads_priority();
-                    // The readout needs the interval that starts at lambda_cr only: a coarse
-                    // scan (5 % of lambda_cr) that stops at the first unsuppressed lambda,
-                    // bisected to 1 %.
-                    let options = crate::experiment::LambdaMaxOptions {
-                        resolution_of_lambda_cr: 0.05,
-                        tolerance: 0.01,
-                        first_interval_only: true,
-                        ..Default::default()
-                    };
-                    let search = || crate::experiment::lambda_max(&built, &case, &options, &|_| {});
+                    let search = || readout_lambda_max(&built, &case, &|_| {});
                     let result = match background_pool() {
                         Some(pool) => pool.install(search),
                         None => search(),
                     };
-                    let result = result.map_err(|e| e.to_string()).and_then(|r| {
-                        r.bracket
-                            .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
-                    });
                     let _ = tx.send(Message::LambdaMax {
                         controller: kind,
                         result,
@@ -327,6 +343,18 @@ impl WorkerCore {
                 });
             }
             self.pending_background.push(rx);
+        }
+        #[cfg(target_arch = "wasm32")]
+        if self.info.is_some() {
+            let base = self.design_case();
+            for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+                let mut case = base.clone();
+                case.control.controller = kind;
+                self.outbox.push_back(Message::LambdaMaxSearch {
+                    controller: kind,
+                    case: Box::new(case),
+                });
+            }
         }
     }
 

@@ -21,9 +21,37 @@ mod entry {
         link_notices: usize,
         /// The first frame that drew the live simulation has been reported.
         first_frame_reported: bool,
+        /// The LQR lambda_max readout has been reported.
+        lambda_max_reported: bool,
     }
 
     impl WebApp {
+        /// The LQR readout, once its Web Worker search is done: to the console and the body's
+        /// `data-lambda-max-lqr` (read by scripts/web-test.sh).
+        fn report_lambda_max(&mut self) {
+            if self.lambda_max_reported {
+                return;
+            }
+            let Some(result) = self
+                .inner
+                .lambda_max_of(panel_flutter::case::ControllerKind::Lqr)
+            else {
+                return;
+            };
+            self.lambda_max_reported = true;
+            let text = match result {
+                Ok([lo, _]) => format!("{lo}"),
+                Err(e) => format!("none ({e})"),
+            };
+            web_sys::console::log_1(&format!("panel-flutter lambda_max lqr = {text}").into());
+            if let Some(body) = web_sys::window()
+                .and_then(|w| w.document())
+                .and_then(|d| d.body())
+            {
+                let _ = body.set_attribute("data-lambda-max-lqr", &text);
+            }
+        }
+
         /// Once the simulation is live: the time since the page started loading goes to the
         /// console and, with the state from the link, to `data-*` attributes of the body, so
         /// that a headless browser test can read them (scripts/web-test.sh).
@@ -54,6 +82,7 @@ mod entry {
         fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
             self.inner.ui(ui, frame);
             self.report_first_frame();
+            self.report_lambda_max();
             let title = share::title(&self.inner.settings);
             if title != self.title {
                 if let Some(document) = web_sys::window().and_then(|w| w.document()) {
@@ -142,6 +171,152 @@ mod entry {
         Some(())
     }
 
+    thread_local! {
+        /// The page's progress callback of the search running in this Web Worker, and the
+        /// trials done (the search's progress hook must be `Sync`; a worker has one thread).
+        static SEARCH_PROGRESS: std::cell::RefCell<Option<(js_sys::Function, usize)>> =
+            const { std::cell::RefCell::new(None) };
+    }
+
+    /// The app's lambda_max readout for a case (TOML, with its controller), run inside a Web
+    /// Worker (web/search-worker.js); `progress(trials, lambda)` after each trial. Returns JSON:
+    /// `{"ok": [lo, hi]}` (lambda_max's bracket) or `{"err": "why"}`.
+    #[wasm_bindgen]
+    pub fn search_lambda_max(case_toml: &str, progress: js_sys::Function) -> String {
+        SEARCH_PROGRESS.with(|p| *p.borrow_mut() = Some((progress, 0)));
+        let result = panel_flutter::case::Case::from_toml(case_toml)
+            .and_then(|case| {
+                panel_flutter::analysis::BuiltCase::build(&case).map(|built| (case, built))
+            })
+            .map_err(|e| e.to_string())
+            .and_then(|(case, built)| {
+                panel_flutter::app::worker::readout_lambda_max(&built, &case, &|point| {
+                    SEARCH_PROGRESS.with(|p| {
+                        if let Some((f, trials)) = p.borrow_mut().as_mut() {
+                            *trials += 1;
+                            let _ = f.call2(
+                                &JsValue::NULL,
+                                &JsValue::from(*trials as f64),
+                                &JsValue::from(point.lambda),
+                            );
+                        }
+                    });
+                })
+            });
+        SEARCH_PROGRESS.with(|p| *p.borrow_mut() = None);
+        match result {
+            Ok([lo, hi]) => serde_json::json!({ "ok": [lo, hi] }).to_string(),
+            Err(e) => serde_json::json!({ "err": e }).to_string(),
+        }
+    }
+
+    /// One search in its Web Worker, with the handler of its messages.
+    struct RunningSearch {
+        worker: web_sys::Worker,
+        _on_message: Closure<dyn FnMut(web_sys::MessageEvent)>,
+    }
+
+    /// The app's lambda_max searches, one Web Worker per controller: a new search terminates
+    /// the previous one of its controller; reports queue up until the app polls them.
+    fn lambda_max_searcher() -> panel_flutter::app::LambdaMaxSearcher {
+        use panel_flutter::app::SearchEvent;
+        use panel_flutter::case::ControllerKind;
+        use std::cell::RefCell;
+        use std::rc::Rc;
+        let events: Rc<RefCell<Vec<SearchEvent>>> = Rc::new(RefCell::new(Vec::new()));
+        let running: Rc<RefCell<Vec<(ControllerKind, RunningSearch)>>> =
+            Rc::new(RefCell::new(Vec::new()));
+        let queue = events.clone();
+        let start = move |kind: ControllerKind, case: &panel_flutter::case::Case| {
+            running.borrow_mut().retain(|(k, r)| {
+                if *k == kind {
+                    r.worker.terminate();
+                }
+                *k != kind
+            });
+            let fail = |why: String| SearchEvent::Done {
+                controller: kind,
+                result: Err(why),
+            };
+            let text = match case.to_toml() {
+                Ok(t) => t,
+                Err(e) => return queue.borrow_mut().push(fail(e.to_string())),
+            };
+            let options = web_sys::WorkerOptions::new();
+            options.set_type(web_sys::WorkerType::Module);
+            let worker = match web_sys::Worker::new_with_options("./search-worker.js", &options) {
+                Ok(w) => w,
+                Err(e) => {
+                    return queue
+                        .borrow_mut()
+                        .push(fail(format!("no Web Worker: {e:?}")))
+                }
+            };
+            let sink = queue.clone();
+            let on_message = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(
+                move |message: web_sys::MessageEvent| {
+                    if let Some(event) = search_event(kind, &message.data()) {
+                        sink.borrow_mut().push(event);
+                    }
+                },
+            );
+            worker.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+            let request = js_sys::Object::new();
+            let name = if kind == ControllerKind::Lqr {
+                "lqr"
+            } else {
+                "fl"
+            };
+            let _ = js_sys::Reflect::set(&request, &"controller".into(), &name.into());
+            let _ = js_sys::Reflect::set(&request, &"case_toml".into(), &text.into());
+            if let Err(e) = worker.post_message(&request) {
+                return queue.borrow_mut().push(fail(format!("{e:?}")));
+            }
+            running.borrow_mut().push((
+                kind,
+                RunningSearch {
+                    worker,
+                    _on_message: on_message,
+                },
+            ));
+        };
+        panel_flutter::app::LambdaMaxSearcher {
+            start: Box::new(start),
+            poll: Box::new(move || std::mem::take(&mut *events.borrow_mut())),
+        }
+    }
+
+    /// A worker's message as the app's event (see web/search-worker.js for the format).
+    fn search_event(
+        controller: panel_flutter::case::ControllerKind,
+        data: &JsValue,
+    ) -> Option<panel_flutter::app::SearchEvent> {
+        use panel_flutter::app::SearchEvent;
+        let get = |object: &JsValue, key: &str| js_sys::Reflect::get(object, &key.into()).ok();
+        let number = |array: &JsValue, i: u32| js_sys::Reflect::get_u32(array, i).ok()?.as_f64();
+        if let Some(p) = get(data, "progress").filter(|p| !p.is_undefined()) {
+            return Some(SearchEvent::Progress {
+                controller,
+                trials: number(&p, 0)? as usize,
+                lambda: number(&p, 1)?,
+            });
+        }
+        let result = get(data, "result")?;
+        if let Some(ok) = get(&result, "ok").filter(|v| !v.is_undefined()) {
+            return Some(SearchEvent::Done {
+                controller,
+                result: Ok([number(&ok, 0)?, number(&ok, 1)?]),
+            });
+        }
+        let why = get(&result, "err")
+            .and_then(|e| e.as_string())
+            .unwrap_or_else(|| "the search failed".into());
+        Some(SearchEvent::Done {
+            controller,
+            result: Err(why),
+        })
+    }
+
     /// Called by the generated JavaScript when the module loads.
     #[wasm_bindgen(start)]
     pub fn start() {
@@ -173,6 +348,7 @@ mod entry {
                         };
                         let mut app = PanelApp::with_settings(cc, settings);
                         app.set_web_files(web_files());
+                        app.set_lambda_max_searcher(lambda_max_searcher());
                         let link_notices = notices.len();
                         for n in notices {
                             app.push_notice(n, true);
@@ -190,6 +366,7 @@ mod entry {
                             title: String::new(),
                             link_notices,
                             first_frame_reported: false,
+                            lambda_max_reported: false,
                         }))
                     }),
                 )
