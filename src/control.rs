@@ -531,7 +531,7 @@ pub struct LqrReport {
     pub riccati_relative_residual: f64,
 }
 
-fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+pub(crate) fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()

@@ -465,25 +465,23 @@ impl StateObserver {
 }
 
 /// The linear sampled loop of a state-feedback gain (V = -gain x) acting on the steady
-/// Kalman filter's estimate, plant and filter on `modal` (exact at the sample instants):
-/// [x; x^]+ = [[A_d, -B_d G], [L_d C, A_d - B_d G - L_d C]] [x; x^]. Returns the largest
-/// growth rate ln|mu| / T over its eigenvalues mu (omega0 units; > 0 grows).
+/// Kalman filter's estimate, the plant being the filter's own sampled model (exact at the
+/// sample instants): [x; x^]+ = [[A_d, -B_d G], [L_d C, A_d - B_d G - L_d C]] [x; x^].
+/// Returns the largest growth rate ln|mu| / T over its eigenvalues mu (omega0 units; > 0
+/// grows); `period_tau` is the filter's sample period T.
 pub fn sampled_loop_growth_rate(
-    modal: &ModalModel,
-    lambda: f64,
-    t0: f64,
     gain: &DMatrix<f64>,
     filter: &SteadyKalman,
     period_tau: f64,
 ) -> Result<f64> {
-    let n2 = 2 * modal.n;
-    let m = modal.channels();
+    let n2 = filter.a_d.nrows();
+    let m = gain.nrows();
     let bd = filter.b_d.columns(0, m).into_owned();
-    let (a_d, _) = exp_and_integral(&modal.state_matrix(lambda, t0), period_tau);
+    let a_d = &filter.a_d;
     let bg = &bd * gain;
     let lc = &filter.l_d * &filter.c;
     let mut big = DMatrix::zeros(2 * n2, 2 * n2);
-    big.view_mut((0, 0), (n2, n2)).copy_from(&a_d);
+    big.view_mut((0, 0), (n2, n2)).copy_from(a_d);
     big.view_mut((0, n2), (n2, n2)).copy_from(&(-&bg));
     big.view_mut((n2, 0), (n2, n2)).copy_from(&lc);
     big.view_mut((n2, n2), (n2, n2))
@@ -529,11 +527,7 @@ impl ObserverReport {
             period_tau: modal.omega0 / sample_rate_hz,
         };
         let filter = SteadyKalman::new(modal, lambda, t0, &settings)?;
-        let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
-            (0..m.nrows())
-                .map(|i| m.row(i).iter().copied().collect())
-                .collect()
-        };
+        let rows = crate::control::rows;
         Ok(ObserverReport {
             sensors: rows(&modal.sensors),
             sensor_noise: modal.sensor_noise.clone(),
@@ -547,9 +541,6 @@ impl ObserverReport {
                 .map(|z| z.re)
                 .fold(f64::NEG_INFINITY, f64::max),
             lqr_on_estimate_growth_rate: sampled_loop_growth_rate(
-                modal,
-                lambda,
-                t0,
                 lqr_gain,
                 &filter,
                 settings.period_tau,

@@ -946,18 +946,6 @@ impl Simulation {
             }
             observer.correct(&self.readings);
             self.estimate_scratch.copy_from_slice(observer.estimate());
-            let n = self.modal.n;
-            let observed = |v: &[f64]| -> f64 {
-                self.modal
-                    .observation
-                    .iter()
-                    .zip(v)
-                    .map(|(o, e)| o * e)
-                    .sum()
-            };
-            self.reading_error_w_over_h =
-                observed(&self.estimate_scratch[..n]) - observed(&self.eta);
-            self.readings_taken += 1;
             self.held.iter_mut().for_each(|v| *v = 0.0);
             if let (true, Some(c)) = (acting, self.controller.as_mut()) {
                 let n = self.modal.n;
@@ -969,6 +957,12 @@ impl Simulation {
         } else if let Some(c) = self.controller.as_mut() {
             c.voltages(law_model, &self.eta, &self.vel, &mut self.held);
             saturate(&mut self.held, self.v_max);
+        }
+        if self.observer.is_some() {
+            let n = self.modal.n;
+            self.reading_error_w_over_h =
+                self.observed(&self.estimate_scratch[..n]) - self.observed(&self.eta);
+            self.readings_taken += 1;
         }
         while self.next_sample_tau <= self.tau + 1e-9 * self.dt {
             self.next_sample_tau += period_tau;

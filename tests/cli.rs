@@ -22,6 +22,19 @@ fn json(args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&out).unwrap_or_else(|e| panic!("{args:?}: not JSON ({e}): {out}"))
 }
 
+/// The command fails, without a panic, with an error that names each of `words`.
+fn assert_fails_naming(args: &[&str], words: &[&str]) {
+    let (ok, _, err) = panel(args);
+    assert!(!ok, "{args:?} should fail");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    for w in words {
+        assert!(
+            err.contains(w),
+            "{args:?}: error does not name `{w}`: {err}"
+        );
+    }
+}
+
 fn scratch(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("panel-flutter-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -560,15 +573,7 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
         ),
     ];
     for (args, words) in bad {
-        let (ok, _, err) = panel(args);
-        assert!(!ok, "{args:?} should fail");
-        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-        for w in words {
-            assert!(
-                err.contains(w),
-                "{args:?}: error does not name `{w}`: {err}"
-            );
-        }
+        assert_fails_naming(args, words);
     }
     // A patch outside the plate, from a case file.
     let (_, toml, _) = panel(&["case"]);
@@ -774,11 +779,6 @@ fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
     for (extra, words) in bad {
         let mut args = vec!["simulate", "--duration-tau", "1"];
         args.extend_from_slice(extra);
-        let (ok, _, err) = panel(&args);
-        assert!(!ok, "{extra:?} should fail");
-        assert!(!err.contains("panicked"), "{extra:?}: {err}");
-        for w in words {
-            assert!(err.contains(w), "{extra:?}: `{w}` missing from: {err}");
-        }
+        assert_fails_naming(&args, words);
     }
 }

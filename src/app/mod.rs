@@ -306,9 +306,8 @@ impl PanelApp {
 
     pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
         match kind {
-            ControllerKind::Lqr => self.lambda_max[0].as_ref(),
-            ControllerKind::Fl => self.lambda_max[1].as_ref(),
             ControllerKind::None => None,
+            _ => self.lambda_max[lambda_max_slot(kind)].as_ref(),
         }
     }
 
