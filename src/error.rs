@@ -38,6 +38,10 @@ pub enum PanelError {
         reason: String,
     },
 
+    /// A background study was stopped by its user.
+    #[error("cancelled")]
+    Cancelled,
+
     /// Writing an export failed; the target file was not created or replaced.
     #[error("cannot write `{path}`: {source}")]
     Io {

@@ -933,6 +933,8 @@ pub struct LambdaMaxOptions {
     pub phases: usize,
     /// Stop at the first unsuppressed grid point (the app's readout needs only lambda_max).
     pub first_interval_only: bool,
+    /// Set from elsewhere to stop the scan (`PanelError::Cancelled`) before its next trial.
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Default for LambdaMaxOptions {
@@ -944,6 +946,7 @@ impl Default for LambdaMaxOptions {
             tolerance: LMAX_TOLERANCE,
             phases: 1,
             first_interval_only: false,
+            cancel: None,
         }
     }
 }
@@ -1007,6 +1010,13 @@ pub fn lambda_max(
         tolerance: options.tolerance,
     };
     let result = scan(range, options.first_interval_only, |lambda| {
+        if options
+            .cancel
+            .as_ref()
+            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+        {
+            return Err(PanelError::Cancelled);
+        }
         let e = note_experiment(built, case, lambda, options.phases, false)?;
         let point = TrialPoint {
             lambda,

@@ -127,7 +127,7 @@ pub fn root_loci(model: &ModalModel, t0: f64, lambdas: &[f64]) -> Result<Vec<Loc
 }
 
 /// Greedy assignment of the new roots to the old branches, closest pair first.
-fn match_branches(prev: &[Complex<f64>], new: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
+pub(crate) fn match_branches(prev: &[Complex<f64>], new: Vec<Complex<f64>>) -> Vec<Complex<f64>> {
     let n = prev.len();
     let mut pairs: Vec<(f64, usize, usize)> = Vec::with_capacity(n * n);
     for (i, p) in prev.iter().enumerate() {

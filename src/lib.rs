@@ -12,6 +12,7 @@ pub mod control;
 pub mod dopri;
 pub mod error;
 pub mod experiment;
+pub mod explorer;
 pub mod fem;
 pub mod flutter;
 pub mod integrators;

@@ -457,3 +457,190 @@ fn the_app_sets_sensors_and_an_observer_and_plots_the_estimate() {
     let image = harness.render().expect("the app renders with the observer");
     image.save(scratch("observer.png")).unwrap();
 }
+
+#[test]
+fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
+    use eframe::egui;
+    use panel_flutter::app::jobs::Slot;
+    use panel_flutter::explorer::StudyResult;
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1280.0, 800.0))
+        .with_theme(egui::Theme::Light)
+        .wgpu()
+        .build_eframe(|cc| PanelApp::with_settings(cc, settings()));
+    fn wait_for(
+        harness: &mut egui_kittest::Harness<'_, PanelApp>,
+        what: &str,
+        done: &dyn Fn(&PanelApp) -> bool,
+    ) {
+        let mut steps = 0;
+        while !done(harness.state()) && steps < 6000 {
+            harness.run_steps(1);
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            steps += 1;
+        }
+        assert!(done(harness.state()), "timed out waiting for {what}");
+    }
+    let finished =
+        |slot: Slot| move |app: &PanelApp| app.jobs().get(slot).is_some_and(|j| !j.running);
+    wait_for(&mut harness, "the model", &|app| app.model().is_some());
+    // Coarse grids, so that each study takes seconds.
+    {
+        let e = harness.state_mut().explorer_mut();
+        e.bifurcation.lambda_from = 0.0;
+        e.bifurcation.lambda_to = 600.0;
+        e.bifurcation.lambda_step = 100.0;
+        e.bifurcation.duration_tau = 60.0;
+        e.bifurcation.intervals = false;
+        e.bifurcation.controllers = vec![ControllerKind::None, ControllerKind::Lqr];
+        e.loci.lambda_step = 20.0;
+        e.map.controller = ControllerKind::Lqr;
+        e.map.v_max = vec![100.0, 250.0];
+        e.map.t0_ratio = vec![0.0, 0.5];
+        e.placement.controller = ControllerKind::Fl;
+    }
+
+    // Opening a view starts its job; it reports progress and its result appears.
+    harness.get_by_label("Bifurcation").click();
+    harness.run_steps(2);
+    assert!(harness
+        .state()
+        .jobs()
+        .get(Slot::Bifurcation)
+        .is_some_and(|j| j.running));
+    wait_for(&mut harness, "bifurcation progress", &|app| {
+        app.jobs()
+            .get(Slot::Bifurcation)
+            .is_some_and(|j| j.done > 0 && j.total == 28)
+    });
+    wait_for(
+        &mut harness,
+        "the bifurcation diagram",
+        &finished(Slot::Bifurcation),
+    );
+    let job = harness
+        .state()
+        .jobs()
+        .get(Slot::Bifurcation)
+        .unwrap()
+        .clone();
+    assert!(job.error.is_none(), "{:?}", job.error);
+    let Some(StudyResult::Bifurcation(d)) = &job.result else {
+        panic!("no diagram")
+    };
+    assert_eq!(d.branches.len(), 4);
+    harness.run_steps(2);
+    harness.get_by_label("Export CSV");
+    // A click in the diagram sets the live lambda to the lambda under the pointer.
+    let rect = harness
+        .state()
+        .explorer()
+        .view_rect()
+        .expect("the plot was drawn");
+    let at = egui::pos2(rect.left() + 0.3 * rect.width(), rect.center().y);
+    let before = harness.state().settings.case.aero.lambda;
+    harness.hover_at(at);
+    harness.run_steps(1);
+    harness.drag_at(at);
+    harness.run_steps(1);
+    harness.drop_at(at);
+    harness.run_steps(2);
+    let lambda = harness.state().settings.case.aero.lambda;
+    assert!(
+        lambda != before && (0.0..=600.0).contains(&lambda),
+        "live lambda {lambda}"
+    );
+    harness.get_by_label_contains(&format!("live lambda set to {lambda:.0}"));
+
+    // The map: cancelled while it runs, then run to the end with every cell.
+    harness.get_by_label("lambda_max map").click();
+    harness.run_steps(2);
+    assert!(harness
+        .state()
+        .jobs()
+        .get(Slot::Map)
+        .is_some_and(|j| j.running));
+    harness.get_by_label("Cancel").click();
+    harness.run_steps(2);
+    let job = harness.state().jobs().get(Slot::Map).unwrap();
+    assert!(!job.running && job.error.as_deref() == Some("cancelled"));
+    harness.state_mut().explorer_mut().map.controller = ControllerKind::Fl;
+    harness.get_by_label("FL").click();
+    harness.get_by_label("Run").click();
+    harness.run_steps(2);
+    wait_for(&mut harness, "the map", &finished(Slot::Map));
+    let job = harness.state().jobs().get(Slot::Map).unwrap().clone();
+    let Some(StudyResult::Map(m)) = &job.result else {
+        panic!("no map: {:?}", job.error)
+    };
+    assert_eq!(m.controller, ControllerKind::Fl);
+    assert!(m.cells.iter().all(Option::is_some));
+
+    // The loci, with their three loops.
+    harness.get_by_label("Root loci").click();
+    wait_for(&mut harness, "the loci", &finished(Slot::Loci));
+    let Some(StudyResult::Loci(l)) = harness
+        .state()
+        .jobs()
+        .get(Slot::Loci)
+        .unwrap()
+        .result
+        .clone()
+    else {
+        panic!("no loci")
+    };
+    assert_eq!(l.loops.len(), 3);
+
+    // Mode shapes: a picked mode is animated.
+    harness.get_by_label("Mode shapes").click();
+    harness.run_steps(2);
+    harness.get_by_label("2").click();
+    harness.run_steps(2);
+    assert_eq!(harness.state().explorer().animated_mode, Some(1));
+
+    // Placement: dragging the patch one element downstream changes the case and restarts the
+    // study on it.
+    harness.get_by_label("Placement").click();
+    harness.run_steps(3);
+    let case = harness.state().settings.case.clone();
+    let old = case.pzt.patches[0].clone();
+    let r = harness.state().explorer().patch_rects()[0];
+    let element_px = r.width() / ((old.x1 - old.x0) / (case.plate.a / case.mesh.nx as f64)) as f32;
+    let from = r.center();
+    let to = from + egui::vec2(element_px * 1.1, 0.0);
+    harness.hover_at(from);
+    harness.run_steps(1);
+    harness.drag_at(from);
+    harness.run_steps(1);
+    for k in 1..=5 {
+        harness.hover_at(from + (to - from) * (k as f32 / 5.0));
+        harness.run_steps(1);
+    }
+    harness.drop_at(to);
+    harness.run_steps(2);
+    let moved = harness.state().settings.case.pzt.patches[0].clone();
+    let dx = case.plate.a / case.mesh.nx as f64;
+    assert!(
+        (moved.x0 - old.x0 - dx).abs() < 1e-6,
+        "{old:?} -> {moved:?}"
+    );
+    assert!(
+        (moved.x1 - old.x1 - dx).abs() < 1e-6,
+        "{old:?} -> {moved:?}"
+    );
+    wait_for(
+        &mut harness,
+        "the placement study",
+        &finished(Slot::Placement),
+    );
+    let job = harness.state().jobs().get(Slot::Placement).unwrap().clone();
+    let Some(StudyResult::Placement(p)) = &job.result else {
+        panic!("no placement: {:?}", job.error)
+    };
+    assert_eq!(p.candidates[0].patch, moved);
+    assert!(p.hint().is_some());
+    harness.run_steps(2);
+    harness.get_by_label_contains("Hint:");
+    let image = harness.render().expect("the explorer renders");
+    image.save(scratch("explorer-placement.png")).unwrap();
+}

@@ -782,3 +782,279 @@ fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
         assert_fails_naming(&args, words);
     }
 }
+
+/// The rows of a CSV with a `# title` line first: the header's names and the cells.
+fn read_csv(path: &std::path::Path) -> (String, Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let title = lines.next().unwrap().to_string();
+    assert!(title.starts_with("# paper: 12x6 elements"), "{title}");
+    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (title, header, rows)
+}
+
+/// Mean absolute channel difference against a committed reference (UPDATE_SNAPSHOTS=1 writes it).
+fn assert_matches_reference(image_path: &std::path::Path, reference: &str) {
+    let image = image::open(image_path).unwrap().to_rgba8();
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/snapshots")
+        .join(reference);
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        image.save(&path).unwrap();
+    }
+    let expected = image::open(&path)
+        .unwrap_or_else(|e| panic!("reference {reference} (UPDATE_SNAPSHOTS=1 writes it): {e}"))
+        .to_rgba8();
+    assert_eq!(image.dimensions(), expected.dimensions(), "{reference}");
+    let mut sum = 0u64;
+    let mut far = 0usize;
+    for (p, q) in image.pixels().zip(expected.pixels()) {
+        let d: Vec<u32> = (0..3)
+            .map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs())
+            .collect();
+        sum += d.iter().map(|&x| x as u64).sum::<u64>();
+        far += usize::from(d.iter().any(|&x| x > 48));
+    }
+    let n = (image.width() * image.height()) as f64;
+    let (mean, far) = (sum as f64 / (3.0 * n), far as f64 / n);
+    assert!(
+        mean < 2.0 && far < 0.01,
+        "{reference}: mean difference {mean:.2}/255, {:.2} % of pixels far off",
+        100.0 * far
+    );
+}
+
+#[test]
+fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
+    let analysis = json(&["analyze", "--json"]);
+    let lambda_cr = analysis["lambda_cr"].as_f64().unwrap();
+    let out = |name: &str| scratch(name).to_str().unwrap().to_string();
+
+    // Root loci: the open-loop branch that loses its damping does so at lambda_cr, and at
+    // lambda = 0 the branches are the modal frequencies of `analyze`.
+    let (png, csv) = (out("loci.png"), out("loci.csv"));
+    let (ok, _, err) = panel(&[
+        "render", "--view", "loci", "--lambda", "0:600:2", "--out", &png, "--csv", &csv, "--width",
+        "800", "--height", "500",
+    ]);
+    assert!(ok, "{err}");
+    assert_matches_reference(std::path::Path::new(&png), "view_loci.png");
+    let (_, header, rows) = read_csv(std::path::Path::new(&csv));
+    assert_eq!(
+        header,
+        [
+            "loop",
+            "branch",
+            "m",
+            "n",
+            "lambda",
+            "re_over_omega0",
+            "im_over_omega0",
+            "damping_ratio"
+        ]
+    );
+    let f = |row: &Vec<String>, i: usize| row[i].parse::<f64>().unwrap();
+    let open: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "open loop").collect();
+    let basis = analysis["modal_basis"].as_array().unwrap();
+    for (b, mode) in basis.iter().enumerate() {
+        let first = open
+            .iter()
+            .find(|r| r[1] == (b + 1).to_string() && f(r, 4) == 0.0)
+            .unwrap();
+        let expected = mode["omega_over_omega0"].as_f64().unwrap();
+        assert!(
+            (f(first, 6) - expected).abs() < 1e-6 * expected,
+            "branch {}",
+            b + 1
+        );
+        assert_eq!(first[2], mode["streamwise_half_waves"].to_string());
+    }
+    let first_unstable = open
+        .iter()
+        .filter(|r| f(r, 5) > 1e-9)
+        .map(|r| f(r, 4))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        first_unstable >= lambda_cr && first_unstable <= lambda_cr + 2.0,
+        "first unstable grid lambda {first_unstable} against lambda_cr {lambda_cr}"
+    );
+    assert!(rows.iter().any(|r| r[0] == "LQR") && rows.iter().any(|r| r[0] == "FL (linearised)"));
+
+    // lambda_max against V_max: the same number as `lambda-max` with the readout's grid.
+    let (png, csv) = (out("vmax.png"), out("vmax.csv"));
+    let (ok, _, err) = panel(&[
+        "render",
+        "--view",
+        "vmax",
+        "--controller",
+        "fl",
+        "--v-max",
+        "100,250",
+        "--out",
+        &png,
+        "--csv",
+        &csv,
+    ]);
+    assert!(ok, "{err}");
+    let (_, _, rows) = read_csv(std::path::Path::new(&csv));
+    assert_eq!(rows.len(), 2);
+    let scan = json(&[
+        "lambda-max",
+        "--controller",
+        "fl",
+        "--resolution",
+        &format!("{}", 0.05 * lambda_cr),
+        "--tolerance",
+        "0.01",
+        "--json",
+    ]);
+    let at_250 = rows.iter().find(|r| r[1] == "250.000").unwrap();
+    assert_eq!(at_250[0], "fl");
+    let expected = scan["lambda_max"].as_f64().unwrap();
+    assert!(
+        (f(at_250, 2) - expected).abs() < 1e-6 * expected,
+        "{at_250:?} against {expected}"
+    );
+
+    // The map: FL on 2 x 2 cells, every cell computed, lambda_cr of the T0 = 0 row the case's.
+    let (png, csv) = (out("map.png"), out("map.csv"));
+    let (ok, _, err) = panel(&[
+        "render",
+        "--view",
+        "map",
+        "--set",
+        "control.controller=fl",
+        "--v-max",
+        "100,250",
+        "--t0-ratio",
+        "0,0.5",
+        "--out",
+        &png,
+        "--csv",
+        &csv,
+        "--width",
+        "800",
+        "--height",
+        "500",
+    ]);
+    assert!(ok, "{err}");
+    assert_matches_reference(std::path::Path::new(&png), "view_map.png");
+    let (title, header, rows) = read_csv(std::path::Path::new(&csv));
+    assert!(
+        title.contains("fl"),
+        "the controller from --set is the map's: {title}"
+    );
+    assert_eq!(
+        header,
+        ["t0_ratio", "v_max_v", "lambda_cr", "lambda_max", "note"]
+    );
+    assert_eq!(rows.len(), 4);
+    for row in rows.iter().filter(|r| r[0] == "0.0000") {
+        assert!((f(row, 2) - lambda_cr).abs() < 1e-3, "{row:?}");
+    }
+    // Heating softens the panel: lambda_cr falls at T0 = 0.5 T0_cr.
+    let hot = rows.iter().find(|r| r[0] == "0.5000").unwrap();
+    assert!(f(hot, 2) < lambda_cr, "{hot:?}");
+
+    // Bifurcation, coarse: open loop at rest below lambda_cr, in flutter above it; LQR at rest.
+    let (png, csv) = (out("bifurcation.png"), out("bifurcation.csv"));
+    let (ok, _, err) = panel(&[
+        "render",
+        "--view",
+        "bifurcation",
+        "--lambda",
+        "0:600:100",
+        "--duration-tau",
+        "100",
+        "--no-intervals",
+        "--out",
+        &png,
+        "--csv",
+        &csv,
+        "--width",
+        "800",
+        "--height",
+        "500",
+    ]);
+    assert!(ok, "{err}");
+    assert_matches_reference(std::path::Path::new(&png), "view_bifurcation.png");
+    let (_, _, rows) = read_csv(std::path::Path::new(&csv));
+    let amplitude = |controller: &str, direction: &str, lambda: &str| {
+        let r = rows
+            .iter()
+            .find(|r| r[0] == controller && r[1] == direction && r[2] == lambda)
+            .unwrap_or_else(|| panic!("{controller} {direction} {lambda}"));
+        f(r, 3)
+    };
+    assert_eq!(amplitude("none", "up", "200.000000"), 0.0);
+    assert!(amplitude("none", "up", "500.000000") > 0.5);
+    assert_eq!(amplitude("lqr", "down", "500.000000"), 0.0);
+    // The continuation reaches the same open-loop limit cycle as a fresh run (`bifurcation`).
+    let fresh = json(&["bifurcation", "--lambda", "500:500:1", "--json"]);
+    let fresh = fresh[0]["lco_amplitude_w_over_h"].as_f64().unwrap();
+    let continued = amplitude("none", "down", "500.000000");
+    assert!(
+        (continued - fresh).abs() < 0.02 * fresh,
+        "{continued} against {fresh}"
+    );
+
+    // Mode shapes and the placement study render; a CSV only where a view has one.
+    let (png, csv) = (out("modes.png"), out("modes.csv"));
+    let (ok, _, err) = panel(&[
+        "render", "--view", "modes", "--out", &png, "--csv", &csv, "--width", "900", "--height",
+        "500",
+    ]);
+    assert!(ok, "{err}");
+    assert_matches_reference(std::path::Path::new(&png), "view_modes.png");
+    let (_, _, rows) = read_csv(std::path::Path::new(&csv));
+    assert_eq!(rows.len(), basis.len());
+    assert_fails_naming(
+        &["render", "--csv", &out("x.csv"), "--out", &out("x.png")],
+        &["--csv", "--view"],
+    );
+    assert_fails_naming(
+        &[
+            "render",
+            "--view",
+            "map",
+            "--v-max",
+            "100,abc",
+            "--out",
+            &out("x.png"),
+        ],
+        &["--v-max", "100,abc"],
+    );
+    assert_fails_naming(
+        &[
+            "render",
+            "--view",
+            "loci",
+            "--lambda",
+            "0:600",
+            "--out",
+            &out("x.png"),
+        ],
+        &["--lambda", "START:STOP:STEP"],
+    );
+    assert_fails_naming(
+        &[
+            "render",
+            "--view",
+            "loci",
+            "--loops",
+            "open,xyz",
+            "--out",
+            &out("x.png"),
+        ],
+        &["--loops", "xyz"],
+    );
+    assert_fails_naming(
+        &["render", "--view", "sideways", "--out", &out("x.png")],
+        &["sideways", "bifurcation"],
+    );
+    assert!(!scratch("x.png").exists(), "a failed render leaves no file");
+}

@@ -87,6 +87,37 @@ impl PanelApp {
         case
     }
 
+    /// An export of the explorer: a download in the browser, natively a file in
+    /// `SCREENSHOT_DIR` (written whole or not at all).
+    pub(crate) fn export_file(&mut self, name: &str, mime: &str, bytes: &[u8]) {
+        if self.web_files.is_some() {
+            self.download(name, mime, bytes);
+            return;
+        }
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let stamp = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_millis())
+                .unwrap_or(0);
+            let dir = std::path::PathBuf::from(super::SCREENSHOT_DIR);
+            let path = dir.join(format!("{stamp}-{name}"));
+            let tmp = path.with_extension("partial");
+            let result = std::fs::create_dir_all(&dir)
+                .and_then(|_| std::fs::write(&tmp, bytes))
+                .and_then(|_| std::fs::rename(&tmp, &path));
+            match result {
+                Ok(()) => self.notice(format!("exported {}", path.display()), false),
+                Err(e) => {
+                    let _ = std::fs::remove_file(&tmp);
+                    self.notice(format!("cannot write {}: {e}", path.display()), true)
+                }
+            }
+        }
+        #[cfg(target_arch = "wasm32")]
+        self.notice(format!("cannot export {name}: no download hook"), true);
+    }
+
     fn download(&mut self, name: &str, mime: &str, bytes: &[u8]) {
         if let Some(files) = &self.web_files {
             (files.download)(name, mime, bytes);

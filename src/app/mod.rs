@@ -1,8 +1,10 @@
 //! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
 //! controls. The simulation runs in [`worker`]; this module only draws and sends commands.
 
+pub mod explorer;
 pub mod files;
 pub mod frame_bench;
+pub mod jobs;
 pub mod observer_panel;
 pub mod plots;
 pub mod presentation;
@@ -121,9 +123,10 @@ pub struct PanelApp {
     screenshot_png: files::PendingPng,
     /// The page's download and file-picker hooks (the web build).
     web_files: Option<files::WebFiles>,
-    /// The page's lambda_max search (the web build) and its progress per controller.
-    searcher: Option<LambdaMaxSearcher>,
-    search_progress: [Option<(usize, f64)>; 2],
+    /// Background jobs: the lambda_max readout's searches and the explorer's studies.
+    pub(crate) jobs: jobs::Jobs,
+    /// The explorer's tabs, settings and results.
+    pub(crate) explorer: explorer::ExplorerState,
     render_available: bool,
     /// The adapter is a CPU rasteriser (lavapipe, llvmpipe, WARP).
     software_adapter: bool,
@@ -235,8 +238,8 @@ impl PanelApp {
             screenshot_result: Arc::new(Mutex::new(None)),
             screenshot_png: Arc::new(Mutex::new(None)),
             web_files: None,
-            searcher: None,
-            search_progress: [None, None],
+            jobs: jobs::Jobs::default(),
+            explorer: explorer::ExplorerState::default(),
             render_available,
             software_adapter,
             frame_dt: 0.0,
@@ -298,12 +301,27 @@ impl PanelApp {
         self.latest.as_ref()
     }
 
-    /// lambda_max bracket of the selected controller, when known.
-    /// Installs the page's lambda_max search (the web build: a Web Worker per controller).
-    pub fn set_lambda_max_searcher(&mut self, searcher: LambdaMaxSearcher) {
-        self.searcher = Some(searcher);
+    /// Installs the page's way of running background jobs (the web build: Web Workers).
+    pub fn set_web_jobs(&mut self, web: jobs::WebJobs) {
+        self.jobs.runner.set_web(web);
     }
 
+    /// The explorer's state (tab, results), for the tests.
+    pub fn explorer(&self) -> &explorer::ExplorerState {
+        &self.explorer
+    }
+
+    /// The explorer's settings (each view's grid), for the tests.
+    pub fn explorer_mut(&mut self) -> &mut explorer::ExplorerState {
+        &mut self.explorer
+    }
+
+    /// The background jobs and their state, for the tests.
+    pub fn jobs(&self) -> &jobs::Jobs {
+        &self.jobs
+    }
+
+    /// lambda_max bracket of a controller, when known.
     pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
         match kind {
             ControllerKind::None => None,
@@ -358,17 +376,17 @@ impl PanelApp {
                 }
                 Message::LambdaMaxPending => {
                     self.lambda_max = [None, None];
-                    self.search_progress = [None, None];
-                }
-                Message::LambdaMaxSearch { controller, case } => match &self.searcher {
-                    Some(s) => (s.start)(controller, &case),
-                    None => {
-                        self.lambda_max[lambda_max_slot(controller)] =
-                            Some(Err("no background search in this build".into()))
+                    for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+                        self.jobs.cancel(jobs::Slot::LambdaMax(kind));
                     }
-                },
-                Message::LambdaMax { controller, result } => {
-                    self.lambda_max[lambda_max_slot(controller)] = Some(result);
+                }
+                Message::LambdaMaxSearch { controller, case } => {
+                    let built = self.model.as_ref().map(|m| m.built.clone());
+                    self.jobs.start(
+                        crate::explorer::Study::LambdaMax { controller },
+                        &case,
+                        built,
+                    );
                 }
                 Message::Diverged(text) => {
                     self.notice(text.clone(), true);
@@ -402,21 +420,27 @@ impl PanelApp {
             None => {}
         }
         self.poll_web_files();
-        let events = self
-            .searcher
-            .as_mut()
-            .map(|s| (s.poll)())
-            .unwrap_or_default();
-        for event in events {
-            match event {
-                SearchEvent::Progress {
-                    controller,
-                    trials,
-                    lambda,
-                } => self.search_progress[lambda_max_slot(controller)] = Some((trials, lambda)),
-                SearchEvent::Done { controller, result } => {
-                    self.lambda_max[lambda_max_slot(controller)] = Some(result)
+        for slot in self.jobs.pump() {
+            let Some(job) = self.jobs.get(slot) else {
+                continue;
+            };
+            match (&job.result, &job.error) {
+                (
+                    Some(crate::explorer::StudyResult::LambdaMax {
+                        controller,
+                        bracket,
+                    }),
+                    _,
+                ) => self.lambda_max[lambda_max_slot(*controller)] = Some(bracket.clone()),
+                (_, Some(e)) if e != "cancelled" => {
+                    if let jobs::Slot::LambdaMax(kind) = slot {
+                        self.lambda_max[lambda_max_slot(kind)] = Some(Err(e.clone()));
+                    } else {
+                        let text = format!("{slot:?} study failed: {e}");
+                        self.notice(text, true);
+                    }
                 }
+                _ => {}
             }
         }
     }
@@ -534,31 +558,6 @@ pub fn regime_colour(regime: &str) -> egui::Color32 {
     }
 }
 
-/// What a lambda_max search off the page's thread reports (the web build).
-#[derive(Debug, Clone, PartialEq)]
-pub enum SearchEvent {
-    Progress {
-        controller: ControllerKind,
-        /// Trials done so far, and the lambda of the latest.
-        trials: usize,
-        lambda: f64,
-    },
-    Done {
-        controller: ControllerKind,
-        result: Result<[f64; 2], String>,
-    },
-}
-
-/// Begins a lambda_max search for a controller on a case.
-pub type StartSearch = Box<dyn Fn(ControllerKind, &Case)>;
-
-/// The page's lambda_max search: `start` begins one for a controller on a case (superseding the
-/// previous one of that controller), `poll` hands over what has been reported since.
-pub struct LambdaMaxSearcher {
-    pub start: StartSearch,
-    pub poll: Box<dyn FnMut() -> Vec<SearchEvent>>,
-}
-
 /// The slot of a controller in `lambda_max` (LQR 0, FL 1; none shares FL's, never read).
 fn lambda_max_slot(kind: ControllerKind) -> usize {
     match kind {
@@ -599,6 +598,9 @@ impl eframe::App for PanelApp {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
+        if self.jobs.any_running() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
         if let Some(bench) = self.frame_bench.as_mut() {
             // Measured once the background lambda_max searches of the start are done: the
             // steady state a class sees (during them the frames are slower; see the README).
@@ -732,26 +734,14 @@ impl PanelApp {
                 Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
                 Some(Err(_)) => "lambda_max = n/a".into(),
                 None if kind == ControllerKind::None => "lambda_max: choose a controller".into(),
-                None => match self.search_progress[lambda_max_slot(kind)] {
-                    Some((trials, at)) => {
-                        format!("lambda_max = ... (trial {trials}, lambda {at:.0})")
+                None => match self.jobs.get(jobs::Slot::LambdaMax(kind)) {
+                    Some(job) if job.running && job.done > 0 => {
+                        format!("lambda_max = ... (trial {})", job.done)
                     }
-                    None => "lambda_max = ...".into(),
+                    _ => "lambda_max = ...".into(),
                 },
             };
             ui.label(lmax_text);
-            // The web build's search reports its progress: how far up the lambda range it is.
-            if let (None, Some((_, at)), Some(lcr)) = (
-                lmax.as_ref(),
-                self.search_progress[lambda_max_slot(kind)],
-                lcr,
-            ) {
-                let span = (crate::experiment::LMAX_SCAN_TO - lcr).max(1e-9);
-                ui.add(
-                    egui::ProgressBar::new(((at - lcr) / span).clamp(0.0, 1.0) as f32)
-                        .desired_width(120.0),
-                );
-            }
             ui.label(format!("T0_cr = {} C", fmt_opt(tcr, 2)));
             ui.separator();
             ui.label(format!("amplitude |w/h| = {amp:.3}"));
@@ -1145,6 +1135,11 @@ impl PanelApp {
     }
 
     fn central_ui(&mut self, ui: &mut egui::Ui) {
+        explorer::tab_bar(ui, self);
+        if self.explorer.tab != explorer::Tab::Live {
+            explorer::explorer_ui(ui, self);
+            return;
+        }
         if let Some(d) = &self.diverged {
             ui.colored_label(
                 egui::Color32::from_rgb(200, 30, 30),

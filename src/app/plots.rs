@@ -49,6 +49,11 @@ const MODE_COLOURS: [egui::Color32; MAX_PLOTTED_MODES] = [
     egui::Color32::from_rgb(127, 127, 127),
 ];
 
+/// The colour of mode (or root-locus branch) `i`, repeating after eight.
+pub fn mode_colour(i: usize) -> egui::Color32 {
+    MODE_COLOURS[i % MODE_COLOURS.len()]
+}
+
 /// One of the live plots.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum LivePlot {

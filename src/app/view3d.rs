@@ -216,7 +216,7 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
                 egui::Color32::DARK_GRAY,
             );
         } else {
-            let eta = app.latest().map(|s| s.eta.clone()).unwrap_or_default();
+            let eta = app.displayed_eta(ui.input(|i| i.time));
             let w = sampler.deflection(&eta);
             let view = app.settings.view;
             let aspect = rect.width() / rect.height().max(1.0);

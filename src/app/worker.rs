@@ -101,13 +101,8 @@ pub enum Message {
     Snapshot(Snapshot),
     /// The settings changed: earlier lambda_max results no longer hold.
     LambdaMaxPending,
-    /// lambda_max of a controller at the current V_max (computed in the background natively).
-    LambdaMax {
-        controller: ControllerKind,
-        result: Result<[f64; 2], String>,
-    },
-    /// The web build: lambda_max of this controller should be searched off the page's thread
-    /// (the app hands it to a Web Worker, see `PanelApp::set_lambda_max_searcher`).
+    /// lambda_max of this controller should be searched at these settings (the app starts a
+    /// background job, see [`super::jobs`]).
     LambdaMaxSearch {
         controller: ControllerKind,
         case: Box<Case>,
@@ -122,22 +117,15 @@ pub enum Message {
     },
 }
 
-/// The app's lambda_max readout: the interval that starts at lambda_cr only, so a coarse scan
-/// (5 % of lambda_cr) that stops at the first unsuppressed lambda, bisected to 1 %; the
-/// bracket of lambda_max, or why there is none. The same search natively (background thread)
-/// and on the web (a Web Worker).
+/// The app's lambda_max readout ([`crate::explorer::quick_lambda_max`]): the bracket of
+/// lambda_max, or why there is none. The same search natively (background thread) and on the
+/// web (a Web Worker).
 pub fn readout_lambda_max(
     built: &BuiltCase,
     case: &Case,
     progress: &(dyn Fn(&crate::experiment::TrialPoint) + Sync),
 ) -> Result<[f64; 2], String> {
-    let options = crate::experiment::LambdaMaxOptions {
-        resolution_of_lambda_cr: 0.05,
-        tolerance: 0.01,
-        first_interval_only: true,
-        ..Default::default()
-    };
-    crate::experiment::lambda_max(built, case, &options, progress)
+    crate::explorer::quick_lambda_max(built, case, None, progress)
         .map_err(|e| e.to_string())
         .and_then(|r| {
             r.bracket
@@ -166,8 +154,6 @@ pub struct WorkerCore {
     outbox: VecDeque<Message>,
     #[cfg(not(target_arch = "wasm32"))]
     recorder: Option<RecorderState>,
-    #[cfg(not(target_arch = "wasm32"))]
-    pending_background: Vec<Receiver<Message>>,
     /// Wall-clock seconds one tick may spend stepping.
     pub slice_budget_s: f64,
     /// When a debounced lambda_max search is due (wall-clock seconds).
@@ -196,8 +182,6 @@ impl WorkerCore {
             outbox: VecDeque::new(),
             #[cfg(not(target_arch = "wasm32"))]
             recorder: None,
-            #[cfg(not(target_arch = "wasm32"))]
-            pending_background: Vec::new(),
             slice_budget_s: 0.8 * SLICE_S,
             lambda_max_due: None,
         };
@@ -305,8 +289,8 @@ impl WorkerCore {
         }
     }
 
-    /// Asks for lambda_max of both controllers at the current settings (background thread on
-    /// native; not computed on the web, where it would stall the page).
+    /// Asks the app for lambda_max of both controllers at the current settings (a background
+    /// job each).
     /// Starts the search once the settings have been still for `LAMBDA_MAX_DEBOUNCE_S`, so
     /// dragging a slider does not start one search per frame.
     fn schedule_lambda_max(&mut self) {
@@ -317,34 +301,6 @@ impl WorkerCore {
         self.lambda_max_due = None;
         self.outbox.push_back(Message::LambdaMaxPending);
 
-        #[cfg(not(target_arch = "wasm32"))]
-        if let Some(info) = &self.info {
-            // Results of superseded searches are dropped with their channels.
-            self.pending_background.clear();
-            let built = info.built.clone();
-            let base = self.design_case();
-            let (tx, rx) = mpsc::channel();
-            for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
-                let built = built.clone();
-                let mut case = base.clone();
-                case.control.controller = kind;
-                let tx = tx.clone();
-                std::thread::spawn(move || {
-                    lower_this_threads_priority();
-                    let search = || readout_lambda_max(&built, &case, &|_| {});
-                    let result = match background_pool() {
-                        Some(pool) => pool.install(search),
-                        None => search(),
-                    };
-                    let _ = tx.send(Message::LambdaMax {
-                        controller: kind,
-                        result,
-                    });
-                });
-            }
-            self.pending_background.push(rx);
-        }
-        #[cfg(target_arch = "wasm32")]
         if self.info.is_some() {
             let base = self.design_case();
             for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
@@ -463,7 +419,6 @@ impl WorkerCore {
         if self.lambda_max_due.is_some_and(|t| web_time_now() >= t) {
             self.request_lambda_max();
         }
-        self.collect_background();
         let Some(sim) = self.sim.as_mut() else {
             return true;
         };
@@ -575,35 +530,6 @@ impl WorkerCore {
     }
 }
 
-#[cfg(not(target_arch = "wasm32"))]
-impl WorkerCore {
-    fn collect_background(&mut self) {
-        let mut still = Vec::new();
-        for rx in self.pending_background.drain(..) {
-            let mut open = true;
-            loop {
-                match rx.try_recv() {
-                    Ok(m) => self.outbox.push_back(m),
-                    Err(mpsc::TryRecvError::Empty) => break,
-                    Err(mpsc::TryRecvError::Disconnected) => {
-                        open = false;
-                        break;
-                    }
-                }
-            }
-            if open {
-                still.push(rx);
-            }
-        }
-        self.pending_background = still;
-    }
-}
-
-#[cfg(target_arch = "wasm32")]
-impl WorkerCore {
-    fn collect_background(&mut self) {}
-}
-
 fn web_time_now() -> f64 {
     use std::sync::OnceLock;
     static START: OnceLock<web_time::Instant> = OnceLock::new();
@@ -702,35 +628,4 @@ impl Drop for WorkerThread {
     fn drop(&mut self) {
         self.shutdown();
     }
-}
-
-/// Background analyses (the lambda_max searches) share the machine with the UI and, on a PC
-/// without a graphics card, with the software rasteriser: their threads run at a lower
-/// scheduling priority (nice 10), so the frames keep coming while they work.
-#[cfg(not(target_arch = "wasm32"))]
-fn lower_this_threads_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        // SAFETY: gettid and setpriority take no pointers; on Linux PRIO_PROCESS with a
-        // thread id changes that thread's nice value only.
-        unsafe {
-            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
-        }
-    }
-}
-
-/// The thread pool of the background analyses (their parallel scans), at lower priority;
-/// None if it cannot be built (the global pool is used then).
-#[cfg(not(target_arch = "wasm32"))]
-fn background_pool() -> Option<&'static rayon::ThreadPool> {
-    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
-    POOL.get_or_init(|| {
-        rayon::ThreadPoolBuilder::new()
-            .thread_name(|i| format!("background-{i}"))
-            .start_handler(|_| lower_this_threads_priority())
-            .build()
-            .ok()
-    })
-    .as_ref()
 }

@@ -26,7 +26,7 @@ mod entry {
     }
 
     impl WebApp {
-        /// The LQR readout, once its Web Worker search is done: to the console and the body's
+        /// The LQR readout, once its Web Worker job is done: to the console and the body's
         /// `data-lambda-max-lqr` (read by scripts/web-test.sh).
         fn report_lambda_max(&mut self) {
             if self.lambda_max_reported {
@@ -172,79 +172,82 @@ mod entry {
     }
 
     thread_local! {
-        /// The page's progress callback of the search running in this Web Worker, and the
-        /// trials done (the search's progress hook must be `Sync`; a worker has one thread).
-        static SEARCH_PROGRESS: std::cell::RefCell<Option<(js_sys::Function, usize)>> =
+        /// The page's progress callback of the study running in this Web Worker (the study's
+        /// progress hook must be `Sync`; a worker has one thread, so a thread-local holds it).
+        static STUDY_PROGRESS: std::cell::RefCell<Option<js_sys::Function>> =
             const { std::cell::RefCell::new(None) };
     }
 
-    /// The app's lambda_max readout for a case (TOML, with its controller), run inside a Web
-    /// Worker (web/search-worker.js); `progress(trials, lambda)` after each trial. Returns JSON:
-    /// `{"ok": [lo, hi]}` (lambda_max's bracket) or `{"err": "why"}`.
+    /// One of the app's background jobs (`panel_flutter::explorer::Study`, JSON) on a case
+    /// (TOML), run inside a Web Worker (web/study-worker.js): the same `run_study` as a desktop
+    /// job's thread. `progress(json)` gets each `StudyProgress`; returns JSON
+    /// `{"ok": StudyResult}` or `{"err": "why"}`.
     #[wasm_bindgen]
-    pub fn search_lambda_max(case_toml: &str, progress: js_sys::Function) -> String {
-        SEARCH_PROGRESS.with(|p| *p.borrow_mut() = Some((progress, 0)));
-        let result = panel_flutter::case::Case::from_toml(case_toml)
-            .and_then(|case| {
-                panel_flutter::analysis::BuiltCase::build(&case).map(|built| (case, built))
-            })
-            .map_err(|e| e.to_string())
-            .and_then(|(case, built)| {
-                panel_flutter::app::worker::readout_lambda_max(&built, &case, &|point| {
-                    SEARCH_PROGRESS.with(|p| {
-                        if let Some((f, trials)) = p.borrow_mut().as_mut() {
-                            *trials += 1;
-                            let _ = f.call2(
-                                &JsValue::NULL,
-                                &JsValue::from(*trials as f64),
-                                &JsValue::from(point.lambda),
-                            );
-                        }
-                    });
-                })
+    pub fn run_study(case_toml: &str, study_json: &str, progress: js_sys::Function) -> String {
+        use panel_flutter::explorer::{Study, StudyControl, StudyProgress};
+        STUDY_PROGRESS.with(|p| *p.borrow_mut() = Some(progress));
+        let report = |p: StudyProgress| {
+            let Ok(text) = serde_json::to_string(&p) else {
+                return;
+            };
+            STUDY_PROGRESS.with(|f| {
+                if let Some(f) = f.borrow().as_ref() {
+                    let _ = f.call1(&JsValue::NULL, &JsValue::from(text));
+                }
             });
-        SEARCH_PROGRESS.with(|p| *p.borrow_mut() = None);
+        };
+        let result = panel_flutter::case::Case::from_toml(case_toml)
+            .map_err(|e| e.to_string())
+            .and_then(|case| {
+                let study: Study = serde_json::from_str(study_json).map_err(|e| e.to_string())?;
+                let control = StudyControl {
+                    // A cancelled job's worker is terminated by the page.
+                    cancel: Default::default(),
+                    report: &report,
+                };
+                panel_flutter::explorer::run_study(&case, &study, &control)
+                    .map_err(|e| e.to_string())
+            });
+        STUDY_PROGRESS.with(|p| *p.borrow_mut() = None);
         match result {
-            Ok([lo, hi]) => serde_json::json!({ "ok": [lo, hi] }).to_string(),
+            Ok(r) => serde_json::json!({ "ok": r }).to_string(),
             Err(e) => serde_json::json!({ "err": e }).to_string(),
         }
     }
 
-    /// One search in its Web Worker, with the handler of its messages.
-    struct RunningSearch {
+    /// One job in its Web Worker, with the handler of its messages.
+    struct RunningJob {
         worker: web_sys::Worker,
         _on_message: Closure<dyn FnMut(web_sys::MessageEvent)>,
     }
 
-    /// The app's lambda_max searches, one Web Worker per controller: a new search terminates
-    /// the previous one of its controller; reports queue up until the app polls them.
-    fn lambda_max_searcher() -> panel_flutter::app::LambdaMaxSearcher {
-        use panel_flutter::app::SearchEvent;
-        use panel_flutter::case::ControllerKind;
+    /// The app's background jobs in the browser, one Web Worker each: cancelling terminates the
+    /// worker; reports queue up until the app polls them.
+    fn web_jobs() -> panel_flutter::app::jobs::WebJobs {
+        use panel_flutter::app::jobs::{JobEvent, JobId};
         use std::cell::RefCell;
+        use std::collections::HashMap;
         use std::rc::Rc;
-        let events: Rc<RefCell<Vec<SearchEvent>>> = Rc::new(RefCell::new(Vec::new()));
-        let running: Rc<RefCell<Vec<(ControllerKind, RunningSearch)>>> =
-            Rc::new(RefCell::new(Vec::new()));
+        let events: Rc<RefCell<Vec<JobEvent>>> = Rc::new(RefCell::new(Vec::new()));
+        let running: Rc<RefCell<HashMap<JobId, RunningJob>>> =
+            Rc::new(RefCell::new(HashMap::new()));
         let queue = events.clone();
-        let start = move |kind: ControllerKind, case: &panel_flutter::case::Case| {
-            running.borrow_mut().retain(|(k, r)| {
-                if *k == kind {
-                    r.worker.terminate();
-                }
-                *k != kind
-            });
-            let fail = |why: String| SearchEvent::Done {
-                controller: kind,
+        let jobs = running.clone();
+        let start = move |id: JobId,
+                          study: &panel_flutter::explorer::Study,
+                          case: &panel_flutter::case::Case| {
+            let fail = |why: String| JobEvent::Finished {
+                id,
                 result: Err(why),
             };
-            let text = match case.to_toml() {
-                Ok(t) => t,
-                Err(e) => return queue.borrow_mut().push(fail(e.to_string())),
+            let (text, study_json) = match (case.to_toml(), serde_json::to_string(study)) {
+                (Ok(t), Ok(s)) => (t, s),
+                (Err(e), _) => return queue.borrow_mut().push(fail(e.to_string())),
+                (_, Err(e)) => return queue.borrow_mut().push(fail(e.to_string())),
             };
             let options = web_sys::WorkerOptions::new();
             options.set_type(web_sys::WorkerType::Module);
-            let worker = match web_sys::Worker::new_with_options("./search-worker.js", &options) {
+            let worker = match web_sys::Worker::new_with_options("./study-worker.js", &options) {
                 Ok(w) => w,
                 Err(e) => {
                     return queue
@@ -253,68 +256,67 @@ mod entry {
                 }
             };
             let sink = queue.clone();
+            let done = jobs.clone();
             let on_message = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(
                 move |message: web_sys::MessageEvent| {
-                    if let Some(event) = search_event(kind, &message.data()) {
-                        sink.borrow_mut().push(event);
+                    let Some(event) = job_event(id, &message.data()) else {
+                        return;
+                    };
+                    if matches!(event, JobEvent::Finished { .. }) {
+                        if let Some(job) = done.borrow_mut().remove(&id) {
+                            job.worker.terminate();
+                        }
                     }
+                    sink.borrow_mut().push(event);
                 },
             );
             worker.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
             let request = js_sys::Object::new();
-            let name = if kind == ControllerKind::Lqr {
-                "lqr"
-            } else {
-                "fl"
-            };
-            let _ = js_sys::Reflect::set(&request, &"controller".into(), &name.into());
             let _ = js_sys::Reflect::set(&request, &"case_toml".into(), &text.into());
+            let _ = js_sys::Reflect::set(&request, &"study_json".into(), &study_json.into());
             if let Err(e) = worker.post_message(&request) {
                 return queue.borrow_mut().push(fail(format!("{e:?}")));
             }
-            running.borrow_mut().push((
-                kind,
-                RunningSearch {
+            jobs.borrow_mut().insert(
+                id,
+                RunningJob {
                     worker,
                     _on_message: on_message,
                 },
-            ));
+            );
         };
-        panel_flutter::app::LambdaMaxSearcher {
+        let cancel = move |id: JobId| {
+            if let Some(job) = running.borrow_mut().remove(&id) {
+                job.worker.terminate();
+            }
+        };
+        panel_flutter::app::jobs::WebJobs {
             start: Box::new(start),
+            cancel: Box::new(cancel),
             poll: Box::new(move || std::mem::take(&mut *events.borrow_mut())),
         }
     }
 
-    /// A worker's message as the app's event (see web/search-worker.js for the format).
-    fn search_event(
-        controller: panel_flutter::case::ControllerKind,
-        data: &JsValue,
-    ) -> Option<panel_flutter::app::SearchEvent> {
-        use panel_flutter::app::SearchEvent;
-        let get = |object: &JsValue, key: &str| js_sys::Reflect::get(object, &key.into()).ok();
-        let number = |array: &JsValue, i: u32| js_sys::Reflect::get_u32(array, i).ok()?.as_f64();
-        if let Some(p) = get(data, "progress").filter(|p| !p.is_undefined()) {
-            return Some(SearchEvent::Progress {
-                controller,
-                trials: number(&p, 0)? as usize,
-                lambda: number(&p, 1)?,
-            });
+    /// A worker's message as the app's event (see web/study-worker.js for the format).
+    fn job_event(id: u64, data: &JsValue) -> Option<panel_flutter::app::jobs::JobEvent> {
+        use panel_flutter::app::jobs::JobEvent;
+        let get = |key: &str| {
+            js_sys::Reflect::get(data, &key.into())
+                .ok()
+                .and_then(|v| v.as_string())
+        };
+        if let Some(text) = get("progress") {
+            let progress = serde_json::from_str(&text).ok()?;
+            return Some(JobEvent::Progress { id, progress });
         }
-        let result = get(data, "result")?;
-        if let Some(ok) = get(&result, "ok").filter(|v| !v.is_undefined()) {
-            return Some(SearchEvent::Done {
-                controller,
-                result: Ok([number(&ok, 0)?, number(&ok, 1)?]),
-            });
-        }
-        let why = get(&result, "err")
-            .and_then(|e| e.as_string())
-            .unwrap_or_else(|| "the search failed".into());
-        Some(SearchEvent::Done {
-            controller,
-            result: Err(why),
-        })
+        let text = get("result")?;
+        let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+        let result = match (value.get("ok"), value.get("err")) {
+            (Some(ok), _) => serde_json::from_value(ok.clone()).map_err(|e| e.to_string()),
+            (None, Some(err)) => Err(err.as_str().unwrap_or("the study failed").to_string()),
+            (None, None) => Err("the study failed".into()),
+        };
+        Some(JobEvent::Finished { id, result })
     }
 
     /// Called by the generated JavaScript when the module loads.
@@ -348,7 +350,7 @@ mod entry {
                         };
                         let mut app = PanelApp::with_settings(cc, settings);
                         app.set_web_files(web_files());
-                        app.set_lambda_max_searcher(lambda_max_searcher());
+                        app.set_web_jobs(web_jobs());
                         let link_notices = notices.len();
                         for n in notices {
                             app.push_notice(n, true);
