@@ -1,0 +1,262 @@
+//! The linear analyses: `case`, `analyze`, `convergence`, `patch-study`, `model`.
+
+use super::*;
+
+/// The arguments of `case`.
+#[derive(Args)]
+pub(super) struct ShowCaseArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+}
+
+pub(super) fn run_case(args: ShowCaseArgs) -> Result<()> {
+    let ShowCaseArgs { case } = args;
+    let case = case.resolve()?;
+    print!("{}", case.to_toml()?);
+    Ok(())
+}
+
+/// The arguments of `analyze`.
+#[derive(Args)]
+pub(super) struct AnalyzeArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Root loci against lambda, START:STOP:STEP (needs --csv).
+    #[arg(long, value_name = "START:STOP:STEP")]
+    sweep_lambda: Option<String>,
+    /// Where the sweep's CSV goes.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+}
+
+pub(super) fn run_analyze(args: AnalyzeArgs) -> Result<()> {
+    let AnalyzeArgs {
+        case,
+        json,
+        sweep_lambda,
+        csv,
+    } = args;
+    let case = case.resolve()?;
+    let built = BuiltCase::build(&case)?;
+    if let Some(range) = sweep_lambda {
+        let lambdas = parse_range("--sweep-lambda", &range)?;
+        let Some(path) = csv else {
+            bail!("--sweep-lambda needs --csv FILE")
+        };
+        let loci = root_loci(&built.modal, case.thermal.t0, &lambdas)?;
+        let mut text = String::from(
+            "lambda,branch,re_over_omega0,im_over_omega0,frequency_hz,damping_ratio\n",
+        );
+        for p in &loci {
+            let mag = (p.re * p.re + p.im * p.im).sqrt();
+            let zeta = if mag > 0.0 { -p.re / mag } else { 0.0 };
+            let f = p.im.abs() * built.model.omega0 / (2.0 * std::f64::consts::PI);
+            text.push_str(&format!(
+                "{},{},{:.9e},{:.9e},{:.9e},{:.9e}\n",
+                p.lambda, p.branch, p.re, p.im, f, zeta
+            ));
+        }
+        write_atomically(&path, text.as_bytes())?;
+        eprintln!(
+            "wrote {} roots at {} values of lambda to {}",
+            loci.len(),
+            lambdas.len(),
+            path.display()
+        );
+    } else if csv.is_some() {
+        bail!("--csv needs --sweep-lambda START:STOP:STEP");
+    }
+    let report = analyze(&built)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+/// The arguments of `convergence`.
+#[derive(Args)]
+pub(super) struct ConvergenceArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_convergence(args: ConvergenceArgs) -> Result<()> {
+    let ConvergenceArgs { case, json } = args;
+    use panel_flutter::case::ModeSelection;
+    let case = case.resolve()?;
+    let meshes = [[12, 6], [24, 12], [48, 24]];
+    let bar = progress_bar(meshes.len() as u64, "convergence");
+    let mut rows = Vec::new();
+    for mesh in meshes {
+        let bases: Vec<(ModeSelection, usize)> = [4, 6, 8, 12]
+            .iter()
+            .map(|&n| (ModeSelection::Streamwise, n))
+            .chain(
+                [4, 6, 8, 12]
+                    .iter()
+                    .map(|&n| (ModeSelection::Coalescence, n)),
+            )
+            .chain(
+                [4, 6, 8, 12, 24, 32]
+                    .iter()
+                    .map(|&n| (ModeSelection::Lowest, n)),
+            )
+            .collect();
+        rows.extend(panel_flutter::analysis::convergence_study(
+            &case,
+            &[mesh],
+            &bases,
+        )?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!("| mesh | modes | selection | f1, f2, f3 (Hz) | T0_cr (C) | lambda_cr | omega_f/omega0 |");
+        println!("|---|---|---|---|---|---|---|");
+        for r in &rows {
+            let f: Vec<String> = r
+                .first_frequencies_hz
+                .iter()
+                .map(|f| format!("{f:.2}"))
+                .collect();
+            println!(
+                "| {}x{} | {} | {} | {} | {} | {} | {} |",
+                r.mesh[0],
+                r.mesh[1],
+                r.modes,
+                r.selection,
+                f.join(", "),
+                opt(r.delta_t_cr_c, 3),
+                opt(r.lambda_cr, 2),
+                opt(r.flutter_omega_over_omega0, 2)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The arguments of `patch-study`.
+#[derive(Args)]
+pub(super) struct PatchStudyArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Largest number of element columns from the leading edge.
+    #[arg(long, default_value_t = 4)]
+    max_columns: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_patch_study(args: PatchStudyArgs) -> Result<()> {
+    let PatchStudyArgs {
+        case,
+        max_columns,
+        json,
+    } = args;
+    let case = case.resolve()?;
+    let bare = panel_flutter::model::PanelModel::build(&Case {
+        pzt: panel_flutter::case::Pzt {
+            enabled: false,
+            ..case.pzt.clone()
+        },
+        ..case.clone()
+    })?
+    .critical_temperature()?;
+    let rows = panel_flutter::analysis::patch_study(&case, max_columns)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!(
+            "bare laminate: T0_cr = {} C   (the note, with its patch: 18.37 C)",
+            opt(bare, 3)
+        );
+        println!(
+            "{:>8} {:>6} {:>10} {:>16} {:>10} {:>10}",
+            "columns", "rows", "x1 (m)", "y0..y1 (m)", "T0_cr (C)", "lambda_cr"
+        );
+        for r in &rows {
+            println!(
+                "{:>8} {:>6} {:>10.4} {:>16} {:>10} {:>10}",
+                r.columns,
+                r.rows,
+                r.x1_m,
+                format!("{:.3}..{:.3}", r.y0_m, r.y1_m),
+                opt(r.delta_t_cr_c, 3),
+                opt(r.lambda_cr, 1)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The arguments of `model`.
+#[derive(Args)]
+pub(super) struct ModelArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Print JSON (the only format).
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_model(args: ModelArgs) -> Result<()> {
+    let ModelArgs { case, json: _ } = args;
+    let case = case.resolve()?;
+    let built = BuiltCase::build(&case)?;
+    // The stability scan of the linearised FL loop covers lambda-max's default range.
+    let lambda_cr = panel_flutter::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+        .map(|f| f.lambda_cr);
+    let from = lambda_cr.unwrap_or(0.0);
+    let stable_scan = panel_flutter::scan::ScanRange {
+        from,
+        to: panel_flutter::experiment::LMAX_SCAN_TO.max(from),
+        resolution: panel_flutter::experiment::LMAX_RESOLUTION_OF_LAMBDA_CR
+            * lambda_cr.unwrap_or(panel_flutter::experiment::LMAX_SCAN_TO),
+        tolerance: panel_flutter::experiment::LMAX_TOLERANCE,
+    };
+    let report = panel_flutter::control::ModelReport::new(
+        &built.modal,
+        case.aero.lambda,
+        case.thermal.t0,
+        case.control.r,
+        case.control.zeta,
+        &case.control.omega_n,
+        stable_scan,
+    )?;
+    let mut value = serde_json::to_value(&report)?;
+    if !case.sensors.is_empty() {
+        // The filter runs at the case's rate; a continuous case is reported at 10 kHz.
+        let rate = if case.control.sample_rate_hz > 0.0 {
+            case.control.sample_rate_hz
+        } else {
+            panel_flutter::observer::REPORT_SAMPLE_RATE_HZ
+        };
+        let lqr_gain = nalgebra::DMatrix::from_fn(
+            report.lqr.gain.len(),
+            report.lqr.gain.first().map_or(0, Vec::len),
+            |i, j| report.lqr.gain[i][j],
+        );
+        let observer = panel_flutter::observer::ObserverReport::new(
+            &built.modal,
+            case.aero.lambda,
+            case.thermal.t0,
+            case.control.process_noise,
+            rate,
+            &lqr_gain,
+        )?;
+        if let Some(map) = value.as_object_mut() {
+            map.insert("observer".into(), serde_json::to_value(&observer)?);
+        }
+    }
+    println!("{}", serde_json::to_string_pretty(&value)?);
+    Ok(())
+}

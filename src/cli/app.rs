@@ -1,0 +1,172 @@
+//! `app`: the interactive app (the default command) and its frame benchmark.
+
+use super::*;
+
+/// The arguments of `app`.
+#[derive(Args)]
+pub(super) struct AppArgs {
+    #[command(flatten)]
+    pub(super) case: CaseArgs,
+    /// Start from the given case instead of the settings saved by the last session.
+    #[arg(long)]
+    pub(super) fresh: bool,
+    /// Playback speed: simulated seconds per wall-clock second (slow motion below 1).
+    #[arg(long)]
+    pub(super) playback: Option<f64>,
+    /// Length of the plotted history, tau.
+    #[arg(long)]
+    pub(super) plot_window_tau: Option<f64>,
+    /// Run N frames with the simulation live, print the median and 95th-percentile frame
+    /// time and the UI CPU time, and exit.
+    #[arg(long, value_name = "N")]
+    pub(super) bench_frames: Option<usize>,
+    /// With --bench-frames: print JSON.
+    #[arg(long)]
+    pub(super) json: bool,
+    /// Start in presentation mode (the 3-D view large with one plot; F11 or Esc leaves).
+    #[arg(long)]
+    pub(super) presentation: bool,
+    /// Without a GPU: draw lines and shapes without egui's anti-aliasing (faster, jagged).
+    #[arg(long)]
+    pub(super) plain_lines: bool,
+}
+
+pub(super) fn run_app(args: AppArgs) -> Result<()> {
+    let AppArgs {
+        case,
+        fresh,
+        playback,
+        plot_window_tau,
+        bench_frames,
+        json,
+        presentation,
+        plain_lines,
+    } = args;
+    if json && bench_frames.is_none() {
+        bail!("--json applies to --bench-frames only");
+    }
+    if bench_frames == Some(0) {
+        bail!("--bench-frames = 0: expected an integer >= 1");
+    }
+    // A benchmark runs the given case, not the last session's settings.
+    let explicit = fresh
+        || bench_frames.is_some()
+        || case.case.is_some()
+        || !case.set.is_empty()
+        || case.preset != "paper";
+    let case = case.resolve()?;
+    if let Some(p) = playback {
+        if !(p.is_finite() && p > 0.0 && p <= 10.0) {
+            bail!("--playback = {p}: expected a number in (0, 10]");
+        }
+    }
+    if let Some(w) = plot_window_tau {
+        if !(w.is_finite() && w > 0.0) {
+            bail!("--plot-window-tau = {w}: expected a number > 0");
+        }
+    }
+    let Some(frames) = bench_frames else {
+        return start_app(
+            explicit.then_some(case),
+            playback,
+            plot_window_tau,
+            None,
+            AppStart {
+                presentation,
+                plain_lines,
+            },
+        );
+    };
+    let result = Arc::new(Mutex::new(None));
+    start_app(
+        Some(case),
+        playback,
+        Some(plot_window_tau.unwrap_or(BENCH_PLOT_WINDOW_TAU)),
+        Some((frames, result.clone())),
+        AppStart {
+            presentation,
+            plain_lines,
+        },
+    )?;
+    let measured = result
+        .lock()
+        .map_err(|_| anyhow::anyhow!("the frame benchmark's result was poisoned"))?
+        .clone();
+    let Some(r) = measured else {
+        bail!("the app closed before {frames} frames were measured");
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "{} frames at {} x {} on {}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms",
+            r.frames, r.width, r.height, r.adapter, r.median_frame_ms, r.p95_frame_ms, r.median_ui_cpu_ms
+        );
+    }
+    Ok(())
+}
+
+/// How the app starts, beyond its settings.
+pub(super) struct AppStart {
+    presentation: bool,
+    plain_lines: bool,
+}
+
+/// Plot window of `app --bench-frames` unless --plot-window-tau says otherwise.
+pub(super) const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
+
+type FrameBenchSlot = Arc<Mutex<Option<panel_flutter::app::frame_bench::FrameBenchResult>>>;
+
+pub(super) fn start_app(
+    case: Option<Case>,
+    playback: Option<f64>,
+    plot_window_tau: Option<f64>,
+    bench: Option<(usize, FrameBenchSlot)>,
+    start: AppStart,
+) -> Result<()> {
+    let options = eframe::NativeOptions {
+        viewport: eframe::egui::ViewportBuilder::default()
+            .with_inner_size([1280.0, 800.0])
+            .with_min_inner_size([900.0, 600.0])
+            .with_title("panel-flutter"),
+        // A benchmark leaves the user's saved settings alone.
+        persist_window: bench.is_none(),
+        ..Default::default()
+    };
+    eframe::run_native(
+        "panel-flutter",
+        options,
+        Box::new(move |cc| {
+            let mut settings = match case {
+                Some(case) => {
+                    let mut settings = panel_flutter::app::AppSettings::default();
+                    settings.controller.v_max = case.v_max();
+                    settings.controller.r = case.control.r;
+                    settings.controller.zeta = case.control.zeta;
+                    settings.controller.kind = case.control.controller;
+                    settings.case = case;
+                    settings
+                }
+                None => panel_flutter::app::PanelApp::stored_settings(cc),
+            };
+            if let Some(p) = playback {
+                settings.playback = p;
+            }
+            if let Some(w) = plot_window_tau {
+                settings.window_tau = w;
+            }
+            if start.plain_lines {
+                settings.view.plain_lines_in_software = true;
+            }
+            let mut app = panel_flutter::app::PanelApp::with_settings(cc, settings);
+            if let Some((frames, slot)) = bench {
+                app.bench_frames(frames, slot);
+            }
+            if start.presentation {
+                app.set_presentation(true);
+            }
+            Ok(Box::new(app))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("the app could not start: {e}"))
+}

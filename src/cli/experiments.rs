@@ -1,0 +1,369 @@
+//! The time-domain experiments: `simulate`, `lambda-max`, `compare`, `integrators`, `bifurcation`.
+
+use super::*;
+
+/// The arguments of `lambda-max`.
+#[derive(Args)]
+pub(super) struct LambdaMaxArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// lqr or fl (default: the case's control.controller, else lqr).
+    #[arg(long)]
+    controller: Option<String>,
+    /// Upper end of the scan.
+    #[arg(long, default_value_t = panel_flutter::experiment::LMAX_SCAN_TO)]
+    lambda_to: f64,
+    /// Grid step of the scan in lambda (default: 1 % of lambda_cr).
+    #[arg(long)]
+    resolution: Option<f64>,
+    /// Bisect each boundary until its bracket is narrower than this fraction of it.
+    #[arg(long, default_value_t = panel_flutter::experiment::LMAX_TOLERANCE)]
+    tolerance: f64,
+    /// Switch-on phases per lambda (spread over one limit-cycle period); a lambda counts as
+    /// suppressed when every phase is.
+    #[arg(long, default_value_t = 1)]
+    phases: usize,
+    /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+    #[arg(long)]
+    sample_rate_hz: Option<f64>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
+    let LambdaMaxArgs {
+        case,
+        controller,
+        lambda_to,
+        resolution,
+        tolerance,
+        phases,
+        sample_rate_hz,
+        json,
+    } = args;
+    let mut case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
+    note_model_assumptions(&case);
+    if controller.is_none() && case.control.controller == ControllerKind::None {
+        case.control.controller = ControllerKind::Lqr;
+    }
+    if phases == 0 {
+        bail!("--phases = 0: expected an integer >= 1");
+    }
+    let built = BuiltCase::build(&case)?;
+    let options = experiment::LambdaMaxOptions {
+        lambda_to,
+        resolution,
+        tolerance,
+        phases,
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new_spinner();
+    let result = experiment::lambda_max(&built, &case, &options, &|t| {
+        bar.set_message(format!(
+            "lambda {:.1}: {}",
+            t.lambda,
+            if t.suppressed {
+                "suppressed"
+            } else {
+                "not suppressed"
+            }
+        ));
+        bar.tick();
+    })?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print_lambda_max(&result);
+    }
+    Ok(())
+}
+
+/// The arguments of `compare`.
+#[derive(Args)]
+pub(super) struct CompareArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// lambda of the experiment (default: the case's aero.lambda).
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// Switch-on phases spread over one limit-cycle period.
+    #[arg(long, default_value_t = panel_flutter::experiment::DEFAULT_PHASES)]
+    phases: usize,
+    /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+    #[arg(long)]
+    sample_rate_hz: Option<f64>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_compare(args: CompareArgs) -> Result<()> {
+    let CompareArgs {
+        case,
+        lambda,
+        phases,
+        sample_rate_hz,
+        json,
+    } = args;
+    let case = case.resolve_with(None, sample_rate_hz)?;
+    note_model_assumptions(&case);
+    if phases == 0 {
+        bail!("--phases = 0: expected an integer >= 1");
+    }
+    let lambda = lambda.unwrap_or(case.aero.lambda);
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        bail!("--lambda = {lambda}: expected a finite number >= 0");
+    }
+    let result = experiment::compare(&case, lambda, phases)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print_comparison(&result);
+    }
+    Ok(())
+}
+
+/// The arguments of `integrators`.
+#[derive(Args)]
+pub(super) struct IntegratorsArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Length of each run in tau.
+    #[arg(long, default_value_t = 2000.0)]
+    duration_tau: f64,
+    /// Largest |limit-cycle amplitude error| (w/h) that counts as accurate.
+    #[arg(long, default_value_t = 1e-4)]
+    target: f64,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_integrators(args: IntegratorsArgs) -> Result<()> {
+    let IntegratorsArgs {
+        case,
+        duration_tau,
+        target,
+        json,
+    } = args;
+    let case = case.resolve()?;
+    if !(duration_tau.is_finite() && duration_tau > 0.0) {
+        bail!("--duration-tau = {duration_tau}: expected a finite number > 0");
+    }
+    let result =
+        panel_flutter::integrators::compare_integrators(&case, duration_tau, target, |stage| {
+            eprintln!("running {stage}")
+        })?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        print_integrators(&result);
+    }
+    Ok(())
+}
+
+/// The arguments of `simulate`.
+#[derive(Args)]
+pub(super) struct SimulateArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// Length of the run in tau = omega0 t.
+    #[arg(long, default_value_t = 100.0)]
+    duration_tau: f64,
+    /// Controller: none, lqr or fl (default: the case's control.controller). It acts from
+    /// tau = 0 unless --switch-on-tau (or control.switch_on_tau) says later.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Run open loop until this tau, then switch the controller on (the note's experiment).
+    #[arg(long)]
+    switch_on_tau: Option<f64>,
+    /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
+    #[arg(long)]
+    sample_rate_hz: Option<f64>,
+    /// Time history to CSV: tau, t_s, w_over_h, voltage_v, eta_1..eta_N.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Keep every k-th step in the CSV.
+    #[arg(long, default_value_t = 1)]
+    csv_every: usize,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Rerun recording (.rrd) of the run: time series and the panel surface.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+}
+
+pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
+    let SimulateArgs {
+        case,
+        duration_tau,
+        controller,
+        switch_on_tau,
+        sample_rate_hz,
+        csv,
+        csv_every,
+        json,
+        rrd,
+    } = args;
+    let case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
+    note_model_assumptions(&case);
+    let switch_on_tau =
+        switch_on_tau.or((case.control.switch_on_tau > 0.0).then_some(case.control.switch_on_tau));
+    if switch_on_tau.is_some() && case.control.controller == ControllerKind::None {
+        bail!("--switch-on-tau needs a controller (--controller lqr or fl)");
+    }
+    let built = BuiltCase::build(&case)?;
+    let mut sim = experiment::simulation_for(&built, &case)?;
+    warn_if_slow(&sim, duration_tau);
+    let omega0 = built.model.omega0;
+    let expected_rows = (duration_tau / sim.dt() / csv_every.max(1) as f64) as usize + 1;
+    // Both exports are written while the run goes, so memory does not grow with it.
+    let mut csv_file = match &csv {
+        Some(path) => {
+            let mut f = PartialFile::create(path)?;
+            f.write_all(csv_header(&built).as_bytes())?;
+            Some(f)
+        }
+        None => None,
+    };
+    let mut recorder = match &rrd {
+        Some(path) => Some(panel_flutter::record::RunRecorder::create(
+            &built,
+            path,
+            case.control.controller,
+            switch_on_tau,
+            expected_rows,
+        )?),
+        None => None,
+    };
+    let bar = progress_bar(100, "simulate");
+    let options = RunOptions {
+        record_every: if csv.is_some() || rrd.is_some() {
+            csv_every.max(1)
+        } else {
+            usize::MAX
+        },
+        switch_on_tau,
+        ..RunOptions::new(duration_tau)
+    };
+    let mut rows_written = 0usize;
+    let mut summary = experiment::run_with(
+        &mut sim,
+        &options,
+        |f| bar.set_position((f * 100.0) as u64),
+        &mut |r| {
+            if let (Some(f), Some(path)) = (csv_file.as_mut(), csv.as_ref()) {
+                f.write_all(csv_line(r, omega0).as_bytes())
+                    .map_err(|source| panel_flutter::PanelError::Io {
+                        path: path.display().to_string(),
+                        source,
+                    })?;
+            }
+            if let Some(rec) = recorder.as_mut() {
+                rec.log_row(r);
+            }
+            rows_written += 1;
+            Ok(())
+        },
+    )?;
+    bar.finish_and_clear();
+    if let Some(rec) = recorder {
+        let written = rec.finish()?;
+        eprintln!(
+            "wrote the Rerun recording {} (Rerun {})",
+            written.display(),
+            panel_flutter::record::RERUN_VERSION
+        );
+    }
+    if let (Some(f), Some(path)) = (csv_file, csv.as_ref()) {
+        f.finish()?;
+        eprintln!("wrote {rows_written} rows to {}", path.display());
+    }
+    summary.controller = format!("{:?}", case.control.controller).to_lowercase();
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
+    if json {
+        let mut value = serde_json::to_value(&summary)?;
+        if let (Some(map), Some(kib)) = (value.as_object_mut(), peak_rss_kib()) {
+            map.insert("process_peak_rss_kib".into(), kib.into());
+        }
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        print_summary(&summary);
+    }
+    Ok(())
+}
+
+/// The arguments of `bifurcation`.
+#[derive(Args)]
+pub(super) struct BifurcationArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// START:STOP:STEP
+    #[arg(long, default_value = "0:1200:20")]
+    lambda: String,
+    /// Length of each run in tau.
+    #[arg(long, default_value_t = 150.0)]
+    duration_tau: f64,
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn run_bifurcation(args: BifurcationArgs) -> Result<()> {
+    let BifurcationArgs {
+        case,
+        lambda,
+        duration_tau,
+        csv,
+        json,
+    } = args;
+    let case = case.resolve()?;
+    let lambdas = parse_range("--lambda", &lambda)?;
+    let built = BuiltCase::build(&case)?;
+    let bar = progress_bar(lambdas.len() as u64, "bifurcation");
+    let points = experiment::bifurcation(&built, &case, &lambdas, duration_tau, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(path) = csv {
+        let mut text =
+            String::from("lambda,lco_amplitude_w_over_h,lco_omega_over_omega0,settled,diverged\n");
+        for p in &points {
+            text.push_str(&format!(
+                "{},{:.9e},{},{},{}\n",
+                p.lambda,
+                p.lco_amplitude_w_over_h,
+                p.lco_omega_over_omega0
+                    .map_or(String::new(), |w| format!("{w:.9e}")),
+                p.settled,
+                p.diverged.is_some()
+            ));
+        }
+        write_atomically(&path, text.as_bytes())?;
+        eprintln!("wrote {} points to {}", points.len(), path.display());
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&points)?);
+    } else {
+        println!(
+            "{:>10} {:>14} {:>14} {:>8}",
+            "lambda", "W_max/h", "omega/omega0", "settled"
+        );
+        for p in &points {
+            println!(
+                "{:>10.2} {:>14.5} {:>14} {:>8}{}",
+                p.lambda,
+                p.lco_amplitude_w_over_h,
+                opt(p.lco_omega_over_omega0, 3),
+                p.settled,
+                if p.diverged.is_some() {
+                    "  diverged"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    Ok(())
+}
