@@ -16,6 +16,10 @@ pub struct FrameBenchResult {
     pub p95_frame_ms: f64,
     /// CPU time of the UI code per frame (eframe's `cpu_usage`), ms.
     pub median_ui_cpu_ms: f64,
+    /// How far the simulation was behind its playback speed, wall-clock ms (95th percentile).
+    pub p95_lag_ms: f64,
+    /// The explorer job that ran through the measured frames (`--bench-during`), if any.
+    pub during: Option<String>,
     pub frames: usize,
     /// The wgpu adapter, e.g. "llvmpipe (LLVM 19.1.7, 256 bits) (Vulkan)".
     pub adapter: String,
@@ -30,7 +34,9 @@ pub struct FrameBench {
     last: Option<web_time::Instant>,
     frame_ms: Vec<f64>,
     cpu_ms: Vec<f64>,
+    lag_ms: Vec<f64>,
     pub adapter: String,
+    pub during: Option<String>,
     pub result: Arc<Mutex<Option<FrameBenchResult>>>,
 }
 
@@ -51,14 +57,23 @@ impl FrameBench {
             last: None,
             frame_ms: Vec::with_capacity(frames),
             cpu_ms: Vec::with_capacity(frames),
+            lag_ms: Vec::with_capacity(frames),
             adapter: String::new(),
+            during: None,
             result,
         }
     }
 
-    /// Called at the start of every frame; `live`: the simulation is running. Returns true
-    /// once enough frames are measured (the app then closes).
-    pub fn frame(&mut self, live: bool, ui_cpu_s: Option<f64>, size: [u32; 2]) -> bool {
+    /// Called at the start of every frame; `live`: the simulation is running (and the job of
+    /// `--bench-during` too); `lag_s`: how far the simulation is behind. Returns true once
+    /// enough frames are measured (the app then closes).
+    pub fn frame(
+        &mut self,
+        live: bool,
+        ui_cpu_s: Option<f64>,
+        lag_s: Option<f64>,
+        size: [u32; 2],
+    ) -> bool {
         let now = web_time::Instant::now();
         if !live {
             self.last = Some(now);
@@ -74,19 +89,32 @@ impl FrameBench {
             if let Some(cpu) = ui_cpu_s {
                 self.cpu_ms.push(cpu * 1e3);
             }
+            if let Some(lag) = lag_s {
+                self.lag_ms.push(lag * 1e3);
+            }
         }
         self.last = Some(now);
         if self.frame_ms.len() < self.target {
             return false;
         }
+        self.finish(size);
+        true
+    }
+
+    /// Ends the measurement with the frames so far (the job of `--bench-during` ended first).
+    pub fn finish(&mut self, size: [u32; 2]) {
         let mut frames = self.frame_ms.clone();
         frames.sort_by(f64::total_cmp);
         let mut cpu = self.cpu_ms.clone();
         cpu.sort_by(f64::total_cmp);
+        let mut lag = self.lag_ms.clone();
+        lag.sort_by(f64::total_cmp);
         let result = FrameBenchResult {
             median_frame_ms: quantile(&frames, 0.5),
             p95_frame_ms: quantile(&frames, 0.95),
             median_ui_cpu_ms: quantile(&cpu, 0.5),
+            p95_lag_ms: quantile(&lag, 0.95),
+            during: self.during.clone(),
             frames: frames.len(),
             adapter: self.adapter.clone(),
             width: size[0],
@@ -95,7 +123,6 @@ impl FrameBench {
         if let Ok(mut slot) = self.result.lock() {
             *slot = Some(result);
         }
-        true
     }
 }
 
@@ -118,10 +145,10 @@ mod tests {
         let slot = Arc::new(Mutex::new(None));
         let mut bench = FrameBench::new(5, slot.clone());
         for _ in 0..3 {
-            assert!(!bench.frame(false, None, [100, 100]));
+            assert!(!bench.frame(false, None, None, [100, 100]));
         }
         let mut calls = 0;
-        while !bench.frame(true, Some(0.002), [100, 100]) {
+        while !bench.frame(true, Some(0.002), Some(0.01), [100, 100]) {
             calls += 1;
             assert!(calls < 100);
         }
@@ -129,5 +156,6 @@ mod tests {
         let result = slot.lock().unwrap().clone().unwrap();
         assert_eq!(result.frames, 5);
         assert!((result.median_ui_cpu_ms - 2.0).abs() < 1e-9);
+        assert!((result.p95_lag_ms - 10.0).abs() < 1e-9);
     }
 }

@@ -140,6 +140,8 @@ pub struct PanelApp {
     frame_bench: Option<frame_bench::FrameBench>,
     /// Set for the whole of a frame benchmark: the settings are not saved.
     benchmarking: bool,
+    /// `app --bench-frames --bench-during VIEW`: the explorer job the frames are measured under.
+    bench_during: Option<explorer::Tab>,
     /// The page's address without its query (the web build): enables "Copy link".
     share_base: Option<String>,
     /// Frame the camera on the panel at the next 3-D frame (after a model change or a reset).
@@ -248,6 +250,7 @@ impl PanelApp {
             cpu_frame_s: None,
             frame_bench: None,
             benchmarking: false,
+            bench_during: None,
             share_base: None,
             frame_camera: true,
             presentation: None,
@@ -269,15 +272,59 @@ impl PanelApp {
 
     /// Measures `frames` frames once the simulation is live, puts the result in `result` and
     /// closes the app (`app --bench-frames`).
+    /// `app --bench-frames`: measures that many live frames, then closes; with `during`, the
+    /// explorer opens that view and the frames are measured while its job runs.
     pub fn bench_frames(
         &mut self,
         frames: usize,
         result: Arc<Mutex<Option<frame_bench::FrameBenchResult>>>,
+        during: Option<explorer::Tab>,
     ) {
         let mut bench = frame_bench::FrameBench::new(frames, result);
         bench.adapter = self.adapter.clone();
+        bench.during = during.map(|t| t.stem().to_string());
         self.frame_bench = Some(bench);
+        self.bench_during = during;
         self.benchmarking = true;
+    }
+
+    fn bench_frame(&mut self, ctx: &egui::Context) {
+        // Measured once the background lambda_max searches of the start are done: the
+        // steady state a class sees (during them the frames are slower; see the README).
+        let searches_done = self.lambda_max.iter().all(Option::is_some);
+        let mut live = self.latest.as_ref().is_some_and(|s| !s.paused) && searches_done;
+        let size = ctx.content_rect().size() * ctx.pixels_per_point();
+        let size = [size.x as u32, size.y as u32];
+        let lag = self.latest.as_ref().map(|s| s.lag_s);
+        if let (Some(tab), true) = (self.bench_during, live) {
+            let slot = tab.slot();
+            let job = slot.and_then(|s| self.jobs.get(s)).map(|j| j.running);
+            match job {
+                None => {
+                    self.explorer.tab = tab;
+                    self.start_study(tab);
+                    live = false;
+                }
+                Some(running) => {
+                    if !running {
+                        // The job ended before enough frames: what was measured is the result.
+                        if let Some(bench) = self.frame_bench.as_mut() {
+                            bench.finish(size);
+                        }
+                        self.frame_bench = None;
+                        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+                        return;
+                    }
+                }
+            }
+        }
+        let cpu = self.cpu_frame_s;
+        if let Some(bench) = self.frame_bench.as_mut() {
+            if bench.frame(live, cpu, lag, size) {
+                self.frame_bench = None;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+        }
     }
 
     fn notice(&mut self, text: impl Into<String>, error: bool) {
@@ -603,16 +650,8 @@ impl eframe::App for PanelApp {
         if self.jobs.any_running() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
         }
-        if let Some(bench) = self.frame_bench.as_mut() {
-            // Measured once the background lambda_max searches of the start are done: the
-            // steady state a class sees (during them the frames are slower; see the README).
-            let searches_done = self.lambda_max.iter().all(Option::is_some);
-            let live = self.latest.as_ref().is_some_and(|s| !s.paused) && searches_done;
-            let size = ctx.content_rect().size() * ctx.pixels_per_point();
-            if bench.frame(live, self.cpu_frame_s, [size.x as u32, size.y as u32]) {
-                self.frame_bench = None;
-                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-            }
+        if self.frame_bench.is_some() {
+            self.bench_frame(&ctx);
             ctx.request_repaint();
         }
         self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);

@@ -23,6 +23,10 @@ pub(super) struct AppArgs {
     /// With --bench-frames: print JSON.
     #[arg(long)]
     pub(super) json: bool,
+    /// With --bench-frames: open this explorer view (bifurcation, loci, vmax, map, placement),
+    /// start its job, and measure the frames while it runs.
+    #[arg(long, value_name = "VIEW")]
+    pub(super) bench_during: Option<String>,
     /// Start in presentation mode (the 3-D view large with one plot; F11 or Esc leaves).
     #[arg(long)]
     pub(super) presentation: bool,
@@ -39,12 +43,26 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         plot_window_tau,
         bench_frames,
         json,
+        bench_during,
         presentation,
         plain_lines,
     } = args;
     if json && bench_frames.is_none() {
         bail!("--json applies to --bench-frames only");
     }
+    use panel_flutter::app::explorer::Tab;
+    let during = match bench_during.as_deref() {
+        None => None,
+        Some(_) if bench_frames.is_none() => bail!("--bench-during applies to --bench-frames only"),
+        Some(name) => Some(
+            Tab::ALL
+                .into_iter()
+                .find(|t| t.slot().is_some() && t.stem() == name)
+                .with_context(|| {
+                    format!("--bench-during = {name:?}: expected bifurcation, loci, vmax, map or placement")
+                })?,
+        ),
+    };
     if bench_frames == Some(0) {
         bail!("--bench-frames = 0: expected an integer >= 1");
     }
@@ -82,7 +100,7 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         Some(case),
         playback,
         Some(plot_window_tau.unwrap_or(BENCH_PLOT_WINDOW_TAU)),
-        Some((frames, result.clone())),
+        Some((frames, result.clone(), during)),
         AppStart {
             presentation,
             plain_lines,
@@ -99,8 +117,16 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         println!(
-            "{} frames at {} x {} on {}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms",
-            r.frames, r.width, r.height, r.adapter, r.median_frame_ms, r.p95_frame_ms, r.median_ui_cpu_ms
+            "{} frames at {} x {} on {}{}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms, simulation lag 95th percentile {:.0} ms",
+            r.frames,
+            r.width,
+            r.height,
+            r.adapter,
+            r.during.as_ref().map_or(String::new(), |d| format!(" while the {d} job runs")),
+            r.median_frame_ms,
+            r.p95_frame_ms,
+            r.median_ui_cpu_ms,
+            r.p95_lag_ms
         );
     }
     Ok(())
@@ -116,12 +142,14 @@ pub(super) struct AppStart {
 pub(super) const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
 
 type FrameBenchSlot = Arc<Mutex<Option<panel_flutter::app::frame_bench::FrameBenchResult>>>;
+/// Frames to measure, where the result goes, and the explorer view whose job runs meanwhile.
+type FrameBenchRequest = (usize, FrameBenchSlot, Option<panel_flutter::app::explorer::Tab>);
 
 pub(super) fn start_app(
     case: Option<Case>,
     playback: Option<f64>,
     plot_window_tau: Option<f64>,
-    bench: Option<(usize, FrameBenchSlot)>,
+    bench: Option<FrameBenchRequest>,
     start: AppStart,
 ) -> Result<()> {
     let options = eframe::NativeOptions {
@@ -159,8 +187,8 @@ pub(super) fn start_app(
                 settings.view.plain_lines_in_software = true;
             }
             let mut app = panel_flutter::app::PanelApp::with_settings(cc, settings);
-            if let Some((frames, slot)) = bench {
-                app.bench_frames(frames, slot);
+            if let Some((frames, slot, during)) = bench {
+                app.bench_frames(frames, slot, during);
             }
             if start.presentation {
                 app.set_presentation(true);

@@ -190,6 +190,7 @@ pub fn run() -> Result<()> {
         plot_window_tau: None,
         bench_frames: None,
         json: false,
+        bench_during: None,
         presentation: false,
         plain_lines: false,
     }));

@@ -53,7 +53,7 @@ impl Tab {
         }
     }
 
-    fn slot(self) -> Option<Slot> {
+    pub fn slot(self) -> Option<Slot> {
         match self {
             Tab::Bifurcation => Some(Slot::Bifurcation),
             Tab::Loci => Some(Slot::Loci),
