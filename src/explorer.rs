@@ -341,8 +341,12 @@ impl Placement {
         let top = best.lambda_max.unwrap_or(0.0);
         Some(if top > base * 1.01 {
             format!(
-                "move the patch one element {}: lambda_max {:.0} -> {:.0}",
-                best.label, base, top
+                "move the patch one element {}: lambda_max {} -> {} (lambda_cr {} -> {})",
+                best.label,
+                lambda_max_text(current.lambda_max, current.note.as_deref()),
+                lambda_max_text(best.lambda_max, best.note.as_deref()),
+                current.lambda_cr.map_or("-".into(), |l| format!("{l:.0}")),
+                best.lambda_cr.map_or("-".into(), |l| format!("{l:.0}")),
             )
         } else {
             format!("no one-element move raises lambda_max above {base:.0} by more than 1 %")
@@ -520,6 +524,10 @@ fn mark_jumps(points: &[BranchPoint], other: &[BranchPoint], direction: Directio
     let n = points.len();
     let mut jumps = Vec::new();
     for k in 1..n {
+        // A diverged run has no amplitude to jump from or to.
+        if points[k].diverged || points[k - 1].diverged {
+            continue;
+        }
         let step = (amp(k) - amp(k - 1)).abs();
         if step <= JUMP_W_OVER_H {
             continue;
@@ -766,6 +774,20 @@ fn upper_roots(a: &nalgebra::DMatrix<f64>, n: usize) -> Result<Vec<nalgebra::Com
     Ok(upper)
 }
 
+/// A note that says lambda_max is only a lower bound: the scan ended still suppressed.
+pub fn at_scan_end(note: Option<&str>) -> bool {
+    note.is_some_and(|n| n.starts_with("suppressed up to the end of the scan"))
+}
+
+/// lambda_max as text: "1310", ">= 1500" at the end of the scan, "none".
+pub fn lambda_max_text(lambda_max: Option<f64>, note: Option<&str>) -> String {
+    match lambda_max {
+        Some(l) if at_scan_end(note) => format!(">= {l:.0}"),
+        Some(l) => format!("{l:.0}"),
+        None => "none".into(),
+    }
+}
+
 /// lambda_max, its bracket, and why there is none (or a caveat).
 type QuickLambdaMax = (Option<f64>, Option<[f64; 2]>, Option<String>);
 
@@ -775,7 +797,12 @@ fn lambda_max_point(
     control: &StudyControl,
 ) -> Result<QuickLambdaMax> {
     match quick_lambda_max(built, case, Some(control.cancel.clone()), &|_| {}) {
-        Ok(r) => Ok((r.lambda_max, r.bracket, r.message)),
+        // The quick search always stops at the first failure: that caveat is not news here.
+        Ok(r) => Ok((
+            r.lambda_max,
+            r.bracket,
+            r.message.filter(|m| !m.starts_with("the scan stopped")),
+        )),
         Err(PanelError::Cancelled) => Err(PanelError::Cancelled),
         Err(e) => Ok((None, None, Some(e.to_string()))),
     }

@@ -551,6 +551,8 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
         "live lambda {lambda}"
     );
     harness.get_by_label_contains(&format!("live lambda set to {lambda:.0}"));
+    let image = harness.render().expect("the bifurcation tab renders");
+    image.save(scratch("explorer-bifurcation.png")).unwrap();
 
     // The map: cancelled while it runs, then run to the end with every cell.
     harness.get_by_label("lambda_max map").click();

@@ -143,7 +143,11 @@ pub(super) const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
 
 type FrameBenchSlot = Arc<Mutex<Option<panel_flutter::app::frame_bench::FrameBenchResult>>>;
 /// Frames to measure, where the result goes, and the explorer view whose job runs meanwhile.
-type FrameBenchRequest = (usize, FrameBenchSlot, Option<panel_flutter::app::explorer::Tab>);
+type FrameBenchRequest = (
+    usize,
+    FrameBenchSlot,
+    Option<panel_flutter::app::explorer::Tab>,
+);
 
 pub(super) fn start_app(
     case: Option<Case>,

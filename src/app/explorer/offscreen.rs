@@ -59,13 +59,24 @@ pub fn render_placement(
     let headless = Headless::new()?;
     let ppp = (width as f32 / 1000.0).clamp(1.0, 2.0);
     ui_image(&headless, width, height, ppp, |ui| {
-        let w = ui.available_width().min(640.0);
+        let w = (ui.available_width() * 0.45).min(560.0);
         let ratio = (case.plate.b / case.plate.a) as f32;
         let mut drag = super::placement::DragState::default();
-        super::placement::placement_editor(ui, case, &mut drag, egui::vec2(w, w * ratio + 32.0));
-        if let StudyResult::Placement(p) = result {
-            views::placement_table(ui, p);
-        }
+        ui.label(egui::RichText::new("Actuator placement").strong());
+        ui.label(egui::RichText::new(crate::explorer::case_title(case)).small());
+        ui.horizontal_top(|ui| {
+            super::placement::placement_editor(
+                ui,
+                case,
+                &mut drag,
+                egui::vec2(w, w * ratio + 32.0),
+            );
+            ui.vertical(|ui| {
+                if let StudyResult::Placement(p) = result {
+                    views::placement_table(ui, p);
+                }
+            });
+        });
     })
 }
 

@@ -460,14 +460,20 @@ pub fn map_plot(ui: &mut egui::Ui, m: &LambdaMaxMap, height: f32) -> Option<Pick
                         .stroke(egui::Stroke::new(0.5, egui::Color32::WHITE)),
                     );
                     if own.is_some() {
-                        let text = cell.lambda_max.map_or("none".into(), |l| format!("{l:.0}"));
+                        let text =
+                            crate::explorer::lambda_max_text(cell.lambda_max, cell.note.as_deref());
+                        let luma = 0.299 * fill.r() as f32
+                            + 0.587 * fill.g() as f32
+                            + 0.114 * fill.b() as f32;
+                        let ink = if luma > 150.0 {
+                            egui::Color32::BLACK
+                        } else {
+                            egui::Color32::WHITE
+                        };
                         p.text(Text::new(
                             "lambda_max",
                             egui_plot::PlotPoint::new(*v, *ratio),
-                            egui::RichText::new(text)
-                                .color(egui::Color32::WHITE)
-                                .size(16.0)
-                                .strong(),
+                            egui::RichText::new(text).color(ink).size(16.0).strong(),
                         ));
                     }
                 }
@@ -514,8 +520,11 @@ pub fn placement_table(ui: &mut egui::Ui, p: &Placement) {
                 ui.label(format!("{:.0}-{:.0}", c.patch.y0 * 1e3, c.patch.y1 * 1e3));
                 ui.label(f(c.t0_cr, 2));
                 ui.label(f(c.lambda_cr, 1));
-                ui.label(f(c.lambda_max, 1))
-                    .on_hover_text(c.note.clone().unwrap_or_default());
+                ui.label(crate::explorer::lambda_max_text(
+                    c.lambda_max,
+                    c.note.as_deref(),
+                ))
+                .on_hover_text(c.note.clone().unwrap_or_default());
                 ui.end_row();
             }
         });
