@@ -17,6 +17,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 limit_ms=${WEB_FIRST_FRAME_LIMIT_MS:-3000}
 out=target/web-test
+# Logs of an earlier run would satisfy the waits below before the browser writes anything.
+rm -rf "$out"
 mkdir -p "$out"
 
 bash scripts/install-system-deps.sh --web
@@ -61,7 +63,18 @@ timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --
   --remote-debugging-port=0 "$url" >"$out/chromium-start.log" 2>&1 &
 browser=$!
 for _ in $(seq 3000); do
-  grep -q "panel-flutter lambda_max lqr" "$out/chromium-start.log" && break
+  grep -qs "panel-flutter lambda_max lqr" "$out/chromium-start.log" && break
+  sleep 0.1
+done
+kill "$browser" 2>/dev/null || true
+wait "$browser" 2>/dev/null || true
+
+# An explorer view opened by the link: its job runs in a Web Worker and reports back.
+timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
+  --remote-debugging-port=0 "http://127.0.0.1:$port/index.html?view=loci" >"$out/chromium-view.log" 2>&1 &
+browser=$!
+for _ in $(seq 3000); do
+  grep -qs "panel-flutter view loci" "$out/chromium-view.log" && break
   sleep 0.1
 done
 kill "$browser" 2>/dev/null || true
@@ -73,6 +86,9 @@ lambda_cr=$(target/release/panel-flutter analyze --json | python3 -c 'import jso
 resolution=$(python3 -c "print(0.05 * $lambda_cr)")
 native=$(target/release/panel-flutter lambda-max --controller lqr --resolution "$resolution" --tolerance 0.01 --json 2>/dev/null \
   | python3 -c 'import json, sys; print(json.load(sys.stdin)["lambda_max"])')
+
+# The same loci natively (the app's default grid, 0:1200:5).
+target/release/panel-flutter render --view loci --out "$out/loci.png" --csv "$out/loci.csv" 2>/dev/null
 
 python3 - "$out" "$limit_ms" "$native" <<'EOF'
 import re, struct, sys, zlib
@@ -168,6 +184,20 @@ if m:
         failures.append(f"lambda_max in the browser {web:.1f} differs from the native {native:.1f} by more than 1 %")
 else:
     failures.append("the LQR lambda_max readout never arrived from the Web Worker")
+
+rows = [l.split(",") for l in open(f"{out}/loci.csv") if not l.startswith("#")][1:]
+unstable = sorted(float(r[4]) for r in rows if r[0] == "open loop" and float(r[5]) > 1e-9)
+native_unstable = unstable[0] if unstable else None
+log = open(f"{out}/chromium-view.log", encoding="utf-8", errors="replace").read()
+m = re.search(r"panel-flutter view loci = first unstable open loop at ([0-9.]+|none) after (\d+) progress reports", log)
+if m:
+    print(f"root loci from the Web Worker: first unstable at {m.group(1)} after {m.group(2)} progress reports, natively {native_unstable}")
+    if m.group(1) == "none" or float(m.group(1)) != native_unstable:
+        failures.append(f"the browser's loci ({m.group(1)}) differ from the native ones ({native_unstable})")
+    if int(m.group(2)) == 0:
+        failures.append("the loci job reported no progress")
+else:
+    failures.append("the loci view opened by ?view=loci never reported its job")
 
 if failures:
     print("web test FAILED:\n  " + "\n  ".join(failures))

@@ -1185,6 +1185,17 @@ impl StudyResult {
     }
 }
 
+impl Loci {
+    /// The first lambda of the grid at which a root of the loop `name` has a positive real
+    /// part (None when the loop is stable over the whole grid).
+    pub fn first_unstable_lambda(&self, name: &str) -> Option<f64> {
+        let set = self.loops.iter().find(|s| s.name == name)?;
+        (0..self.lambdas.len())
+            .find(|&k| set.roots.iter().any(|b| b[k][0] > 1e-9))
+            .map(|k| self.lambdas[k])
+    }
+}
+
 /// -Re/|z|: the damping ratio of a root (positive: decaying).
 pub fn damping_ratio(re: f64, im: f64) -> f64 {
     let norm = re.hypot(im);

@@ -498,6 +498,8 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
         e.map.v_max = vec![100.0, 250.0];
         e.map.t0_ratio = vec![0.0, 0.5];
         e.placement.controller = ControllerKind::Fl;
+        e.vmax.v_max = vec![100.0, 250.0];
+        e.vmax.controllers = vec![ControllerKind::Fl];
     }
 
     // Opening a view starts its job; it reports progress and its result appears.
@@ -592,6 +594,23 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
         panic!("no loci")
     };
     assert_eq!(l.loops.len(), 3);
+
+    // lambda_max against V_max: one point per voltage limit, FL's the same at both.
+    harness.get_by_label("lambda_max vs V_max").click();
+    wait_for(&mut harness, "the V_max curve", &finished(Slot::Vmax));
+    let Some(StudyResult::Vmax(v)) = harness
+        .state()
+        .jobs()
+        .get(Slot::Vmax)
+        .unwrap()
+        .result
+        .clone()
+    else {
+        panic!("no V_max curve")
+    };
+    let points = &v.curves[0].points;
+    assert_eq!(points.len(), 2);
+    assert_eq!(points[0].lambda_max, points[1].lambda_max);
 
     // Mode shapes: a picked mode is animated.
     harness.get_by_label("Mode shapes").click();

@@ -79,12 +79,11 @@ impl PanelApp {
 
     /// The case as the app runs it: the controller settings of the controls applied.
     pub fn case_for_saving(&self) -> Case {
-        let mut case = self.settings.case.clone();
-        case.control.controller = self.settings.controller.kind;
-        case.control.r = self.settings.controller.r;
-        case.control.zeta = self.settings.controller.zeta;
-        case.actuator.e_max = self.settings.controller.v_max / case.pzt.thickness;
-        case
+        super::worker::design_case(
+            &self.settings.case,
+            &self.settings.controller,
+            self.model().map(|m| &m.built.modal),
+        )
     }
 
     /// An export of the explorer: a download in the browser, natively a file in

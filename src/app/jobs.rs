@@ -225,6 +225,8 @@ pub struct JobState {
     pub study: Study,
     pub done: usize,
     pub total: usize,
+    /// Progress reports received.
+    pub reports: usize,
     /// The latest partial result while running, the result once finished.
     pub result: Option<StudyResult>,
     pub error: Option<String>,
@@ -260,6 +262,7 @@ impl Jobs {
                 study,
                 done: 0,
                 total: 0,
+                reports: 0,
                 result: None,
                 error: None,
                 running: true,
@@ -302,6 +305,7 @@ impl Jobs {
             };
             match event {
                 JobEvent::Progress { progress, .. } => {
+                    job.reports += 1;
                     job.done = progress.done;
                     job.total = progress.total;
                     if progress.partial.is_some() {

@@ -40,6 +40,8 @@ pub struct AppSettings {
     /// Length of the plotted history, tau.
     pub window_tau: f64,
     pub case_path: String,
+    /// The tab shown: "live" or an explorer view (`explorer::Tab::stem`).
+    pub tab: String,
 }
 
 impl Default for AppSettings {
@@ -60,6 +62,7 @@ impl Default for AppSettings {
             camera: OrbitCamera::default(),
             window_tau: 2.0,
             case_path: "panel.toml".into(),
+            tab: "live".into(),
         }
     }
 }
@@ -173,6 +176,7 @@ impl PanelApp {
     pub fn with_settings(cc: &eframe::CreationContext<'_>, settings: AppSettings) -> PanelApp {
         cc.egui_ctx.set_theme(egui::Theme::Light);
         style_for_projector(&cc.egui_ctx);
+        let explorer = explorer::ExplorerState::opened_on(&settings.tab);
         let render_available = match cc.wgpu_render_state.as_ref() {
             Some(rs) => {
                 view3d::install(rs);
@@ -243,7 +247,7 @@ impl PanelApp {
             screenshot_png: Arc::new(Mutex::new(None)),
             web_files: None,
             jobs: jobs::Jobs::default(),
-            explorer: explorer::ExplorerState::default(),
+            explorer,
             render_available,
             software_adapter,
             frame_dt: 0.0,

@@ -48,6 +48,9 @@ pub fn encode(settings: &AppSettings) -> String {
         format!("pitch={}", round(f64::from(cam.pitch), 3)),
         format!("distance={}", round(f64::from(cam.distance), 3)),
     ]);
+    if settings.tab != "live" {
+        parts.push(format!("view={}", settings.tab));
+    }
     if settings.case.channel_count() > 1 {
         let channels: Vec<String> = settings
             .case
@@ -163,6 +166,13 @@ pub fn decode(query: &str, base: &AppSettings) -> (AppSettings, Vec<String>) {
                 }
             }
             "channels" => apply_channels(&mut s.case, v, &mut notices),
+            "view" => match super::explorer::Tab::from_stem(v) {
+                Some(tab) => s.tab = tab.stem().to_string(),
+                None => notices.push(format!(
+                    "link parameter `view={v}` ignored: expected one of {}",
+                    super::explorer::Tab::ALL.map(|t| t.stem()).join(", ")
+                )),
+            },
             other => notices.push(format!("unknown link parameter `{other}` ignored")),
         }
     }
@@ -239,8 +249,15 @@ mod tests {
         s.controller.zeta = 0.5;
         s.controller.v_max = 180.0;
         s.camera.yaw = 0.4;
+        s.tab = "map".into();
         let (back, notices) = decode(&encode(&s), &AppSettings::default());
         assert!(notices.is_empty(), "{notices:?}");
+        assert_eq!(back.tab, "map");
+        let (_, notices) = decode("view=sideways", &AppSettings::default());
+        assert!(
+            notices[0].contains("view=sideways") && notices[0].contains("bifurcation"),
+            "{notices:?}"
+        );
         assert_eq!(back.case.aero.lambda, 512.5);
         assert_eq!(back.t0_ratio, 0.3);
         assert_eq!(back.controller.kind, ControllerKind::Fl);

@@ -133,6 +133,29 @@ pub fn readout_lambda_max(
         })
 }
 
+/// The case as the controls set it: the controller, R, zeta, V_max and the FL target
+/// frequencies (the modal ones times the controls' w_n/Omega, when `modal` is known).
+pub fn design_case(
+    case: &Case,
+    controller: &ControllerSettings,
+    modal: Option<&crate::modal::ModalModel>,
+) -> Case {
+    let mut c = case.clone();
+    c.control.controller = controller.kind;
+    c.control.r = controller.r;
+    c.control.zeta = controller.zeta;
+    c.control.omega_n = match modal {
+        Some(modal) if (controller.omega_n_scale - 1.0).abs() > 1e-12 => modal
+            .omega2
+            .iter()
+            .map(|w2| w2.sqrt() * controller.omega_n_scale)
+            .collect(),
+        _ => Vec::new(),
+    };
+    c.actuator.e_max = controller.v_max / c.pzt.thickness;
+    c
+}
+
 /// Quiet time after a settings change before lambda_max is searched again.
 const LAMBDA_MAX_DEBOUNCE_S: f64 = 0.6;
 /// Largest slice of wall-clock time a lagging simulation tries to catch up on.
@@ -251,22 +274,11 @@ impl WorkerCore {
     }
 
     fn design_case(&self) -> Case {
-        let mut c = self.case.clone();
-        c.control.controller = self.controller.kind;
-        c.control.r = self.controller.r;
-        c.control.zeta = self.controller.zeta;
-        c.control.omega_n = match &self.info {
-            Some(info) if (self.controller.omega_n_scale - 1.0).abs() > 1e-12 => info
-                .built
-                .modal
-                .omega2
-                .iter()
-                .map(|w2| w2.sqrt() * self.controller.omega_n_scale)
-                .collect(),
-            _ => Vec::new(),
-        };
-        c.actuator.e_max = self.controller.v_max / c.pzt.thickness;
-        c
+        design_case(
+            &self.case,
+            &self.controller,
+            self.info.as_ref().map(|i| &i.built.modal),
+        )
     }
 
     fn apply_controller(&mut self) {

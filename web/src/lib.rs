@@ -23,6 +23,8 @@ mod entry {
         first_frame_reported: bool,
         /// The LQR lambda_max readout has been reported.
         lambda_max_reported: bool,
+        /// The job of the explorer view the link opened has been reported.
+        view_reported: bool,
     }
 
     impl WebApp {
@@ -50,6 +52,42 @@ mod entry {
             {
                 let _ = body.set_attribute("data-lambda-max-lqr", &text);
             }
+        }
+
+        /// The explorer view a link opened (`?view=loci`), once its Web Worker job is done: to
+        /// the console with the number of progress reports (read by scripts/web-test.sh). For
+        /// the loci, the first lambda of the grid where the open loop is unstable.
+        fn report_view(&mut self) {
+            use panel_flutter::explorer::StudyResult;
+            let tab = self.inner.explorer().tab;
+            let Some(slot) = tab.slot() else {
+                return;
+            };
+            if self.view_reported {
+                return;
+            }
+            let Some(job) = self.inner.jobs().get(slot).filter(|j| !j.running) else {
+                return;
+            };
+            self.view_reported = true;
+            let text = match (&job.result, &job.error) {
+                (Some(StudyResult::Loci(l)), _) => format!(
+                    "first unstable open loop at {}",
+                    l.first_unstable_lambda("open loop")
+                        .map_or("none".into(), |x| format!("{x}"))
+                ),
+                (Some(_), _) => "done".into(),
+                (None, Some(e)) => format!("failed ({e})"),
+                (None, None) => "no result".into(),
+            };
+            web_sys::console::log_1(
+                &format!(
+                    "panel-flutter view {} = {text} after {} progress reports",
+                    tab.stem(),
+                    job.reports
+                )
+                .into(),
+            );
         }
 
         /// Once the simulation is live: the time since the page started loading goes to the
@@ -83,6 +121,7 @@ mod entry {
             self.inner.ui(ui, frame);
             self.report_first_frame();
             self.report_lambda_max();
+            self.report_view();
             let title = share::title(&self.inner.settings);
             if title != self.title {
                 if let Some(document) = web_sys::window().and_then(|w| w.document()) {
@@ -369,6 +408,7 @@ mod entry {
                             link_notices,
                             first_frame_reported: false,
                             lambda_max_reported: false,
+                            view_reported: false,
                         }))
                     }),
                 )

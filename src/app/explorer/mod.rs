@@ -64,7 +64,12 @@ impl Tab {
         }
     }
 
-    /// The file-name stem of the tab's exports.
+    /// The tab whose stem this is.
+    pub fn from_stem(stem: &str) -> Option<Tab> {
+        Tab::ALL.into_iter().find(|t| t.stem() == stem)
+    }
+
+    /// The file-name stem of the tab's exports (and its name in a share link).
     pub fn stem(self) -> &'static str {
         match self {
             Tab::Live => "live",
@@ -123,6 +128,14 @@ impl Default for ExplorerState {
 }
 
 impl ExplorerState {
+    /// The explorer showing the tab named `view` (the live view when the name is unknown).
+    pub fn opened_on(view: &str) -> ExplorerState {
+        ExplorerState {
+            tab: Tab::from_stem(view).unwrap_or(Tab::Live),
+            ..Default::default()
+        }
+    }
+
     /// Where the current view's plot was drawn last frame (screen points).
     pub fn view_rect(&self) -> Option<egui::Rect> {
         self.view_rect
@@ -170,7 +183,11 @@ pub fn tab_bar(ui: &mut egui::Ui, app: &mut PanelApp) {
 impl PanelApp {
     /// The case a study runs on: the model of the live view with the controls' settings.
     pub(crate) fn study_case(&self) -> Case {
-        let mut case = self.case_for_saving();
+        let mut case = super::worker::design_case(
+            &self.settings.case,
+            &self.settings.controller,
+            self.model().map(|m| &m.built.modal),
+        );
         case.control.controller = ControllerKind::None;
         case
     }
