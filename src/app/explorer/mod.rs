@@ -204,8 +204,7 @@ impl PanelApp {
             .as_ref()
             .filter(|m| same_model(&m.built.model.case, &case))
             .map(|m| m.built.clone());
-        let key = case.to_toml().unwrap_or_default();
-        self.explorer.job_cases.insert(slot, key);
+        self.explorer.job_cases.insert(slot, study_key(&case));
         self.jobs.start(study, &case, built);
     }
 
@@ -275,6 +274,14 @@ impl PanelApp {
     }
 }
 
+/// What a study's result depends on: the case without the live lambda (every study sweeps
+/// lambda or searches it).
+fn study_key(case: &Case) -> String {
+    let mut c = case.clone();
+    c.aero.lambda = 0.0;
+    c.to_toml().unwrap_or_default()
+}
+
 /// Two cases give the same finite-element and modal model (the controller and the operating
 /// point may differ).
 fn same_model(a: &Case, b: &Case) -> bool {
@@ -302,42 +309,51 @@ pub fn explorer_ui(ui: &mut egui::Ui, app: &mut PanelApp) {
             app.start_study(tab);
         }
     }
-    let avail = ui.available_size();
-    let live_w = (avail.x * 0.3).clamp(160.0, 420.0);
-    let view_w = (avail.x - live_w - 16.0).max(200.0);
-    ui.horizontal_top(|ui| {
-        ui.vertical(|ui| {
-            ui.set_width(view_w);
-            egui::ScrollArea::vertical()
-                .id_salt("explorer_view")
-                .max_height(avail.y - 8.0)
-                .show(ui, |ui| {
-                    ui.set_width(view_w - 12.0);
-                    view_ui(ui, app, tab, avail.y - 8.0);
-                });
-        });
-        ui.separator();
-        ui.vertical(|ui| {
-            ui.set_width(live_w);
-            ui.label(egui::RichText::new("Live").strong());
-            let h = (live_w * 0.8).min(avail.y * 0.5);
-            super::view3d::panel_view_ui(ui, app, egui::vec2(live_w, h));
-            app.lambda_slider(ui, "lambda");
-            let r = app.recent();
-            ui.label(format!(
-                "|w/h| = {:.3}   peak V = {:.0} V   saturated {:.0} %",
-                r.amplitude,
-                r.peak_v,
-                100.0 * r.saturated_fraction
-            ));
-            ui.label(format!(
-                "controller: {}   V_max = {:.0} V   T0 = {:.2} T0_cr",
-                views::controller_label(app.settings.controller.kind),
-                app.settings.controller.v_max,
-                app.settings.t0_ratio
-            ));
-        });
+    let full = ui.available_rect_before_wrap();
+    let live_w = (full.width() * 0.28).clamp(160.0, 380.0);
+    let gap = 12.0;
+    let view_rect = egui::Rect::from_min_max(
+        full.min,
+        egui::pos2(
+            (full.right() - live_w - gap).max(full.left() + 100.0),
+            full.bottom(),
+        ),
+    );
+    let live_rect =
+        egui::Rect::from_min_max(egui::pos2(view_rect.right() + gap, full.top()), full.max);
+    // Two fixed columns, each clipped to its own rectangle: a wide plot cannot cover the
+    // live panel.
+    ui.scope_builder(egui::UiBuilder::new().max_rect(view_rect), |ui| {
+        ui.set_clip_rect(view_rect);
+        egui::ScrollArea::vertical()
+            .id_salt("explorer_view")
+            .show(ui, |ui| {
+                ui.set_width(view_rect.width() - 14.0);
+                view_ui(ui, app, tab, view_rect.height());
+            });
     });
+    ui.scope_builder(egui::UiBuilder::new().max_rect(live_rect), |ui| {
+        ui.set_clip_rect(live_rect);
+        ui.label(egui::RichText::new("Live").strong());
+        let w = live_rect.width();
+        let h = (w * 0.8).min(full.height() * 0.5);
+        super::view3d::panel_view_ui(ui, app, egui::vec2(w, h));
+        ui.spacing_mut().slider_width = (w - 150.0).max(60.0);
+        app.lambda_slider(ui, "lambda");
+        let r = app.recent();
+        ui.label(format!(
+            "|w/h| = {:.3}, peak V = {:.0} V",
+            r.amplitude, r.peak_v
+        ));
+        ui.label(format!("saturated {:.0} %", 100.0 * r.saturated_fraction));
+        ui.label(format!(
+            "{}, V_max = {:.0} V, T0 = {:.2} T0_cr",
+            views::controller_label(app.settings.controller.kind),
+            app.settings.controller.v_max,
+            app.settings.t0_ratio
+        ));
+    });
+    ui.allocate_rect(full, egui::Sense::hover());
 }
 
 fn view_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, height: f32) {
@@ -434,7 +450,7 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
                 (Some(e), false) => format!("{e} after {seconds:.1} s"),
                 (None, false) => format!("done in {seconds:.1} s"),
             });
-            let current = app.study_case().to_toml().unwrap_or_default();
+            let current = study_key(&app.study_case());
             if app.explorer.job_cases.get(&slot) != Some(&current) {
                 ui.colored_label(
                     egui::Color32::from_rgb(190, 100, 0),
