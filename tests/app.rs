@@ -2,7 +2,11 @@
 //! against a committed reference image, the whole app driven through its accessibility tree,
 //! the worker's command handling and divergence report, and a Rerun recording read back.
 
+mod common;
+
 use std::path::PathBuf;
+
+use common::image_difference;
 
 use egui_kittest::kittest::Queryable;
 
@@ -22,24 +26,6 @@ fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("panel-flutter-app-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-/// Mean absolute channel difference (0..255) and the fraction of pixels off by more than 48.
-fn image_difference(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, f64) {
-    assert_eq!(a.dimensions(), b.dimensions());
-    let mut sum = 0u64;
-    let mut bad = 0usize;
-    for (p, q) in a.pixels().zip(b.pixels()) {
-        let d: Vec<u32> = (0..3)
-            .map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs())
-            .collect();
-        sum += d.iter().map(|&x| x as u64).sum::<u64>();
-        if d.iter().any(|&x| x > 48) {
-            bad += 1;
-        }
-    }
-    let n = (a.width() * a.height()) as f64;
-    (sum as f64 / (3.0 * n), bad as f64 / n)
 }
 
 #[test]

@@ -2,6 +2,8 @@
 //! documented keys, exports land whole, and wrong input is an error that names the key, the
 //! value and what is allowed (never a panic).
 
+mod common;
+
 use std::process::Command;
 
 fn panel(args: &[&str]) -> (bool, String, String) {
@@ -810,17 +812,7 @@ fn assert_matches_reference(image_path: &std::path::Path, reference: &str) {
         .unwrap_or_else(|e| panic!("reference {reference} (UPDATE_SNAPSHOTS=1 writes it): {e}"))
         .to_rgba8();
     assert_eq!(image.dimensions(), expected.dimensions(), "{reference}");
-    let mut sum = 0u64;
-    let mut far = 0usize;
-    for (p, q) in image.pixels().zip(expected.pixels()) {
-        let d: Vec<u32> = (0..3)
-            .map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs())
-            .collect();
-        sum += d.iter().map(|&x| x as u64).sum::<u64>();
-        far += usize::from(d.iter().any(|&x| x > 48));
-    }
-    let n = (image.width() * image.height()) as f64;
-    let (mean, far) = (sum as f64 / (3.0 * n), far as f64 / n);
+    let (mean, far) = common::image_difference(&image, &expected);
     assert!(
         mean < 2.0 && far < 0.01,
         "{reference}: mean difference {mean:.2}/255, {:.2} % of pixels far off",

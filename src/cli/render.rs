@@ -300,7 +300,7 @@ pub(super) fn render_explorer_view(
             patch: 0,
             controller: controller.unwrap_or(ControllerKind::Lqr),
         }),
-        RenderView::Panel | RenderView::Modes => unreachable!("handled above"),
+        RenderView::Panel | RenderView::Modes => bail!("the {view:?} view has no study to run"),
     };
     let mut loci = LociOptions {
         loops: [false; 3],

@@ -314,6 +314,23 @@ impl SurfaceSampler {
         }
     }
 
+    /// The modal state of mode `k` alone (of `n`), scaled so that its peak |w/h| on the grid
+    /// is 1: what the mode-shape views draw.
+    pub fn unit_mode(&self, k: usize, n: usize) -> Vec<f64> {
+        let mut eta = vec![0.0; n];
+        if k >= n {
+            return eta;
+        }
+        eta[k] = 1.0;
+        let peak = self
+            .deflection(&eta)
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.abs()))
+            .max(1e-9) as f64;
+        eta[k] = 1.0 / peak;
+        eta
+    }
+
     /// w/h at every grid point for the modal coordinates eta.
     pub fn deflection(&self, eta: &[f64]) -> Vec<f32> {
         let mut w = vec![0.0f32; self.columns * self.rows];

@@ -252,22 +252,15 @@ impl PanelApp {
             self.explorer.animated_mode,
             self.sampler(),
         ) {
-            (Tab::Modes, Some(k), Some(sampler)) if k < live.len().max(1) => {
+            (Tab::Modes, Some(k), Some(sampler)) => {
                 let n = self.model().map_or(live.len(), |m| m.built.modal.n);
-                let mut unit = vec![0.0; n];
-                if k >= n {
-                    return live;
-                }
-                unit[k] = 1.0;
-                let peak = sampler
-                    .deflection(&unit)
-                    .iter()
-                    .fold(0.0f32, |m, v| m.max(v.abs()))
-                    .max(1e-9) as f64;
                 // One visible cycle per 1.5 s whatever the mode's frequency.
                 let phase = (time_s / 1.5 * std::f64::consts::TAU).sin();
-                unit[k] = phase / peak;
-                unit
+                sampler
+                    .unit_mode(k, n)
+                    .into_iter()
+                    .map(|v| v * phase)
+                    .collect()
             }
             _ => live,
         }

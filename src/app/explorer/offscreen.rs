@@ -99,14 +99,7 @@ pub fn render_modes(
     let sampler = crate::render::scene::SurfaceSampler::new(&built.model, modal, 96);
     let mut tiles = Vec::with_capacity(modal.n);
     for k in 0..modal.n {
-        let mut eta = vec![0.0; modal.n];
-        eta[k] = 1.0;
-        let peak = sampler
-            .deflection(&eta)
-            .iter()
-            .fold(0.0f32, |m, v| m.max(v.abs()))
-            .max(1e-9) as f64;
-        eta[k] = 1.0 / peak;
+        let eta = sampler.unit_mode(k, modal.n);
         let image = crate::render::offscreen_panel_image(built, &eta, 0.0, view, tile_w, tile_h)?;
         tiles.push(egui::ColorImage::from_rgba_unmultiplied(
             [image.width() as usize, image.height() as usize],
