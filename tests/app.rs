@@ -541,6 +541,46 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     harness.get_by_label_contains(&format!("live lambda set to {lambda:.0}"));
     let image = harness.render().expect("the bifurcation tab renders");
     image.save(scratch("explorer-bifurcation.png")).unwrap();
+    // Exports: the CSV is the result's, the PNG the plot's pixels (a crop of the frame).
+    let exported = |harness: &egui_kittest::Harness<'_, PanelApp>, ending: &str| {
+        let node = harness.get_by_label_contains(ending);
+        let text = node.value().unwrap_or_default();
+        let path = text
+            .strip_prefix("exported ")
+            .unwrap_or_else(|| panic!("not an export notice: {text}"));
+        PathBuf::from(path)
+    };
+    harness.get_by_label("Export CSV").click();
+    harness.run_steps(2);
+    let csv_path = exported(&harness, "bifurcation.csv");
+    let written = std::fs::read_to_string(&csv_path).unwrap();
+    assert_eq!(written, job.result.as_ref().unwrap().to_csv());
+    std::fs::remove_file(&csv_path).unwrap();
+    harness.get_by_label("Export PNG").click();
+    harness.run_steps(4);
+    let png_path = exported(&harness, "bifurcation.png");
+    let png = image::open(&png_path).unwrap().to_rgba8();
+    // The view's rectangle of the frame the screenshot was taken in: its width is the
+    // column's; its height changes by a line of text or two between frames.
+    let rect = harness.state().explorer().view_rect().unwrap();
+    assert!(
+        (png.width() as f32 - rect.width()).abs() <= 2.0
+            && (png.height() as f32 - rect.height()).abs() <= 40.0,
+        "the PNG is {}x{}, the plot {rect:?}",
+        png.width(),
+        png.height()
+    );
+    let colours: std::collections::HashSet<[u8; 4]> = png.pixels().map(|p| p.0).collect();
+    assert!(
+        colours.len() > 100,
+        "the exported plot has {} colours",
+        colours.len()
+    );
+    // The lambda_cr line is in it (red: 200, 30, 30).
+    assert!(png.pixels().any(|p| p[0] > 180 && p[1] < 60 && p[2] < 60));
+    std::fs::remove_file(&png_path).unwrap();
+    // The export folder, if the test made it (removed only when empty).
+    let _ = std::fs::remove_dir(panel_flutter::app::SCREENSHOT_DIR);
 
     // The map: cancelled while it runs, then run to the end with every cell.
     harness.get_by_label("lambda_max map").click();
