@@ -142,12 +142,45 @@ fn suppressed_against_open_loop(c: &mut Criterion) {
     group.finish();
 }
 
+/// The explorer's cheapest and most common studies on the default panel: the root loci on the
+/// app's grid, and one lambda_max readout (a V_max curve point or a map cell).
+fn explorer_studies(c: &mut Criterion) {
+    use panel_flutter::explorer::{run_study_on, LociSpec, Study, StudyControl};
+    let mut group = c.benchmark_group("explorer");
+    group.sample_size(10);
+    let case = Case::paper();
+    let built = BuiltCase::build(&case).expect("build");
+    let control = StudyControl {
+        cancel: Default::default(),
+        report: &|_| {},
+    };
+    let studies = [
+        (
+            "root loci 0:1200:5, three loops",
+            Study::Loci(LociSpec::default()),
+        ),
+        (
+            "lambda_max readout, LQR",
+            Study::LambdaMax {
+                controller: ControllerKind::Lqr,
+            },
+        ),
+    ];
+    for (name, study) in studies {
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(run_study_on(&built, &case, &study, &control).expect("study")))
+        });
+    }
+    group.finish();
+}
+
 criterion_group!(
     benches,
     build,
     force,
     integrate,
     lambda_max_search,
-    suppressed_against_open_loop
+    suppressed_against_open_loop,
+    explorer_studies
 );
 criterion_main!(benches);
