@@ -1048,5 +1048,33 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
         &["render", "--view", "sideways", "--out", &out("x.png")],
         &["sideways", "bifurcation"],
     );
+    assert_fails_naming(
+        &[
+            "render",
+            "--view",
+            "loci",
+            "--time-tau",
+            "5",
+            "--out",
+            &out("x.png"),
+        ],
+        &["--time-tau", "--view panel"],
+    );
+    assert_fails_naming(
+        &[
+            "render",
+            "--view",
+            "map",
+            "--contours",
+            "0.25",
+            "--out",
+            &out("x.png"),
+        ],
+        &["--contours", "panel and modes"],
+    );
+    assert_fails_naming(
+        &["render", "--lambda", "0:100:10", "--out", &out("x.png")],
+        &["--lambda", "explorer views"],
+    );
     assert!(!scratch("x.png").exists(), "a failed render leaves no file");
 }

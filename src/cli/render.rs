@@ -87,30 +87,6 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         msaa,
         no_mesh,
     } = args;
-    if render_view != RenderView::Panel {
-        let options = ViewOptions {
-            lambda,
-            duration_tau,
-            intervals: !no_intervals,
-            v_max,
-            t0_ratio,
-            loops,
-            complex_plane,
-            controller,
-        };
-        return render_explorer_view(
-            &case,
-            render_view,
-            &options,
-            &out,
-            csv.as_deref(),
-            (width, height),
-        );
-    }
-    if csv.is_some() {
-        bail!("--csv: only the explorer views (--view bifurcation, loci, vmax, map, modes, placement) write a CSV");
-    }
-    let case = case.resolve_with_controller(controller.as_deref())?;
     if !(time_tau.is_finite() && time_tau >= 0.0) {
         bail!("--time-tau = {time_tau}: expected a finite number >= 0");
     }
@@ -135,6 +111,54 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         multisampling: msaa == 4,
         ..Default::default()
     };
+    // A flag the chosen view does not use is an error, not silently ignored.
+    let defaults = panel_flutter::render::scene::ViewSettings::default();
+    let styled = exaggeration != defaults.exaggeration
+        || colour_range != defaults.colour_range
+        || contours > 0.0
+        || msaa != 4
+        || no_mesh;
+    let explorer_flags = [
+        ("--lambda", lambda.is_some()),
+        ("--no-intervals", no_intervals),
+        ("--v-max", v_max.is_some()),
+        ("--t0-ratio", t0_ratio.is_some()),
+        ("--complex-plane", complex_plane),
+    ];
+    if render_view != RenderView::Panel {
+        if time_tau != 0.0 {
+            bail!("--time-tau: only --view panel simulates before the picture");
+        }
+        if styled && render_view != RenderView::Modes {
+            bail!("--exaggeration, --colour-range, --contours, --msaa and --no-mesh apply to --view panel and modes only");
+        }
+        let options = ViewOptions {
+            lambda,
+            duration_tau,
+            intervals: !no_intervals,
+            v_max,
+            t0_ratio,
+            loops,
+            complex_plane,
+            controller,
+        };
+        return render_explorer_view(
+            &case,
+            render_view,
+            &options,
+            &view,
+            &out,
+            csv.as_deref(),
+            (width, height),
+        );
+    }
+    if csv.is_some() {
+        bail!("--csv: only the explorer views (--view bifurcation, loci, vmax, map, modes, placement) write a CSV");
+    }
+    if let Some((flag, _)) = explorer_flags.iter().find(|(_, given)| *given) {
+        bail!("{flag}: applies to the explorer views (--view bifurcation, loci, vmax, map), not to --view panel");
+    }
+    let case = case.resolve_with_controller(controller.as_deref())?;
     let built = BuiltCase::build(&case)?;
     let mut sim = experiment::simulation_for(&built, &case)?;
     if case.control.controller != ControllerKind::None {
@@ -214,6 +238,7 @@ pub(super) fn render_explorer_view(
     args: &CaseArgs,
     view: RenderView,
     options: &ViewOptions,
+    view_settings: &panel_flutter::render::scene::ViewSettings,
     out: &Path,
     csv: Option<&Path>,
     (width, height): (u32, u32),
@@ -247,7 +272,7 @@ pub(super) fn render_explorer_view(
         .transpose()?;
     if view == RenderView::Modes {
         let built = BuiltCase::build(&case)?;
-        let image = offscreen::render_modes(&built, &Default::default(), width, height)?;
+        let image = offscreen::render_modes(&built, view_settings, width, height)?;
         panel_flutter::app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
         if let Some(path) = csv {
             write_atomically(path, offscreen::modes_csv(&built).as_bytes())?;
