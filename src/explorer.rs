@@ -118,8 +118,9 @@ impl Default for MapSpec {
     fn default() -> Self {
         MapSpec {
             controller: ControllerKind::Lqr,
-            v_max: vec![50.0, 100.0, 150.0, 200.0, 250.0],
-            t0_ratio: vec![0.0, 0.2, 0.4, 0.6, 0.8],
+            // 9 x 9, so that the coarse-to-fine order shows 2 x 2, 3 x 3, 5 x 5, then 9 x 9.
+            v_max: (0..9).map(|i| 50.0 + 25.0 * i as f64).collect(),
+            t0_ratio: (0..9).map(|i| 0.1 * i as f64).collect(),
         }
     }
 }
