@@ -994,7 +994,47 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
         "{continued} against {fresh}"
     );
 
-    // Mode shapes and the placement study render; a CSV only where a view has one.
+    // Placement: the current patch is the case's (lambda_cr of `analyze`), and the move one
+    // element longer is the model `analyze` builds with that patch.
+    let (png, csv) = (out("placement.png"), out("placement.csv"));
+    let (ok, _, err) = panel(&[
+        "render",
+        "--view",
+        "placement",
+        "--controller",
+        "fl",
+        "--out",
+        &png,
+        "--csv",
+        &csv,
+    ]);
+    assert!(ok, "{err}");
+    let (_, header, rows) = read_csv(std::path::Path::new(&csv));
+    assert_eq!(header[0], "move");
+    let row = |name: &str| {
+        rows.iter()
+            .find(|r| r[0] == name)
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    assert!((f(row("current"), 6) - lambda_cr).abs() < 1e-3);
+    assert!(
+        rows.iter().all(|r| r[0] != "upstream"),
+        "the patch is at the leading edge"
+    );
+    let longer = row("longer");
+    let moved = json(&[
+        "analyze",
+        "--set",
+        &format!("pzt.patches[0].x1={}", longer[2]),
+        "--json",
+    ]);
+    let expected = moved["lambda_cr"].as_f64().unwrap();
+    assert!(
+        (f(longer, 6) - expected).abs() < 1e-3 * expected,
+        "{longer:?} against {expected}"
+    );
+
+    // Mode shapes render; a CSV only where a view has one.
     let (png, csv) = (out("modes.png"), out("modes.csv"));
     let (ok, _, err) = panel(&[
         "render", "--view", "modes", "--out", &png, "--csv", &csv, "--width", "900", "--height",
