@@ -58,27 +58,22 @@ timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=2000
 # 2. A screenshot of the drawn page.
 timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 \
   --screenshot="$out/chromium.png" "$url" >"$out/chromium-shot.log" 2>&1 || true
-# 3. Wall-clock start: no virtual time; the page logs its first live frame to the console.
-timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
-  --remote-debugging-port=0 "$url" >"$out/chromium-start.log" 2>&1 &
-browser=$!
-for _ in $(seq 3000); do
-  grep -qs "panel-flutter lambda_max lqr" "$out/chromium-start.log" && break
-  sleep 0.1
-done
-kill "$browser" 2>/dev/null || true
-wait "$browser" 2>/dev/null || true
-
-# An explorer view opened by the link: its job runs in a Web Worker and reports back.
-timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
-  --remote-debugging-port=0 "http://127.0.0.1:$port/index.html?view=loci" >"$out/chromium-view.log" 2>&1 &
-browser=$!
-for _ in $(seq 3000); do
-  grep -qs "panel-flutter view loci" "$out/chromium-view.log" && break
-  sleep 0.1
-done
-kill "$browser" 2>/dev/null || true
-wait "$browser" 2>/dev/null || true
+# A page in headless Chromium without virtual time, until its console log shows a line.
+run_until_logged() { # LOG PATTERN URL
+  timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
+    --remote-debugging-port=0 "$3" >"$1" 2>&1 &
+  local browser=$!
+  for _ in $(seq 3000); do
+    grep -qs "$2" "$1" && break
+    sleep 0.1
+  done
+  kill "$browser" 2>/dev/null || true
+  wait "$browser" 2>/dev/null || true
+}
+# 3. Wall-clock start: the page logs its first live frame, then the LQR lambda_max readout.
+run_until_logged "$out/chromium-start.log" "panel-flutter lambda_max lqr" "$url"
+# 4. An explorer view opened by the link: its job runs in a Web Worker and reports back.
+run_until_logged "$out/chromium-view.log" "panel-flutter view loci" "http://127.0.0.1:$port/index.html?view=loci"
 
 # The same readout natively: the first interval of the scan on the app's grid.
 [ -x target/release/panel-flutter ] || cargo build --release

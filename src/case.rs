@@ -371,6 +371,17 @@ pub enum ControllerKind {
     Fl,
 }
 
+impl ControllerKind {
+    /// The name a case file, a flag and a share link use: none, lqr, fl.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::None => "none",
+            ControllerKind::Lqr => "lqr",
+            ControllerKind::Fl => "fl",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Control {
@@ -710,6 +721,11 @@ impl Case {
         self.actuator.e_max * self.pzt.thickness
     }
 
+    /// Sets the voltage limit (the actuator's field limit times the PZT thickness).
+    pub fn set_v_max(&mut self, v_max: f64) {
+        self.actuator.e_max = v_max / self.pzt.thickness;
+    }
+
     /// Checks every field that deserialisation cannot: ranges, references, NaN.
     pub fn validate(&self) -> Result<()> {
         positive("plate.a", self.plate.a)?;
@@ -1018,7 +1034,7 @@ pub const MAX_CHANNELS: usize = 16;
 
 /// Keeps printed case files readable (0.05, not 0.049999999999999996); patches cover whole
 /// elements by their centres, so a micrometre changes nothing.
-fn round_to_micrometre(v: f64) -> f64 {
+pub fn round_to_micrometre(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
 

@@ -766,7 +766,7 @@ pub fn note_experiment(
     let has_controller = sim.has_controller();
     let linear_growth_rate = sim.linear_growth_rate()?;
     let warnings = warnings(&mut sim);
-    let controller = format!("{:?}", c.control.controller).to_lowercase();
+    let controller = c.control.controller.name().to_string();
     let channels = sim.voltages().len();
     // Open loop to the settled limit cycle, keeping its last stretch for the period.
     let mut taus = Vec::new();
@@ -1050,7 +1050,7 @@ pub fn lambda_max(
             "lambda just above lambda_cr = {lambda_cr:.2} is not suppressed, so there is no lambda_max; suppressible intervals further up are listed"
         )),
     };
-    let controller = format!("{:?}", case.control.controller).to_lowercase();
+    let controller = case.control.controller.name().to_string();
     let mut top = case.clone();
     top.aero.lambda = options.lambda_to;
     let mut sim = simulation_for(built, &top)?;

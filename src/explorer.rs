@@ -400,11 +400,6 @@ pub fn case_title(case: &Case) -> String {
     )
 }
 
-/// Sets the voltage limit of a case (the actuator's field limit times the PZT thickness).
-pub fn set_v_max(case: &mut Case, v_max: f64) {
-    case.actuator.e_max = v_max / case.pzt.thickness;
-}
-
 /// The app's lambda_max readout: the interval that starts at lambda_cr only, so a coarse scan
 /// (5 % of lambda_cr) that stops at the first unsuppressed lambda, bisected to 1 %.
 pub fn quick_lambda_max(
@@ -630,15 +625,17 @@ fn bifurcation(
                 }
                 let summary = run_summary(&mut sim, spec.duration_tau)?;
                 let diverged = summary.diverged.is_some();
-                points.push(branch_point(lambda, &summary, floor));
+                // Kept in ascending lambda whichever way the sweep goes.
+                let point = branch_point(lambda, &summary, floor);
+                match direction {
+                    Direction::Up => points.push(point),
+                    Direction::Down => points.insert(0, point),
+                }
                 if diverged {
                     // The state is gone: the sweep starts again as it began, at this lambda.
                     sim = start(lambda)?;
                 }
                 done += 1;
-                if direction == Direction::Down {
-                    points.sort_by(|a: &BranchPoint, b| a.lambda.total_cmp(&b.lambda));
-                }
                 let mut partial = diagram.clone();
                 partial.branches.push(Branch {
                     controller,
@@ -648,7 +645,6 @@ fn bifurcation(
                 });
                 control.progress(done, total, Some(StudyResult::Bifurcation(partial)));
             }
-            points.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
             diagram.branches.push(Branch {
                 controller,
                 direction,
@@ -837,7 +833,7 @@ fn vmax(
         for (k, &controller) in spec.controllers.iter().enumerate() {
             control.check()?;
             let mut c = controller_case(case, controller, case.aero.lambda);
-            set_v_max(&mut c, v);
+            c.set_v_max(v);
             let (lambda_max, bracket, note) = lambda_max_point(built, &c, control)?;
             let points = &mut curves.curves[k].points;
             points.push(VmaxPoint {
@@ -938,7 +934,7 @@ fn map(
     for (done, &(_, row, column)) in order.iter().enumerate() {
         control.check()?;
         let mut c = controller_case(case, spec.controller, case.aero.lambda);
-        set_v_max(&mut c, spec.v_max[column]);
+        c.set_v_max(spec.v_max[column]);
         c.thermal.t0 = spec.t0_ratio[row] * t0_cr;
         let lambda_cr =
             crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?.map(|f| f.lambda_cr);
@@ -957,7 +953,7 @@ fn map(
 fn placement_moves(case: &Case, patch: &Patch) -> Vec<(String, Patch)> {
     let dx = case.plate.a / case.mesh.nx as f64;
     let dy = case.plate.b / case.mesh.ny as f64;
-    let round = |v: f64| (v * 1e6).round() / 1e6;
+    let round = crate::case::round_to_micrometre;
     let moved = |x0: f64, x1: f64, y0: f64, y1: f64| Patch {
         x0: round(x0),
         x1: round(x1),
@@ -1060,7 +1056,7 @@ impl StudyResult {
                     for p in &b.points {
                         out.push_str(&format!(
                             "{},{},{:.6},{:.6},{},{},{},{}\n",
-                            controller_name(b.controller),
+                            b.controller.name(),
                             if b.direction == Direction::Up {
                                 "up"
                             } else {
@@ -1079,7 +1075,7 @@ impl StudyResult {
                     for [lo, hi] in &i.intervals {
                         out.push_str(&format!(
                             "# suppressible,{},{lo:.6},{hi:.6}\n",
-                            controller_name(i.controller)
+                            i.controller.name()
                         ));
                     }
                 }
@@ -1091,14 +1087,14 @@ impl StudyResult {
                 );
                 for set in &l.loops {
                     for (b, roots) in set.roots.iter().enumerate() {
-                        let mode = &l.modes[b.min(l.modes.len() - 1)];
+                        let (m, n) = l.mode_of(b).map_or((0, 0), |m| (m.m, m.n));
                         for (k, [re, im]) in roots.iter().enumerate() {
                             out.push_str(&format!(
                                 "{},{},{},{},{:.6},{:.9},{:.9},{:.9}\n",
                                 set.name,
                                 b + 1,
-                                mode.m,
-                                mode.n,
+                                m,
+                                n,
                                 l.lambdas[k],
                                 re,
                                 im,
@@ -1115,7 +1111,7 @@ impl StudyResult {
                     for p in &c.points {
                         out.push_str(&format!(
                             "{},{:.3},{},{},{},{}\n",
-                            controller_name(c.controller),
+                            c.controller.name(),
                             p.v_max_v,
                             opt(p.lambda_max),
                             opt(p.bracket.map(|b| b[0])),
@@ -1129,7 +1125,7 @@ impl StudyResult {
                 out.push_str(&format!(
                     "# {} - {} - T0_cr {} C\n",
                     m.title,
-                    controller_name(m.controller),
+                    m.controller.name(),
                     opt(m.t0_cr)
                 ));
                 out.push_str("t0_ratio,v_max_v,lambda_cr,lambda_max,note\n");
@@ -1170,13 +1166,12 @@ impl StudyResult {
             } => {
                 out.push_str("controller,lambda_max_lo,lambda_max_hi,note\n");
                 match bracket {
-                    Ok([lo, hi]) => out.push_str(&format!(
-                        "{},{lo:.6},{hi:.6},\n",
-                        controller_name(*controller)
-                    )),
+                    Ok([lo, hi]) => {
+                        out.push_str(&format!("{},{lo:.6},{hi:.6},\n", controller.name()))
+                    }
                     Err(why) => out.push_str(&format!(
                         "{},,,{}\n",
-                        controller_name(*controller),
+                        controller.name(),
                         csv_text(Some(why))
                     )),
                 }
@@ -1187,6 +1182,11 @@ impl StudyResult {
 }
 
 impl Loci {
+    /// The mode branch `b` starts as (frequency order at the lowest lambda).
+    pub fn mode_of(&self, branch: usize) -> Option<&ModeLabel> {
+        self.modes.get(branch)
+    }
+
     /// The first lambda of the grid at which a root of the loop `name` has a positive real
     /// part (None when the loop is stable over the whole grid).
     pub fn first_unstable_lambda(&self, name: &str) -> Option<f64> {
@@ -1204,14 +1204,6 @@ pub fn damping_ratio(re: f64, im: f64) -> f64 {
         -re / norm
     } else {
         0.0
-    }
-}
-
-pub fn controller_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::None => "none",
-        ControllerKind::Lqr => "lqr",
-        ControllerKind::Fl => "fl",
     }
 }
 

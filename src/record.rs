@@ -206,7 +206,7 @@ impl RunRecorder {
         let on = self.controller != ControllerKind::None
             && self.switch_on_tau.is_none_or(|t| r.tau >= t);
         let name = if on {
-            format!("{:?}", self.controller).to_lowercase()
+            self.controller.name().to_string()
         } else {
             "none".to_string()
         };

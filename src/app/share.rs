@@ -18,14 +18,6 @@ const YAW: (f64, f64) = (-100.0, 100.0);
 const PITCH: (f64, f64) = (-1.5, 1.5);
 const DISTANCE: (f64, f64) = (0.3, 10.0);
 
-fn controller_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::None => "none",
-        ControllerKind::Lqr => "lqr",
-        ControllerKind::Fl => "fl",
-    }
-}
-
 /// The query string (without `?`) of the current state.
 pub fn encode(settings: &AppSettings) -> String {
     let c = &settings.controller;
@@ -39,7 +31,7 @@ pub fn encode(settings: &AppSettings) -> String {
     parts.extend([
         format!("lambda={}", round(settings.case.aero.lambda, 2)),
         format!("t0={}", round(settings.t0_ratio, 4)),
-        format!("controller={}", controller_name(c.kind)),
+        format!("controller={}", c.kind.name()),
         format!("r={}", c.r),
         format!("zeta={}", round(c.zeta, 4)),
         format!("wn={}", round(c.omega_n_scale, 4)),

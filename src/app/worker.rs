@@ -117,22 +117,6 @@ pub enum Message {
     },
 }
 
-/// The app's lambda_max readout ([`crate::explorer::quick_lambda_max`]): the bracket of
-/// lambda_max, or why there is none. The same search natively (background thread) and on the
-/// web (a Web Worker).
-pub fn readout_lambda_max(
-    built: &BuiltCase,
-    case: &Case,
-    progress: &(dyn Fn(&crate::experiment::TrialPoint) + Sync),
-) -> Result<[f64; 2], String> {
-    crate::explorer::quick_lambda_max(built, case, None, progress)
-        .map_err(|e| e.to_string())
-        .and_then(|r| {
-            r.bracket
-                .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into()))
-        })
-}
-
 /// The case as the controls set it: the controller, R, zeta, V_max and the FL target
 /// frequencies (the modal ones times the controls' w_n/Omega, when `modal` is known).
 pub fn design_case(
@@ -152,7 +136,7 @@ pub fn design_case(
             .collect(),
         _ => Vec::new(),
     };
-    c.actuator.e_max = controller.v_max / c.pzt.thickness;
+    c.set_v_max(controller.v_max);
     c
 }
 
@@ -257,7 +241,7 @@ impl WorkerCore {
     fn restart(&mut self) {
         let Some(info) = &self.info else { return };
         let mut case = self.case.clone();
-        case.actuator.e_max = self.controller.v_max / case.pzt.thickness;
+        case.set_v_max(self.controller.v_max);
         match Simulation::new(
             info.built.modal.clone(),
             &SimulationOptions::from_case(&case),
@@ -482,7 +466,7 @@ impl WorkerCore {
             #[cfg(not(target_arch = "wasm32"))]
             if let Some(state) = self.recorder.as_mut() {
                 let controller = if sim.controller_on() {
-                    format!("{:?}", self.controller.kind).to_lowercase()
+                    self.controller.kind.name().to_string()
                 } else {
                     "none".into()
                 };

@@ -279,7 +279,7 @@ pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
         f.finish()?;
         eprintln!("wrote {rows_written} rows to {}", path.display());
     }
-    summary.controller = format!("{:?}", case.control.controller).to_lowercase();
+    summary.controller = case.control.controller.name().to_string();
     for w in &summary.warnings {
         eprintln!("warning: {w}");
     }

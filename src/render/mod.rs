@@ -565,24 +565,53 @@ pub fn offscreen_panel_image(
     height: u32,
 ) -> Result<image::RgbaImage, RenderError> {
     let sampler = scene::SurfaceSampler::new(&built.model, &built.modal, 96);
-    let w = sampler.deflection(eta);
-    let geometry = scene::build_geometry(&sampler, &w, view);
-    let aspect = width as f32 / height.max(1) as f32;
-    let camera = scene::OrbitCamera::default().framed(
-        sampler.centre(),
-        &scene::geometry_points(&geometry),
-        aspect,
-        FRAME_FILL,
-    );
-    let u = scene::uniforms(&sampler, &camera, view, aspect, voltage_fraction as f32);
     let headless = Headless::new()?;
+    let mut images = offscreen_panel_images(
+        &headless,
+        &sampler,
+        &[eta.to_vec()],
+        voltage_fraction,
+        view,
+        width,
+        height,
+    )?;
+    images
+        .pop()
+        .ok_or_else(|| RenderError::Readback("no image".into()))
+}
+
+/// [`offscreen_panel_image`] for several deflections on one device and renderer, each framed
+/// on its own (the mode-shape tiles).
+pub fn offscreen_panel_images(
+    headless: &Headless,
+    sampler: &scene::SurfaceSampler,
+    etas: &[Vec<f64>],
+    voltage_fraction: f64,
+    view: &scene::ViewSettings,
+    width: u32,
+    height: u32,
+) -> Result<Vec<image::RgbaImage>, RenderError> {
     let samples = if view.multisampling {
         supported_samples(&headless.adapter, DEFAULT_MSAA)
     } else {
         1
     };
     let mut renderer = PanelRenderer::new(&headless.device, samples);
-    headless.render(&mut renderer, &geometry, &u, width, height)
+    let aspect = width as f32 / height.max(1) as f32;
+    etas.iter()
+        .map(|eta| {
+            let w = sampler.deflection(eta);
+            let geometry = scene::build_geometry(sampler, &w, view);
+            let camera = scene::OrbitCamera::default().framed(
+                sampler.centre(),
+                &scene::geometry_points(&geometry),
+                aspect,
+                FRAME_FILL,
+            );
+            let u = scene::uniforms(sampler, &camera, view, aspect, voltage_fraction as f32);
+            headless.render(&mut renderer, &geometry, &u, width, height)
+        })
+        .collect()
 }
 
 /// A framed panel's outermost point reaches this fraction of the half-width or half-height.

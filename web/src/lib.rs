@@ -107,10 +107,7 @@ mod entry {
                 let s = &self.inner.settings;
                 let _ = body.set_attribute("data-first-frame-ms", &format!("{ms:.0}"));
                 let _ = body.set_attribute("data-lambda", &format!("{}", s.case.aero.lambda));
-                let _ = body.set_attribute(
-                    "data-controller",
-                    &format!("{:?}", s.controller.kind).to_lowercase(),
-                );
+                let _ = body.set_attribute("data-controller", s.controller.kind.name());
                 let _ = body.set_attribute("data-link-notices", &self.link_notices.to_string());
             }
         }

@@ -103,8 +103,6 @@ pub struct ExplorerState {
     /// Where the current view's plot lies on screen (for its PNG export).
     view_rect: Option<egui::Rect>,
     pending_export: PendingExport,
-    /// Tabs whose study was started automatically once.
-    opened: Vec<Tab>,
 }
 
 impl Default for ExplorerState {
@@ -122,7 +120,6 @@ impl Default for ExplorerState {
             drag: Default::default(),
             view_rect: None,
             pending_export: Default::default(),
-            opened: Vec::new(),
         }
     }
 }
@@ -183,11 +180,7 @@ pub fn tab_bar(ui: &mut egui::Ui, app: &mut PanelApp) {
 impl PanelApp {
     /// The case a study runs on: the model of the live view with the controls' settings.
     pub(crate) fn study_case(&self) -> Case {
-        let mut case = super::worker::design_case(
-            &self.settings.case,
-            &self.settings.controller,
-            self.model().map(|m| &m.built.modal),
-        );
+        let mut case = self.case_for_saving();
         case.control.controller = ControllerKind::None;
         case
     }
@@ -295,10 +288,9 @@ fn same_model(a: &Case, b: &Case) -> bool {
 pub fn explorer_ui(ui: &mut egui::Ui, app: &mut PanelApp) {
     take_pending_export(app);
     let tab = app.explorer.tab;
+    // A view's study starts by itself the first time the view opens (its slot stays filled).
     if let Some(slot) = tab.slot() {
-        let opened = app.explorer.opened.contains(&tab);
-        if !opened && app.model().is_some() && app.jobs.get(slot).is_none() {
-            app.explorer.opened.push(tab);
+        if app.model().is_some() && app.jobs.get(slot).is_none() {
             app.start_study(tab);
         }
     }

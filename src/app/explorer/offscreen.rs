@@ -8,6 +8,11 @@ use crate::analysis::BuiltCase;
 use crate::explorer::StudyResult;
 use crate::render::{ui::ui_image, Headless, RenderError};
 
+/// The scale of the offscreen views: 1 up to 1000 pixels wide, 2 from 2000.
+fn pixels_per_point(width: u32) -> f32 {
+    (width as f32 / 1000.0).clamp(1.0, 2.0)
+}
+
 /// A study's result as the app's view draws it, `width` x `height` pixels.
 pub fn render_result(
     result: &StudyResult,
@@ -17,7 +22,7 @@ pub fn render_result(
     height: u32,
 ) -> Result<image::RgbaImage, RenderError> {
     let headless = Headless::new()?;
-    let ppp = (width as f32 / 1000.0).clamp(1.0, 2.0);
+    let ppp = pixels_per_point(width);
     let plot_h = height as f32 / ppp - 70.0;
     ui_image(&headless, width, height, ppp, |ui| match result {
         StudyResult::Bifurcation(d) => {
@@ -57,7 +62,7 @@ pub fn render_placement(
     height: u32,
 ) -> Result<image::RgbaImage, RenderError> {
     let headless = Headless::new()?;
-    let ppp = (width as f32 / 1000.0).clamp(1.0, 2.0);
+    let ppp = pixels_per_point(width);
     ui_image(&headless, width, height, ppp, |ui| {
         let w = (ui.available_width() * 0.45).min(560.0);
         let ratio = (case.plate.b / case.plate.a) as f32;
@@ -91,22 +96,27 @@ pub fn render_modes(
     let modal = &built.modal;
     let columns = if modal.n <= 4 { 2 } else { 3 };
     let rows = modal.n.div_ceil(columns).max(1);
-    let ppp = (width as f32 / 1000.0).clamp(1.0, 2.0);
+    let ppp = pixels_per_point(width);
     let tile_w = (width / columns as u32).saturating_sub(16).max(32);
     let tile_h = (height.saturating_sub((60.0 * ppp) as u32) / rows as u32)
         .saturating_sub((28.0 * ppp) as u32)
         .max(32);
     let sampler = crate::render::scene::SurfaceSampler::new(&built.model, modal, 96);
-    let mut tiles = Vec::with_capacity(modal.n);
-    for k in 0..modal.n {
-        let eta = sampler.unit_mode(k, modal.n);
-        let image = crate::render::offscreen_panel_image(built, &eta, 0.0, view, tile_w, tile_h)?;
-        tiles.push(egui::ColorImage::from_rgba_unmultiplied(
+    let headless = Headless::new()?;
+    let etas: Vec<Vec<f64>> = (0..modal.n)
+        .map(|k| sampler.unit_mode(k, modal.n))
+        .collect();
+    let tiles: Vec<egui::ColorImage> = crate::render::offscreen_panel_images(
+        &headless, &sampler, &etas, 0.0, view, tile_w, tile_h,
+    )?
+    .iter()
+    .map(|image| {
+        egui::ColorImage::from_rgba_unmultiplied(
             [image.width() as usize, image.height() as usize],
             image.as_raw(),
-        ));
-    }
-    let headless = Headless::new()?;
+        )
+    })
+    .collect();
     let title = crate::explorer::case_title(&built.model.case);
     // Loaded once: a handle dropped between passes would free its texture before the paint.
     let mut textures: Vec<egui::TextureHandle> = Vec::new();

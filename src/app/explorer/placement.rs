@@ -48,7 +48,7 @@ pub fn snap_to_elements(case: &Case, p: &Patch) -> Patch {
         }
         j1 = j0 + 1;
     }
-    let round = |v: f64| (v * 1e6).round() / 1e6;
+    let round = crate::case::round_to_micrometre;
     Patch {
         x0: round(i0 as f64 * dx),
         x1: round(i1 as f64 * dx),

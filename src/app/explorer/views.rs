@@ -235,8 +235,8 @@ pub fn loci_plots(
     );
     let branch_colour = |b: usize| super::super::plots::mode_colour(b);
     let branch_name = |set: &str, b: usize| {
-        let m = &l.modes[b.min(l.modes.len().saturating_sub(1))];
-        format!("{set}: mode {} ({},{})", b + 1, m.m, m.n)
+        let (m, n) = l.mode_of(b).map_or((0, 0), |m| (m.m, m.n));
+        format!("{set}: mode {} ({m},{n})", b + 1)
     };
     let live_index = live_lambda.and_then(|x| {
         l.lambdas
