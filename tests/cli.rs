@@ -1116,5 +1116,13 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
         &["render", "--lambda", "0:100:10", "--out", &out("x.png")],
         &["--lambda", "explorer views"],
     );
+    assert_fails_naming(
+        &["app", "--bench-during", "map"],
+        &["--bench-during", "--bench-frames"],
+    );
+    assert_fails_naming(
+        &["app", "--bench-frames", "5", "--bench-during", "sideways"],
+        &["--bench-during", "sideways", "map"],
+    );
     assert!(!scratch("x.png").exists(), "a failed render leaves no file");
 }
