@@ -9,7 +9,10 @@
 #      (wall clock, measured by the page: performance.now() at the first live frame);
 #   4. the LQR lambda_max readout, searched in a Web Worker, arrives and agrees within the
 #      search's 1 % bisection tolerance with the same search run natively (the command line's
-#      scan on the app's grid: 5 % of lambda_cr).
+#      scan on the app's grid: 5 % of lambda_cr);
+#   5. an explorer view opened by a link (?view=loci) runs its study in a Web Worker, reports
+#      progress and finds the same first unstable open-loop lambda as the command line.
+# The browser runs on wall-clock time, driven over the DevTools protocol (scripts/web-drive.py).
 # Installs what it needs when missing: the wasm32 target, wasm-bindgen-cli, chromium and
 # binaryen (scripts/install-system-deps.sh --web). Fails (exit 1) when a check fails.
 # Writes the screenshot to target/web-test/chromium.png.
@@ -31,10 +34,8 @@ bash scripts/build-web.sh
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 python3 -m http.server --bind 127.0.0.1 -d web "$port" >"$out/server.log" 2>&1 &
 server=$!
-profile=$(mktemp -d)
 cleanup() {
   kill "$server" 2>/dev/null || true
-  rm -rf "$profile"
 }
 trap cleanup EXIT
 for _ in $(seq 50); do
@@ -43,37 +44,15 @@ for _ in $(seq 50); do
 done
 
 url="http://127.0.0.1:$port/index.html?lambda=500&controller=lqr&zeta=abc"
-flags=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run
-  --disable-background-networking --disable-component-update --disable-sync
-  --enable-unsafe-swiftshader --window-size=1280,800)
-fresh_profile() {
-  rm -rf "$profile"
-  mkdir -p "$profile"
-  echo "--user-data-dir=$profile"
-}
-
-# 1. The state from the link: the title and the data-* attributes in the final DOM.
-timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 --dump-dom "$url" \
-  >"$out/dom.html" 2>"$out/chromium-dom.log" || true
-# 2. A screenshot of the drawn page.
-timeout 120 chromium "${flags[@]}" "$(fresh_profile)" --virtual-time-budget=20000 \
-  --screenshot="$out/chromium.png" "$url" >"$out/chromium-shot.log" 2>&1 || true
-# A page in headless Chromium without virtual time, until its console log shows a line.
-run_until_logged() { # LOG PATTERN URL
-  timeout 400 chromium "${flags[@]}" "$(fresh_profile)" --enable-logging=stderr --v=0 \
-    --remote-debugging-port=0 "$3" >"$1" 2>&1 &
-  local browser=$!
-  for _ in $(seq 3000); do
-    grep -qs "$2" "$1" && break
-    sleep 0.1
-  done
-  kill "$browser" 2>/dev/null || true
-  wait "$browser" 2>/dev/null || true
-}
-# 3. Wall-clock start: the page logs its first live frame, then the LQR lambda_max readout.
-run_until_logged "$out/chromium-start.log" "panel-flutter lambda_max lqr" "$url"
-# 4. An explorer view opened by the link: its job runs in a Web Worker and reports back.
-run_until_logged "$out/chromium-view.log" "panel-flutter view loci" "http://127.0.0.1:$port/index.html?view=loci"
+# Wall-clock runs driven over the DevTools protocol (scripts/web-drive.py); virtual time is not
+# used because it ran out before the wasm had compiled on a slow machine.
+# 1-3. The share link: the page logs its first live frame, then the state is read back from the
+# DOM; the page logs the LQR lambda_max readout, then the screenshot is taken.
+python3 scripts/web-drive.py "$url" --timeout 400 --log "$out/chromium-start.log" --state "$out/state.json" \
+  --until "panel-flutter first frame" --until "panel-flutter lambda_max lqr" --screenshot "$out/chromium.png" || true
+# 5. An explorer view opened by the link: its job runs in a Web Worker and reports back.
+python3 scripts/web-drive.py "http://127.0.0.1:$port/index.html?view=loci" --timeout 400 \
+  --log "$out/chromium-view.log" --until "panel-flutter view loci" || true
 
 # The same readout natively: the first interval of the scan on the app's grid.
 [ -x target/release/panel-flutter ] || cargo build --release
@@ -86,22 +65,22 @@ native=$(target/release/panel-flutter lambda-max --controller lqr --resolution "
 target/release/panel-flutter render --view loci --out "$out/loci.png" --csv "$out/loci.csv" 2>/dev/null
 
 python3 - "$out" "$limit_ms" "$native" <<'EOF'
-import re, struct, sys, zlib
+import json, re, struct, sys, zlib
 
 out, limit_ms, native = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 failures = []
 
-dom = open(f"{out}/dom.html", encoding="utf-8", errors="replace").read()
-title = re.search(r"<title>(.*?)</title>", dom, re.S)
-title = title.group(1).strip() if title else ""
-body = re.search(r"<body([^>]*)>", dom)
-attrs = dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1) if body else ""))
+try:
+    state = json.load(open(f"{out}/state.json", encoding="utf-8"))
+except (OSError, ValueError):
+    state = {}
+title, attrs = state.get("title", ""), state.get("data", {})
 print(f"title: {title!r}; hook: {attrs}")
 if title != "panel-flutter - lambda 500 - LQR":
     failures.append(f"the page title is {title!r}, not the link's state")
 if attrs.get("lambda") != "500" or attrs.get("controller") != "lqr":
     failures.append(f"the app's state {attrs} is not the link's lambda=500, controller=lqr")
-if attrs.get("link-notices") != "1":
+if attrs.get("linkNotices") != "1":
     failures.append("the bad parameter zeta=abc raised no notice")
 
 

@@ -116,9 +116,7 @@ mod entry {
     impl eframe::App for WebApp {
         fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
             self.inner.ui(ui, frame);
-            self.report_first_frame();
-            self.report_lambda_max();
-            self.report_view();
+            // The title first: the test reads it back once the first frame is reported.
             let title = share::title(&self.inner.settings);
             if title != self.title {
                 if let Some(document) = web_sys::window().and_then(|w| w.document()) {
@@ -126,6 +124,9 @@ mod entry {
                 }
                 self.title = title;
             }
+            self.report_first_frame();
+            self.report_lambda_max();
+            self.report_view();
         }
 
         fn save(&mut self, storage: &mut dyn eframe::Storage) {
