@@ -902,6 +902,99 @@ fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
     assert!(r.intervals[1][0] > 1.5 * lmax, "{:?}", r.intervals);
 }
 
+/// Where the open loop linearised about rest is unstable, on a grid of `step` from `from` to `to`.
+fn open_loop_unstable_intervals(b: &BuiltCase, from: f64, to: f64, step: f64) -> Vec<[f64; 2]> {
+    let mut out: Vec<[f64; 2]> = Vec::new();
+    let mut open: Option<f64> = None;
+    let mut lambda = from;
+    while lambda <= to {
+        let unstable = max_re(&b.modal.state_matrix(lambda, 0.0)) > 1e-9;
+        match (unstable, open) {
+            (true, None) => open = Some(lambda),
+            (false, Some(lo)) => {
+                out.push([lo, lambda - step]);
+                open = None;
+            }
+            _ => {}
+        }
+        lambda += step;
+    }
+    if let Some(lo) = open {
+        out.push([lo, to]);
+    }
+    out
+}
+
+#[test]
+fn in_a_converged_basis_the_panel_flutters_restabilises_and_flutters_again() {
+    // Two different reductions of the same finite-element model, 8 modes picked by their share
+    // of the flutter eigenvector and the 24 lowest modes, must agree on where the linear panel
+    // is unstable: from lambda_cr to about 400, stable again, unstable from about 490. The
+    // note's 6-mode streamwise basis misses the window (unstable from its lambda_cr on).
+    let build = |overrides: &[&str]| BuiltCase::build(&case(Case::paper(), overrides)).unwrap();
+    let coalescence = build(&["modes.selection=\"coalescence\"", "modes.count=8"]);
+    let lowest = build(&["modes.selection=\"lowest\"", "modes.count=24"]);
+    let streamwise = build(&[]);
+    let a = open_loop_unstable_intervals(&coalescence, 200.0, 700.0, 1.0);
+    let b = open_loop_unstable_intervals(&lowest, 200.0, 700.0, 1.0);
+    assert_eq!(a.len(), 2, "coalescence 8: {a:?}");
+    assert_eq!(b.len(), 2, "lowest 24: {b:?}");
+    for (x, y) in a.iter().zip(&b) {
+        assert!(rel(x[0], y[0]) < 0.05, "{a:?} vs {b:?}");
+    }
+    assert!(rel(a[0][1], b[0][1]) < 0.05, "{a:?} vs {b:?}");
+    assert!(
+        (380.0..420.0).contains(&a[0][1]) && a[1][0] - a[0][1] > 50.0,
+        "{a:?}"
+    );
+    let s = open_loop_unstable_intervals(&streamwise, 200.0, 700.0, 1.0);
+    assert_eq!(s.len(), 1, "streamwise 6: {s:?}");
+}
+
+#[test]
+fn feedback_linearisations_second_interval_belongs_to_the_six_mode_basis() {
+    // The interval above is a property of the note's 6-mode streamwise basis, not of the
+    // panel: with 8 streamwise modes (lambda_cr unchanged to 0.01 %) the linearised FL loop is
+    // unstable on the whole scan above lambda_cr, and the nonlinear experiment suppresses
+    // nowhere. The README reports this dependence on the basis.
+    let c6 = case(Case::paper(), &["control.controller=\"fl\""]);
+    let c8 = case(
+        Case::paper(),
+        &["control.controller=\"fl\"", "modes.count=8"],
+    );
+    let (b6, b8) = (
+        BuiltCase::build(&c6).unwrap(),
+        BuiltCase::build(&c8).unwrap(),
+    );
+    let lambda_cr6 = flutter_boundary(&b6.modal, 0.0).unwrap().unwrap().lambda_cr;
+    let lambda_cr8 = flutter_boundary(&b8.modal, 0.0).unwrap().unwrap().lambda_cr;
+    assert!(
+        rel(lambda_cr8, lambda_cr6) < 1e-3,
+        "{lambda_cr6} {lambda_cr8}"
+    );
+    let in_six = fl_linear_stable_intervals(&b6, c6.control.zeta, lambda_cr6, 600.0, 0.5);
+    assert!(
+        in_six.iter().any(|i| i[0] < 480.0 && 480.0 < i[1]),
+        "{in_six:?}"
+    );
+    let in_eight = fl_linear_stable_intervals(&b8, c8.control.zeta, lambda_cr8, 600.0, 0.5);
+    assert!(
+        in_eight.iter().all(|i| i[1] < 1.02 * lambda_cr8),
+        "8 modes: {in_eight:?}"
+    );
+    let options = LambdaMaxOptions {
+        lambda_to: 600.0,
+        resolution: Some(8.0),
+        ..Default::default()
+    };
+    let r = lambda_max(&b8, &c8, &options, &|_| {}).unwrap();
+    assert!(
+        r.intervals.iter().all(|i| i[1] < 1.02 * lambda_cr8),
+        "8 modes, nonlinear: {:?}",
+        r.intervals
+    );
+}
+
 #[test]
 fn a_sample_and_hold_destabilises_a_feedback_linearisation_loop_stable_in_continuous_time() {
     // lambda = 480 lies in FL's second stable interval. Independent of the simulation: the loop
