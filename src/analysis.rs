@@ -81,6 +81,21 @@ pub fn truncation_warning(
     })
 }
 
+/// The warning for a closed-loop answer (lambda_max, the controllers' experiment) computed in a
+/// basis whose lambda_cr is off the converged one by more than `TRUNCATION_WARNING`: such
+/// answers move further with the basis than lambda_cr does (README, "The closed-loop answers
+/// in a converged basis").
+pub fn closed_loop_basis_warning(model: &PanelModel, lambda_cr: f64) -> Result<Option<String>> {
+    let (converged, basis) = converged_lambda_cr(model)?;
+    Ok(converged
+        .and_then(|c| truncation_warning(lambda_cr, c, &basis))
+        .map(|w| {
+            format!(
+                "{w}; closed-loop answers move further than lambda_cr: LQR's lambda_max and FL's suppressible intervals change with the number of modes even in a converged basis (README: \"The closed-loop answers in a converged basis\")"
+            )
+        }))
+}
+
 /// Everything that one case's model needs, built once.
 pub struct BuiltCase {
     pub model: PanelModel,

@@ -242,6 +242,15 @@ fn model_and_lambda_max_report_their_keys() {
     );
     let b = v["bracket"].as_array().unwrap();
     assert!(b[0].as_f64().unwrap() < b[1].as_f64().unwrap());
+    // The note's basis is 23 % off the converged lambda_cr: the answer says it depends on it.
+    let warnings = v["warnings"].as_array().unwrap();
+    assert!(
+        warnings.iter().any(|w| w
+            .as_str()
+            .unwrap()
+            .contains("closed-loop answers move further")),
+        "{warnings:?}"
+    );
     // The controller may come from --set (or a case file) instead of the flag.
     let v = json(&[
         "lambda-max",
@@ -463,6 +472,35 @@ fn compare_reports_every_controller_over_switch_on_phases() {
     let p = &rows[1]["peak_voltage_v"];
     assert!(p["min"].as_f64() <= p["median"].as_f64() && p["median"].as_f64() <= p["max"].as_f64());
     assert!(rows[1]["demand_peak_v"].as_f64().unwrap() > 0.0);
+    // The basis warning: given in the note's basis, not in one within 5 % of the converged
+    // lambda_cr, where FL suppresses at lambda 350 (README, "The closed-loop answers in a
+    // converged basis").
+    let note = json(&["compare", "--lambda", "600", "--phases", "1", "--json"]);
+    assert!(note["warnings"][0]
+        .as_str()
+        .unwrap()
+        .contains("closed-loop answers move further"));
+    let v = json(&[
+        "compare",
+        "--lambda",
+        "350",
+        "--phases",
+        "2",
+        "--set",
+        "modes.selection=\"coalescence\"",
+        "--set",
+        "modes.count=8",
+        "--json",
+    ]);
+    assert_eq!(
+        v["warnings"].as_array().unwrap().len(),
+        0,
+        "{}",
+        v["warnings"]
+    );
+    assert_eq!(v["rows"][2]["controller"], "fl");
+    assert_eq!(v["rows"][2]["suppressed_fraction"].as_f64(), Some(1.0));
+    assert_eq!(v["rows"][0]["suppressed_fraction"].as_f64(), Some(0.0));
 }
 
 #[test]

@@ -71,6 +71,10 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         bar.tick();
     })?;
     bar.finish_and_clear();
+    let mut result = result;
+    result
+        .warnings
+        .extend(closed_loop_basis_warning(&built.model, result.lambda_cr)?);
     if json {
         println!("{}", serde_json::to_string_pretty(&result)?);
     } else {
@@ -115,10 +119,23 @@ pub(super) fn run_compare(args: CompareArgs) -> Result<()> {
         bail!("--lambda = {lambda}: expected a finite number >= 0");
     }
     let result = experiment::compare(&case, lambda, phases)?;
+    let basis_warning = match result.lambda_cr {
+        Some(lambda_cr) => {
+            closed_loop_basis_warning(&panel_flutter::model::PanelModel::build(&case)?, lambda_cr)?
+        }
+        None => None,
+    };
     if json {
-        println!("{}", serde_json::to_string_pretty(&result)?);
+        let mut value = serde_json::to_value(&result)?;
+        if let Some(map) = value.as_object_mut() {
+            map.insert("warnings".into(), basis_warning.into_iter().collect());
+        }
+        println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
         print_comparison(&result);
+        if let Some(w) = basis_warning {
+            println!("warning: {w}");
+        }
     }
     Ok(())
 }

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 
-use panel_flutter::analysis::{analyze, AnalysisReport, BuiltCase};
+use panel_flutter::analysis::{analyze, closed_loop_basis_warning, AnalysisReport, BuiltCase};
 use panel_flutter::case::Case;
 use panel_flutter::case::{ControllerKind, ObserverKind};
 use panel_flutter::experiment::{self, RunOptions};
