@@ -834,22 +834,14 @@ fn max_re(a: &DMatrix<f64>) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// The stable intervals of the linearised FL loop on a fine grid of `step`, computed here
-/// with a plain loop (independent of the library's scan and bisection).
-fn fl_linear_stable_intervals(
-    b: &BuiltCase,
-    zeta: f64,
-    from: f64,
-    to: f64,
-    step: f64,
-) -> Vec<[f64; 2]> {
-    let w: Vec<f64> = b.modal.omega2.iter().map(|v| v.sqrt()).collect();
+/// The stretches of a grid of `step` from `from` to `to` where `holds` is true, each as
+/// [first, last] grid point (the last stretch ends at `to`).
+fn grid_intervals(from: f64, to: f64, step: f64, holds: impl Fn(f64) -> bool) -> Vec<[f64; 2]> {
     let mut out: Vec<[f64; 2]> = Vec::new();
     let mut open: Option<f64> = None;
     let mut lambda = from;
     while lambda <= to {
-        let stable = max_re(&fl_linear_closed_loop(&b.modal, lambda, 0.0, zeta, &w)) < 0.0;
-        match (stable, open) {
+        match (holds(lambda), open) {
             (true, None) => open = Some(lambda),
             (false, Some(lo)) => {
                 out.push([lo, lambda - step]);
@@ -863,6 +855,21 @@ fn fl_linear_stable_intervals(
         out.push([lo, to]);
     }
     out
+}
+
+/// The stable intervals of the linearised FL loop on a fine grid of `step`, computed here
+/// with a plain loop (independent of the library's scan and bisection).
+fn fl_linear_stable_intervals(
+    b: &BuiltCase,
+    zeta: f64,
+    from: f64,
+    to: f64,
+    step: f64,
+) -> Vec<[f64; 2]> {
+    let w: Vec<f64> = b.modal.omega2.iter().map(|v| v.sqrt()).collect();
+    grid_intervals(from, to, step, |lambda| {
+        max_re(&fl_linear_closed_loop(&b.modal, lambda, 0.0, zeta, &w)) < 0.0
+    })
 }
 
 #[test]
@@ -904,25 +911,9 @@ fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
 
 /// Where the open loop linearised about rest is unstable, on a grid of `step` from `from` to `to`.
 fn open_loop_unstable_intervals(b: &BuiltCase, from: f64, to: f64, step: f64) -> Vec<[f64; 2]> {
-    let mut out: Vec<[f64; 2]> = Vec::new();
-    let mut open: Option<f64> = None;
-    let mut lambda = from;
-    while lambda <= to {
-        let unstable = max_re(&b.modal.state_matrix(lambda, 0.0)) > 1e-9;
-        match (unstable, open) {
-            (true, None) => open = Some(lambda),
-            (false, Some(lo)) => {
-                out.push([lo, lambda - step]);
-                open = None;
-            }
-            _ => {}
-        }
-        lambda += step;
-    }
-    if let Some(lo) = open {
-        out.push([lo, to]);
-    }
-    out
+    grid_intervals(from, to, step, |lambda| {
+        max_re(&b.modal.state_matrix(lambda, 0.0)) > 1e-9
+    })
 }
 
 #[test]
