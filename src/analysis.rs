@@ -72,7 +72,7 @@ pub fn truncation_warning(
     let error = (lambda_cr - converged) / converged;
     (error.abs() > TRUNCATION_WARNING).then(|| {
         format!(
-            "the chosen modal basis puts lambda_cr at {lambda_cr:.1}, {:.0} % {} the converged {converged:.1} ({} {} modes): results depend on the basis; modes.selection = \"coalescence\" converges with few modes",
+            "the chosen modal basis puts lambda_cr at {lambda_cr:.1}, {:.0} % {} the converged {converged:.1} ({} {} modes): results depend on the basis, closed-loop answers more than lambda_cr; modes.selection = \"coalescence\" converges lambda_cr with 8 modes",
             100.0 * error.abs(),
             if error < 0.0 { "below" } else { "above" },
             basis.modes,
@@ -91,7 +91,7 @@ pub fn closed_loop_basis_warning(model: &PanelModel, lambda_cr: f64) -> Result<O
         .and_then(|c| truncation_warning(lambda_cr, c, &basis))
         .map(|w| {
             format!(
-                "{w}; closed-loop answers move further than lambda_cr: LQR's lambda_max and FL's suppressible intervals change with the number of modes even in a converged basis (README: \"The closed-loop answers in a converged basis\")"
+                "{w}, but LQR's lambda_max and FL's suppressible intervals change with the number of modes even then (README: \"The closed-loop answers in a converged basis\")"
             )
         }))
 }

@@ -248,7 +248,7 @@ fn model_and_lambda_max_report_their_keys() {
         warnings.iter().any(|w| w
             .as_str()
             .unwrap()
-            .contains("closed-loop answers move further")),
+            .contains("closed-loop answers more than lambda_cr")),
         "{warnings:?}"
     );
     // The controller may come from --set (or a case file) instead of the flag.
@@ -479,7 +479,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
     assert!(note["warnings"][0]
         .as_str()
         .unwrap()
-        .contains("closed-loop answers move further"));
+        .contains("closed-loop answers more than lambda_cr"));
     let v = json(&[
         "compare",
         "--lambda",
