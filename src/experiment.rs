@@ -1109,6 +1109,8 @@ pub struct Comparison {
     /// Where the controllers' state comes from: "none" (exact), "kalman" or "ekf".
     pub observer: String,
     pub rows: Vec<CompareRow>,
+    /// The closed-loop basis warning (`analysis::closed_loop_basis_warning`), if any.
+    pub warnings: Vec<String>,
 }
 
 /// The case with every patch on channel 0 (one shared voltage).
@@ -1134,11 +1136,18 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
     }
     let mut rows = Vec::new();
     let mut lambda_cr = None;
+    let mut warnings = Vec::new();
     for (v, variant) in variants.iter().enumerate() {
         let built = BuiltCase::build(variant)?;
         if v == 0 {
             lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
                 .map(|f| f.lambda_cr);
+            if let Some(lambda_cr) = lambda_cr {
+                warnings.extend(crate::analysis::closed_loop_basis_warning(
+                    &built.model,
+                    lambda_cr,
+                )?);
+            }
         }
         let kinds: &[ControllerKind] = if v == 0 {
             &[
@@ -1176,6 +1185,7 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         lambda_cr,
         observer: case.control.observer.name().to_string(),
         rows,
+        warnings,
     })
 }
 

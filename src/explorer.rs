@@ -116,11 +116,25 @@ pub struct MapSpec {
 
 impl Default for MapSpec {
     fn default() -> Self {
+        // 9 x 9, so that the coarse-to-fine order shows 2 x 2, 3 x 3, 5 x 5, then 9 x 9.
+        MapSpec::with_cells_per_side(ControllerKind::Lqr, 9)
+    }
+}
+
+impl MapSpec {
+    /// The default ranges, 50-250 V and 0-0.8 T0_cr, with `n` evenly spaced cells per side
+    /// (at least 2).
+    pub fn with_cells_per_side(controller: ControllerKind, n: usize) -> MapSpec {
+        let spread = |from: f64, to: f64| -> Vec<f64> {
+            let n = n.max(2);
+            (0..n)
+                .map(|i| from + (to - from) * i as f64 / (n - 1) as f64)
+                .collect()
+        };
         MapSpec {
-            controller: ControllerKind::Lqr,
-            // 9 x 9, so that the coarse-to-fine order shows 2 x 2, 3 x 3, 5 x 5, then 9 x 9.
-            v_max: (0..9).map(|i| 50.0 + 25.0 * i as f64).collect(),
-            t0_ratio: (0..9).map(|i| 0.1 * i as f64).collect(),
+            controller,
+            v_max: spread(50.0, 250.0),
+            t0_ratio: spread(0.0, 0.8),
         }
     }
 }

@@ -863,15 +863,23 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     let analysis = json(&["analyze", "--json"]);
     let lambda_cr = analysis["lambda_cr"].as_f64().unwrap();
     let out = |name: &str| scratch(name).to_str().unwrap().to_string();
+    // `render --view VIEW ARGS --out VIEW.png --csv VIEW.csv`, which must succeed.
+    let render = |view: &str, args: &[&str]| {
+        let (png, csv) = (out(&format!("{view}.png")), out(&format!("{view}.csv")));
+        let mut all = vec!["render", "--view", view];
+        all.extend_from_slice(args);
+        all.extend_from_slice(&["--out", &png, "--csv", &csv]);
+        let (ok, _, err) = panel(&all);
+        assert!(ok, "{err}");
+        (png, csv)
+    };
 
     // Root loci: the open-loop branch that loses its damping does so at lambda_cr, and at
     // lambda = 0 the branches are the modal frequencies of `analyze`.
-    let (png, csv) = (out("loci.png"), out("loci.csv"));
-    let (ok, _, err) = panel(&[
-        "render", "--view", "loci", "--lambda", "0:600:2", "--out", &png, "--csv", &csv, "--width",
-        "800", "--height", "500",
-    ]);
-    assert!(ok, "{err}");
+    let (png, csv) = render(
+        "loci",
+        &["--lambda", "0:600:2", "--width", "800", "--height", "500"],
+    );
     assert_matches_reference(std::path::Path::new(&png), "view_loci.png");
     let (_, header, rows) = read_csv(std::path::Path::new(&csv));
     assert_eq!(
@@ -915,21 +923,7 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     assert!(rows.iter().any(|r| r[0] == "LQR") && rows.iter().any(|r| r[0] == "FL (linearised)"));
 
     // lambda_max against V_max: the same number as `lambda-max` with the readout's grid.
-    let (png, csv) = (out("vmax.png"), out("vmax.csv"));
-    let (ok, _, err) = panel(&[
-        "render",
-        "--view",
-        "vmax",
-        "--controller",
-        "fl",
-        "--v-max",
-        "100,250",
-        "--out",
-        &png,
-        "--csv",
-        &csv,
-    ]);
-    assert!(ok, "{err}");
+    let (_, csv) = render("vmax", &["--controller", "fl", "--v-max", "100,250"]);
     let (_, _, rows) = read_csv(std::path::Path::new(&csv));
     assert_eq!(rows.len(), 2);
     let scan = json(&[
@@ -951,27 +945,21 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     );
 
     // The map: FL on 2 x 2 cells, every cell computed, lambda_cr of the T0 = 0 row the case's.
-    let (png, csv) = (out("map.png"), out("map.csv"));
-    let (ok, _, err) = panel(&[
-        "render",
-        "--view",
+    let (png, csv) = render(
         "map",
-        "--set",
-        "control.controller=fl",
-        "--v-max",
-        "100,250",
-        "--t0-ratio",
-        "0,0.5",
-        "--out",
-        &png,
-        "--csv",
-        &csv,
-        "--width",
-        "800",
-        "--height",
-        "500",
-    ]);
-    assert!(ok, "{err}");
+        &[
+            "--set",
+            "control.controller=fl",
+            "--v-max",
+            "100,250",
+            "--t0-ratio",
+            "0,0.5",
+            "--width",
+            "800",
+            "--height",
+            "500",
+        ],
+    );
     assert_matches_reference(std::path::Path::new(&png), "view_map.png");
     let (title, header, rows) = read_csv(std::path::Path::new(&csv));
     assert!(
@@ -991,26 +979,20 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     assert!(f(hot, 2) < lambda_cr, "{hot:?}");
 
     // Bifurcation, coarse: open loop at rest below lambda_cr, in flutter above it; LQR at rest.
-    let (png, csv) = (out("bifurcation.png"), out("bifurcation.csv"));
-    let (ok, _, err) = panel(&[
-        "render",
-        "--view",
+    let (png, csv) = render(
         "bifurcation",
-        "--lambda",
-        "0:600:100",
-        "--duration-tau",
-        "100",
-        "--no-intervals",
-        "--out",
-        &png,
-        "--csv",
-        &csv,
-        "--width",
-        "800",
-        "--height",
-        "500",
-    ]);
-    assert!(ok, "{err}");
+        &[
+            "--lambda",
+            "0:600:100",
+            "--duration-tau",
+            "100",
+            "--no-intervals",
+            "--width",
+            "800",
+            "--height",
+            "500",
+        ],
+    );
     assert_matches_reference(std::path::Path::new(&png), "view_bifurcation.png");
     let (_, _, rows) = read_csv(std::path::Path::new(&csv));
     let amplitude = |controller: &str, direction: &str, lambda: &str| {
@@ -1034,19 +1016,7 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
 
     // Placement: the current patch is the case's (lambda_cr of `analyze`), and the move one
     // element longer is the model `analyze` builds with that patch.
-    let (png, csv) = (out("placement.png"), out("placement.csv"));
-    let (ok, _, err) = panel(&[
-        "render",
-        "--view",
-        "placement",
-        "--controller",
-        "fl",
-        "--out",
-        &png,
-        "--csv",
-        &csv,
-    ]);
-    assert!(ok, "{err}");
+    let (_, csv) = render("placement", &["--controller", "fl"]);
     let (_, header, rows) = read_csv(std::path::Path::new(&csv));
     assert_eq!(header[0], "move");
     let row = |name: &str| {
@@ -1073,12 +1043,7 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     );
 
     // Mode shapes render; a CSV only where a view has one.
-    let (png, csv) = (out("modes.png"), out("modes.csv"));
-    let (ok, _, err) = panel(&[
-        "render", "--view", "modes", "--out", &png, "--csv", &csv, "--width", "900", "--height",
-        "500",
-    ]);
-    assert!(ok, "{err}");
+    let (png, csv) = render("modes", &["--width", "900", "--height", "500"]);
     assert_matches_reference(std::path::Path::new(&png), "view_modes.png");
     let (_, _, rows) = read_csv(std::path::Path::new(&csv));
     assert_eq!(rows.len(), basis.len());

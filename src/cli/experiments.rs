@@ -58,7 +58,7 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new_spinner();
-    let result = experiment::lambda_max(&built, &case, &options, &|t| {
+    let mut result = experiment::lambda_max(&built, &case, &options, &|t| {
         bar.set_message(format!(
             "lambda {:.1}: {}",
             t.lambda,
@@ -71,7 +71,6 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         bar.tick();
     })?;
     bar.finish_and_clear();
-    let mut result = result;
     result
         .warnings
         .extend(closed_loop_basis_warning(&built.model, result.lambda_cr)?);
@@ -119,21 +118,11 @@ pub(super) fn run_compare(args: CompareArgs) -> Result<()> {
         bail!("--lambda = {lambda}: expected a finite number >= 0");
     }
     let result = experiment::compare(&case, lambda, phases)?;
-    let basis_warning = match result.lambda_cr {
-        Some(lambda_cr) => {
-            closed_loop_basis_warning(&panel_flutter::model::PanelModel::build(&case)?, lambda_cr)?
-        }
-        None => None,
-    };
     if json {
-        let mut value = serde_json::to_value(&result)?;
-        if let Some(map) = value.as_object_mut() {
-            map.insert("warnings".into(), basis_warning.into_iter().collect());
-        }
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        println!("{}", serde_json::to_string_pretty(&result)?);
     } else {
         print_comparison(&result);
-        if let Some(w) = basis_warning {
+        for w in &result.warnings {
             println!("warning: {w}");
         }
     }

@@ -461,24 +461,22 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
     ui.horizontal_wrapped(|ui| match tab {
         Tab::Bifurcation => {
             let s = &mut e.bifurcation;
-            ui.label("lambda");
-            ui.add(egui::DragValue::new(&mut s.lambda_from).range(0.0..=5000.0));
-            ui.label("to");
-            ui.add(egui::DragValue::new(&mut s.lambda_to).range(0.0..=5000.0));
-            ui.label("step");
-            ui.add(egui::DragValue::new(&mut s.lambda_step).range(1.0..=500.0));
+            lambda_grid_ui(
+                ui,
+                [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
+                1.0..=500.0,
+            );
             ui.label("tau per lambda");
             ui.add(egui::DragValue::new(&mut s.duration_tau).range(20.0..=2000.0));
             ui.checkbox(&mut s.intervals, "suppressible intervals");
         }
         Tab::Loci => {
             let s = &mut e.loci;
-            ui.label("lambda");
-            ui.add(egui::DragValue::new(&mut s.lambda_from).range(0.0..=5000.0));
-            ui.label("to");
-            ui.add(egui::DragValue::new(&mut s.lambda_to).range(0.0..=5000.0));
-            ui.label("step");
-            ui.add(egui::DragValue::new(&mut s.lambda_step).range(0.5..=200.0));
+            lambda_grid_ui(
+                ui,
+                [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
+                0.5..=200.0,
+            );
             let o = &mut e.loci_options;
             ui.separator();
             ui.checkbox(&mut o.loops[0], "open loop");
@@ -500,30 +498,40 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
             );
         }
         Tab::Map => {
-            ui.label("controller");
-            ui.radio_value(&mut e.map.controller, ControllerKind::Lqr, "LQR");
-            ui.radio_value(&mut e.map.controller, ControllerKind::Fl, "FL");
+            controller_choice_ui(ui, &mut e.map.controller);
             let mut n = e.map.v_max.len();
             ui.label("cells per side");
             if ui.add(egui::DragValue::new(&mut n).range(2..=9)).changed() {
-                e.map.v_max = spread(50.0, 250.0, n);
-                e.map.t0_ratio = spread(0.0, 0.8, n);
+                e.map = MapSpec::with_cells_per_side(e.map.controller, n);
             }
             ui.label("(coarse cells first; a click on a cell sets the live V_max and T0)");
         }
         Tab::Placement => {
-            ui.label("controller");
-            ui.radio_value(&mut e.placement.controller, ControllerKind::Lqr, "LQR");
-            ui.radio_value(&mut e.placement.controller, ControllerKind::Fl, "FL");
+            controller_choice_ui(ui, &mut e.placement.controller);
         }
         Tab::Live | Tab::Modes => {}
     });
 }
 
-fn spread(from: f64, to: f64, n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|i| from + (to - from) * i as f64 / (n.max(2) - 1) as f64)
-        .collect()
+/// A lambda grid's from, to and step (the step within `step_range`).
+fn lambda_grid_ui(
+    ui: &mut egui::Ui,
+    [from, to, step]: [&mut f64; 3],
+    step_range: std::ops::RangeInclusive<f64>,
+) {
+    ui.label("lambda");
+    ui.add(egui::DragValue::new(from).range(0.0..=5000.0));
+    ui.label("to");
+    ui.add(egui::DragValue::new(to).range(0.0..=5000.0));
+    ui.label("step");
+    ui.add(egui::DragValue::new(step).range(step_range));
+}
+
+/// LQR or FL for a study that runs one controller.
+fn controller_choice_ui(ui: &mut egui::Ui, controller: &mut ControllerKind) {
+    ui.label("controller");
+    ui.radio_value(controller, ControllerKind::Lqr, "LQR");
+    ui.radio_value(controller, ControllerKind::Fl, "FL");
 }
 
 /// The mode table: frequency, half-waves, share of the recent response; a click animates it.
