@@ -10,11 +10,11 @@ use common::image_difference;
 
 use egui_kittest::kittest::Queryable;
 
-use panel_flutter::analysis::BuiltCase;
-use panel_flutter::app::worker::{Command, ControllerSettings, Message, WorkerCore, WorkerThread};
-use panel_flutter::app::{AppSettings, PanelApp};
-use panel_flutter::case::{Case, ControllerKind};
-use panel_flutter::experiment::{run, simulation_for, RunOptions};
+use panel_flutter_app::{AppSettings, PanelApp};
+use panel_flutter_core::analysis::BuiltCase;
+use panel_flutter_core::case::{Case, ControllerKind};
+use panel_flutter_core::experiment::{run, simulation_for, RunOptions};
+use panel_flutter_live::worker::{Command, ControllerSettings, Message, WorkerCore, WorkerThread};
 
 fn snapshot_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -34,9 +34,9 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
     // The first mode with w/h = 1.5 at the observation point, the actuator at +60 % of V_max.
     let mut eta = vec![0.0; built.modal.n];
     eta[0] = 1.5 / built.modal.observation[0];
-    let view = panel_flutter::render::scene::ViewSettings::default();
+    let view = panel_flutter_scene::ViewSettings::default();
     assert!(view.multisampling, "the default view is multisampled");
-    let image = panel_flutter::render::offscreen_panel_image(&built, &eta, 0.6, &view, 480, 300)
+    let image = panel_flutter_render::offscreen_panel_image(&built, &eta, 0.6, &view, 480, 300)
         .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
     let reference = snapshot_dir().join("render_first_mode.png");
     if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
@@ -65,7 +65,7 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
 /// Box-filters an sRGB image down by `k` in each direction, averaging in linear light as a
 /// multisample resolve into an sRGB target does.
 fn downsample(image: &image::RgbaImage, k: u32) -> image::RgbaImage {
-    use panel_flutter::render::colormap::{linear_to_srgb, srgb_to_linear};
+    use panel_flutter_scene::colormap::{linear_to_srgb, srgb_to_linear};
     let to_linear = |c: u8| srgb_to_linear(f64::from(c) / 255.0);
     let to_srgb = |c: f64| (linear_to_srgb(c) * 255.0).round() as u8;
     let (w, h) = (image.width() / k, image.height() / k);
@@ -99,13 +99,13 @@ fn multisampling_approaches_a_supersampled_render() {
     let mut eta = vec![0.0; built.modal.n];
     eta[0] = 1.5 / built.modal.observation[0];
     eta[1] = -0.8 / built.modal.observation[0];
-    let view = |multisampling| panel_flutter::render::scene::ViewSettings {
+    let view = |multisampling| panel_flutter_scene::ViewSettings {
         show_mesh: false,
         multisampling,
         ..Default::default()
     };
     let render = |multisampling, w, h| {
-        panel_flutter::render::offscreen_panel_image(&built, &eta, 0.0, &view(multisampling), w, h)
+        panel_flutter_render::offscreen_panel_image(&built, &eta, 0.0, &view(multisampling), w, h)
             .expect("offscreen render")
     };
     let reference = downsample(&render(false, 4 * 240, 4 * 160), 4);
@@ -351,8 +351,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     .unwrap();
     let path = scratch("run.rrd");
     let written =
-        panel_flutter::record::record_run(&built, &rows, &path, ControllerKind::None, None)
-            .unwrap();
+        panel_flutter_record::record_run(&built, &rows, &path, ControllerKind::None, None).unwrap();
     assert_eq!(written, path);
     assert!(!scratch("run.rrd.partial").exists());
     let counts = entity_counts(&path);
@@ -378,7 +377,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     let mut sim = simulation_for(&built, &case).unwrap();
     let (rows, _) = run(&mut sim, &RunOptions::new(1.0), |_| {}).unwrap();
     let path = scratch("six.rrd");
-    panel_flutter::record::record_run(&built, &rows, &path, ControllerKind::Lqr, None).unwrap();
+    panel_flutter_record::record_run(&built, &rows, &path, ControllerKind::Lqr, None).unwrap();
     let counts = entity_counts(&path);
     for c in 0..6 {
         assert_eq!(
@@ -415,17 +414,20 @@ fn the_app_sets_sensors_and_an_observer_and_plots_the_estimate() {
     harness.run_steps(2);
     // Choosing an observer on a continuous case sets the default sensor rate.
     let control = &harness.state().settings.case.control;
-    assert_eq!(control.observer, panel_flutter::case::ObserverKind::Ekf);
+    assert_eq!(
+        control.observer,
+        panel_flutter_core::case::ObserverKind::Ekf
+    );
     assert_eq!(
         control.sample_rate_hz,
-        panel_flutter::app::observer_panel::DEFAULT_OBSERVER_RATE_HZ
+        panel_flutter_app::observer_panel::DEFAULT_OBSERVER_RATE_HZ
     );
     harness.get_by_label("not applied yet");
     harness.get_by_label("Apply (restarts the run)").click();
     wait_for(&mut harness, &|app| {
         app.model().is_some_and(|m| {
             let case = &m.built.model.case;
-            case.control.observer == panel_flutter::case::ObserverKind::Ekf
+            case.control.observer == panel_flutter_core::case::ObserverKind::Ekf
                 && case.sensors.len() == 1
         })
     });
@@ -447,8 +449,8 @@ fn the_app_sets_sensors_and_an_observer_and_plots_the_estimate() {
 #[test]
 fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     use eframe::egui;
-    use panel_flutter::app::jobs::Slot;
-    use panel_flutter::explorer::StudyResult;
+    use panel_flutter_core::explorer::StudyResult;
+    use panel_flutter_live::jobs::Slot;
     let mut harness = egui_kittest::Harness::builder()
         .with_size(egui::vec2(1280.0, 800.0))
         .with_theme(egui::Theme::Light)
@@ -580,7 +582,7 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     assert!(png.pixels().any(|p| p[0] > 180 && p[1] < 60 && p[2] < 60));
     std::fs::remove_file(&png_path).unwrap();
     // The export folder, if the test made it (removed only when empty).
-    let _ = std::fs::remove_dir(panel_flutter::app::SCREENSHOT_DIR);
+    let _ = std::fs::remove_dir(panel_flutter_app::SCREENSHOT_DIR);
 
     // The map: cancelled while it runs, then run to the end with every cell.
     harness.get_by_label("lambda_max map").click();
@@ -593,7 +595,7 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     harness.get_by_label("Cancel").click();
     harness.run_steps(2);
     let job = harness.state().jobs().get(Slot::Map).unwrap();
-    assert!(!job.running && job.error.as_deref() == Some("cancelled"));
+    assert!(!job.running && job.error == Some(panel_flutter_live::jobs::JobError::Cancelled));
     harness.state_mut().explorer_mut().map.controller = ControllerKind::Fl;
     harness.get_by_label("FL").click();
     harness.get_by_label("Run").click();

@@ -89,7 +89,7 @@ pub(super) struct ConvergenceArgs {
 
 pub(super) fn run_convergence(args: ConvergenceArgs) -> Result<()> {
     let ConvergenceArgs { case, json } = args;
-    use panel_flutter::case::ModeSelection;
+    use panel_flutter_core::case::ModeSelection;
     let case = case.resolve()?;
     let meshes = [[12, 6], [24, 12], [48, 24]];
     let bar = progress_bar(meshes.len() as u64, "convergence");
@@ -109,7 +109,7 @@ pub(super) fn run_convergence(args: ConvergenceArgs) -> Result<()> {
                     .map(|&n| (ModeSelection::Lowest, n)),
             )
             .collect();
-        rows.extend(panel_flutter::analysis::convergence_study(
+        rows.extend(panel_flutter_core::analysis::convergence_study(
             &case,
             &[mesh],
             &bases,
@@ -163,15 +163,15 @@ pub(super) fn run_patch_study(args: PatchStudyArgs) -> Result<()> {
         json,
     } = args;
     let case = case.resolve()?;
-    let bare = panel_flutter::model::PanelModel::build(&Case {
-        pzt: panel_flutter::case::Pzt {
+    let bare = panel_flutter_core::model::PanelModel::build(&Case {
+        pzt: panel_flutter_core::case::Pzt {
             enabled: false,
             ..case.pzt.clone()
         },
         ..case.clone()
     })?
     .critical_temperature()?;
-    let rows = panel_flutter::analysis::patch_study(&case, max_columns)?;
+    let rows = panel_flutter_core::analysis::patch_study(&case, max_columns)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
@@ -213,17 +213,17 @@ pub(super) fn run_model(args: ModelArgs) -> Result<()> {
     let case = case.resolve()?;
     let built = BuiltCase::build(&case)?;
     // The stability scan of the linearised FL loop covers lambda-max's default range.
-    let lambda_cr = panel_flutter::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+    let lambda_cr = panel_flutter_core::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
         .map(|f| f.lambda_cr);
     let from = lambda_cr.unwrap_or(0.0);
-    let stable_scan = panel_flutter::scan::ScanRange {
+    let stable_scan = panel_flutter_core::scan::ScanRange {
         from,
-        to: panel_flutter::experiment::LMAX_SCAN_TO.max(from),
-        resolution: panel_flutter::experiment::LMAX_RESOLUTION_OF_LAMBDA_CR
-            * lambda_cr.unwrap_or(panel_flutter::experiment::LMAX_SCAN_TO),
-        tolerance: panel_flutter::experiment::LMAX_TOLERANCE,
+        to: panel_flutter_core::experiment::LMAX_SCAN_TO.max(from),
+        resolution: panel_flutter_core::experiment::LMAX_RESOLUTION_OF_LAMBDA_CR
+            * lambda_cr.unwrap_or(panel_flutter_core::experiment::LMAX_SCAN_TO),
+        tolerance: panel_flutter_core::experiment::LMAX_TOLERANCE,
     };
-    let report = panel_flutter::control::ModelReport::new(
+    let report = panel_flutter_core::control::ModelReport::new(
         &built.modal,
         case.aero.lambda,
         case.thermal.t0,
@@ -238,14 +238,14 @@ pub(super) fn run_model(args: ModelArgs) -> Result<()> {
         let rate = if case.control.sample_rate_hz > 0.0 {
             case.control.sample_rate_hz
         } else {
-            panel_flutter::observer::REPORT_SAMPLE_RATE_HZ
+            panel_flutter_core::observer::REPORT_SAMPLE_RATE_HZ
         };
         let lqr_gain = nalgebra::DMatrix::from_fn(
             report.lqr.gain.len(),
             report.lqr.gain.first().map_or(0, Vec::len),
             |i, j| report.lqr.gain[i][j],
         );
-        let observer = panel_flutter::observer::ObserverReport::new(
+        let observer = panel_flutter_core::observer::ObserverReport::new(
             &built.modal,
             case.aero.lambda,
             case.thermal.t0,

@@ -50,7 +50,7 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
     if json && bench_frames.is_none() {
         bail!("--json applies to --bench-frames only");
     }
-    use panel_flutter::app::explorer::Tab;
+    use panel_flutter_app::explorer::Tab;
     let during = match bench_during.as_deref() {
         None => None,
         Some(_) if bench_frames.is_none() => bail!("--bench-during applies to --bench-frames only"),
@@ -141,12 +141,12 @@ pub(super) struct AppStart {
 /// Plot window of `app --bench-frames` unless --plot-window-tau says otherwise.
 pub(super) const BENCH_PLOT_WINDOW_TAU: f64 = 10.0;
 
-type FrameBenchSlot = Arc<Mutex<Option<panel_flutter::app::frame_bench::FrameBenchResult>>>;
+type FrameBenchSlot = Arc<Mutex<Option<panel_flutter_app::frame_bench::FrameBenchResult>>>;
 /// Frames to measure, where the result goes, and the explorer view whose job runs meanwhile.
 type FrameBenchRequest = (
     usize,
     FrameBenchSlot,
-    Option<panel_flutter::app::explorer::Tab>,
+    Option<panel_flutter_app::explorer::Tab>,
 );
 
 pub(super) fn start_app(
@@ -171,7 +171,7 @@ pub(super) fn start_app(
         Box::new(move |cc| {
             let mut settings = match case {
                 Some(case) => {
-                    let mut settings = panel_flutter::app::AppSettings::default();
+                    let mut settings = panel_flutter_app::AppSettings::default();
                     settings.controller.v_max = case.v_max();
                     settings.controller.r = case.control.r;
                     settings.controller.zeta = case.control.zeta;
@@ -179,7 +179,7 @@ pub(super) fn start_app(
                     settings.case = case;
                     settings
                 }
-                None => panel_flutter::app::PanelApp::stored_settings(cc),
+                None => panel_flutter_app::PanelApp::stored_settings(cc),
             };
             if let Some(p) = playback {
                 settings.playback = p;
@@ -190,7 +190,7 @@ pub(super) fn start_app(
             if start.plain_lines {
                 settings.view.plain_lines_in_software = true;
             }
-            let mut app = panel_flutter::app::PanelApp::with_settings(cc, settings);
+            let mut app = panel_flutter_app::PanelApp::with_settings(cc, settings);
             if let Some((frames, slot, during)) = bench {
                 app.bench_frames(frames, slot, during);
             }

@@ -11,13 +11,13 @@ pub(super) struct LambdaMaxArgs {
     #[arg(long)]
     controller: Option<String>,
     /// Upper end of the scan.
-    #[arg(long, default_value_t = panel_flutter::experiment::LMAX_SCAN_TO)]
+    #[arg(long, default_value_t = panel_flutter_core::experiment::LMAX_SCAN_TO)]
     lambda_to: f64,
     /// Grid step of the scan in lambda (default: 1 % of lambda_cr).
     #[arg(long)]
     resolution: Option<f64>,
     /// Bisect each boundary until its bracket is narrower than this fraction of it.
-    #[arg(long, default_value_t = panel_flutter::experiment::LMAX_TOLERANCE)]
+    #[arg(long, default_value_t = panel_flutter_core::experiment::LMAX_TOLERANCE)]
     tolerance: f64,
     /// Switch-on phases per lambda (spread over one limit-cycle period); a lambda counts as
     /// suppressed when every phase is.
@@ -91,7 +91,7 @@ pub(super) struct CompareArgs {
     #[arg(long)]
     lambda: Option<f64>,
     /// Switch-on phases spread over one limit-cycle period.
-    #[arg(long, default_value_t = panel_flutter::experiment::DEFAULT_PHASES)]
+    #[arg(long, default_value_t = panel_flutter_core::experiment::DEFAULT_PHASES)]
     phases: usize,
     /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
     #[arg(long)]
@@ -155,10 +155,12 @@ pub(super) fn run_integrators(args: IntegratorsArgs) -> Result<()> {
     if !(duration_tau.is_finite() && duration_tau > 0.0) {
         bail!("--duration-tau = {duration_tau}: expected a finite number > 0");
     }
-    let result =
-        panel_flutter::integrators::compare_integrators(&case, duration_tau, target, |stage| {
-            eprintln!("running {stage}")
-        })?;
+    let result = panel_flutter_core::integrators::compare_integrators(
+        &case,
+        duration_tau,
+        target,
+        |stage| eprintln!("running {stage}"),
+    )?;
     if json {
         println!("{}", serde_json::to_string_pretty(&result)?);
     } else {
@@ -233,7 +235,7 @@ pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
         None => None,
     };
     let mut recorder = match &rrd {
-        Some(path) => Some(panel_flutter::record::RunRecorder::create(
+        Some(path) => Some(panel_flutter_record::RunRecorder::create(
             &built,
             path,
             case.control.controller,
@@ -260,7 +262,7 @@ pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
         &mut |r| {
             if let (Some(f), Some(path)) = (csv_file.as_mut(), csv.as_ref()) {
                 f.write_all(csv_line(r, omega0).as_bytes())
-                    .map_err(|source| panel_flutter::PanelError::Io {
+                    .map_err(|source| panel_flutter_core::PanelError::Io {
                         path: path.display().to_string(),
                         source,
                     })?;
@@ -278,7 +280,7 @@ pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
         eprintln!(
             "wrote the Rerun recording {} (Rerun {})",
             written.display(),
-            panel_flutter::record::RERUN_VERSION
+            panel_flutter_record::RERUN_VERSION
         );
     }
     if let (Some(f), Some(path)) = (csv_file, csv.as_ref()) {

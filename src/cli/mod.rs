@@ -1,17 +1,16 @@
 //! Argument parsing and the commands. Library errors arrive typed and are reported here.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 
-use panel_flutter::analysis::{analyze, closed_loop_basis_warning, AnalysisReport, BuiltCase};
-use panel_flutter::case::Case;
-use panel_flutter::case::{ControllerKind, ObserverKind};
-use panel_flutter::experiment::{self, RunOptions};
-use panel_flutter::flutter::root_loci;
+use panel_flutter_core::analysis::{analyze, closed_loop_basis_warning, AnalysisReport, BuiltCase};
+use panel_flutter_core::case::Case;
+use panel_flutter_core::case::{ControllerKind, ObserverKind};
+use panel_flutter_core::experiment::{self, RunOptions};
+use panel_flutter_core::flutter::root_loci;
 
 mod analysis;
 mod app;
@@ -20,6 +19,7 @@ mod output;
 mod render;
 
 use output::*;
+use panel_flutter_core::atomic_file;
 
 #[derive(Parser)]
 #[command(
@@ -71,7 +71,7 @@ impl CaseArgs {
             case.sensors = self
                 .sensors
                 .iter()
-                .map(|spec| panel_flutter::case::Sensor::parse_spec(spec))
+                .map(|spec| panel_flutter_core::case::Sensor::parse_spec(spec))
                 .collect::<std::result::Result<_, _>>()?;
         }
         if let Some(o) = &self.observer {

@@ -155,71 +155,33 @@ pub fn parse_range(flag: &str, text: &str) -> Result<Vec<f64>> {
     Ok((0..count).map(|i| start + i as f64 * step).collect())
 }
 
-/// A file written under a temporary name beside its target and renamed when finished. Dropped
-/// unfinished (an error, a panic), it removes itself: a failed export leaves no half-written
-/// file.
-pub struct PartialFile {
-    tmp: PathBuf,
-    target: PathBuf,
-    writer: Option<std::io::BufWriter<std::fs::File>>,
-}
+/// A file written whole or not at all (`panel_flutter_core::atomic_file`), with the path in
+/// every error.
+pub struct PartialFile(atomic_file::PartialFile);
 
 impl PartialFile {
     pub fn create(path: &Path) -> Result<PartialFile> {
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_else(|| "out".into());
-        let tmp = dir.join(format!(".{name}.partial"));
-        let file = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        Ok(PartialFile {
-            tmp,
-            target: path.to_path_buf(),
-            writer: Some(std::io::BufWriter::new(file)),
-        })
+        atomic_file::PartialFile::create(path)
+            .map(PartialFile)
+            .with_context(|| format!("cannot write {}", path.display()))
     }
 
     pub fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        match self.writer.as_mut() {
-            Some(w) => w.write_all(bytes),
-            None => Err(std::io::Error::other("file already finished")),
-        }
+        self.0.write_all(bytes)
     }
 
-    /// Flushes, syncs and renames to the target.
-    pub fn finish(mut self) -> Result<()> {
-        let target = self.target.clone();
-        let result = (|| -> std::io::Result<()> {
-            if let Some(w) = self.writer.take() {
-                let file = w.into_inner().map_err(|e| e.into_error())?;
-                file.sync_all()?;
-            }
-            std::fs::rename(&self.tmp, &self.target)
-        })();
-        result.with_context(|| format!("cannot write {}", target.display()))
+    pub fn finish(self) -> Result<()> {
+        let target = self.0.target().display().to_string();
+        self.0
+            .finish()
+            .with_context(|| format!("cannot write {target}"))
     }
 }
 
-impl Drop for PartialFile {
-    fn drop(&mut self) {
-        if self.tmp.exists() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
-    }
-}
-
-/// Writes to a temporary file beside the target and renames it, so a failed export leaves no
-/// half-written file.
+/// Writes a whole file through its partial name, with the path in the error.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut f = PartialFile::create(path)?;
-    f.write_all(bytes)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    f.finish()
+    atomic_file::write_atomically(path, bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// The header of `simulate --csv`: one voltage column per channel when there are several.
@@ -277,7 +239,7 @@ pub(super) const SLOW_RUN_S: f64 = 60.0;
 
 /// Times a few thousand steps of a copy of the run and warns when the whole would take longer
 /// than `SLOW_RUN_S` (an upper bound: a suppressed run may stop early).
-pub(super) fn warn_if_slow(sim: &panel_flutter::simulation::Simulation, duration_tau: f64) {
+pub(super) fn warn_if_slow(sim: &panel_flutter_core::simulation::Simulation, duration_tau: f64) {
     const PROBE_STEPS: usize = 2000;
     let mut probe = sim.clone();
     probe.switch_controller(probe.has_controller());
@@ -359,7 +321,7 @@ pub(super) fn print_report(r: &AnalysisReport) {
     }
 }
 
-pub(super) fn print_integrators(r: &panel_flutter::integrators::IntegratorComparison) {
+pub(super) fn print_integrators(r: &panel_flutter_core::integrators::IntegratorComparison) {
     println!(
         "lambda {}  {} tau ({:.3} s)  reference {} -> W/h = {:.7}  target |error| <= {:e}",
         r.lambda,

@@ -102,7 +102,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
     if msaa != 1 && msaa != 4 {
         bail!("--msaa = {msaa}: expected 1 or 4");
     }
-    let view = panel_flutter::render::scene::ViewSettings {
+    let view = panel_flutter_scene::ViewSettings {
         exaggeration,
         colour_range,
         show_mesh: !no_mesh,
@@ -112,7 +112,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         ..Default::default()
     };
     // A flag the chosen view does not use is an error, not silently ignored.
-    let defaults = panel_flutter::render::scene::ViewSettings::default();
+    let defaults = panel_flutter_scene::ViewSettings::default();
     let styled = exaggeration != defaults.exaggeration
         || colour_range != defaults.colour_range
         || contours > 0.0
@@ -165,7 +165,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         sim.switch_controller(true);
     }
     sim.advance_to(time_tau)?;
-    let image = panel_flutter::render::offscreen_panel_image(
+    let image = panel_flutter_render::offscreen_panel_image(
         &built,
         sim.eta(),
         sim.voltage() / case.v_max(),
@@ -173,7 +173,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         width,
         height,
     )?;
-    panel_flutter::app::save_png_atomically(&image, &out).map_err(anyhow::Error::msg)?;
+    panel_flutter_app::save_png_atomically(&image, &out).map_err(anyhow::Error::msg)?;
     eprintln!(
         "wrote {} ({width} x {height}) at tau = {:.3}, w/h = {:.4}",
         out.display(),
@@ -238,13 +238,13 @@ pub(super) fn render_explorer_view(
     args: &CaseArgs,
     view: RenderView,
     options: &ViewOptions,
-    view_settings: &panel_flutter::render::scene::ViewSettings,
+    view_settings: &panel_flutter_scene::ViewSettings,
     out: &Path,
     csv: Option<&Path>,
     (width, height): (u32, u32),
 ) -> Result<()> {
-    use panel_flutter::app::explorer::{offscreen, views::LociOptions};
-    use panel_flutter::explorer::{self as ex, Study};
+    use panel_flutter_app::explorer::{offscreen, views::LociOptions};
+    use panel_flutter_core::explorer::{self as ex, Study};
     let case = args.resolve()?;
     // The controller named by --controller, else the case's (--set, --case), else each view's
     // default.
@@ -273,7 +273,7 @@ pub(super) fn render_explorer_view(
     if view == RenderView::Modes {
         let built = BuiltCase::build(&case)?;
         let image = offscreen::render_modes(&built, view_settings, width, height)?;
-        panel_flutter::app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
+        panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
         if let Some(path) = csv {
             write_atomically(path, offscreen::modes_csv(&built).as_bytes())?;
         }
@@ -357,7 +357,7 @@ pub(super) fn render_explorer_view(
     } else {
         offscreen::render_result(&result, &loci, Some(case.aero.lambda), width, height)?
     };
-    panel_flutter::app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
+    panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
     if let Some(path) = csv {
         write_atomically(path, result.to_csv().as_bytes())?;
     }

@@ -3,14 +3,14 @@
 //! (`app::worker::WorkerCore::tick`). Build with `scripts/build-web.sh`.
 //!
 //! The page's query is a share link (`?lambda=500&controller=lqr`, see
-//! `panel_flutter::app::share`): it is applied over the settings kept in the browser, a bad
+//! `panel_flutter_live::share`): it is applied over the settings kept in the browser, a bad
 //! parameter shows a notice, and the page title follows the state
 //! (`panel-flutter - lambda 500 - LQR`), which also lets a test read it.
 
 #[cfg(target_arch = "wasm32")]
 mod entry {
     use eframe::egui;
-    use panel_flutter::app::{share, PanelApp};
+    use panel_flutter_app::{share, PanelApp};
     use wasm_bindgen::prelude::*;
 
     /// The app, with the page title kept in step with its state.
@@ -36,7 +36,7 @@ mod entry {
             }
             let Some(result) = self
                 .inner
-                .lambda_max_of(panel_flutter::case::ControllerKind::Lqr)
+                .lambda_max_of(panel_flutter_core::case::ControllerKind::Lqr)
             else {
                 return;
             };
@@ -58,7 +58,7 @@ mod entry {
         /// the console with the number of progress reports (read by scripts/web-test.sh). For
         /// the loci, the first lambda of the grid where the open loop is unstable.
         fn report_view(&mut self) {
-            use panel_flutter::explorer::StudyResult;
+            use panel_flutter_core::explorer::StudyResult;
             let tab = self.inner.explorer().tab;
             let Some(slot) = tab.slot() else {
                 return;
@@ -142,15 +142,15 @@ mod entry {
         }
     }
 
-    /// Downloads and the case-file picker for the app (`panel_flutter::app::files::WebFiles`):
+    /// Downloads and the case-file picker for the app (`panel_flutter_app::files::WebFiles`):
     /// a download is a Blob behind a temporary object URL clicked through an `<a download>`;
     /// a picked file's text arrives asynchronously in a slot the app polls.
-    fn web_files() -> panel_flutter::app::files::WebFiles {
+    fn web_files() -> panel_flutter_app::files::WebFiles {
         use std::cell::RefCell;
         use std::rc::Rc;
         let picked: Rc<RefCell<Option<String>>> = Rc::new(RefCell::new(None));
         let slot = picked.clone();
-        panel_flutter::app::files::WebFiles {
+        panel_flutter_app::files::WebFiles {
             download: Box::new(|name, mime, bytes| {
                 let _ = download(name, mime, bytes);
             }),
@@ -215,13 +215,13 @@ mod entry {
             const { std::cell::RefCell::new(None) };
     }
 
-    /// One of the app's background jobs (`panel_flutter::explorer::Study`, JSON) on a case
+    /// One of the app's background jobs (`panel_flutter_core::explorer::Study`, JSON) on a case
     /// (TOML), run inside a Web Worker (web/study-worker.js): the same `run_study` as a desktop
     /// job's thread. `progress(json)` gets each `StudyProgress`; returns JSON
     /// `{"ok": StudyResult}` or `{"err": "why"}`.
     #[wasm_bindgen]
     pub fn run_study(case_toml: &str, study_json: &str, progress: js_sys::Function) -> String {
-        use panel_flutter::explorer::{Study, StudyControl, StudyProgress};
+        use panel_flutter_core::explorer::{Study, StudyControl, StudyProgress};
         STUDY_PROGRESS.with(|p| *p.borrow_mut() = Some(progress));
         let report = |p: StudyProgress| {
             let Ok(text) = serde_json::to_string(&p) else {
@@ -233,7 +233,7 @@ mod entry {
                 }
             });
         };
-        let result = panel_flutter::case::Case::from_toml(case_toml)
+        let result = panel_flutter_core::case::Case::from_toml(case_toml)
             .map_err(|e| e.to_string())
             .and_then(|case| {
                 let study: Study = serde_json::from_str(study_json).map_err(|e| e.to_string())?;
@@ -242,7 +242,7 @@ mod entry {
                     cancel: Default::default(),
                     report: &report,
                 };
-                panel_flutter::explorer::run_study(&case, &study, &control)
+                panel_flutter_core::explorer::run_study(&case, &study, &control)
                     .map_err(|e| e.to_string())
             });
         STUDY_PROGRESS.with(|p| *p.borrow_mut() = None);
@@ -260,8 +260,8 @@ mod entry {
 
     /// The app's background jobs in the browser, one Web Worker each: cancelling terminates the
     /// worker; reports queue up until the app polls them.
-    fn web_jobs() -> panel_flutter::app::jobs::WebJobs {
-        use panel_flutter::app::jobs::{JobEvent, JobId};
+    fn web_jobs() -> panel_flutter_live::jobs::WebJobs {
+        use panel_flutter_live::jobs::{JobError, JobEvent, JobId};
         use std::cell::RefCell;
         use std::collections::HashMap;
         use std::rc::Rc;
@@ -271,11 +271,11 @@ mod entry {
         let queue = events.clone();
         let jobs = running.clone();
         let start = move |id: JobId,
-                          study: &panel_flutter::explorer::Study,
-                          case: &panel_flutter::case::Case| {
+                          study: &panel_flutter_core::explorer::Study,
+                          case: &panel_flutter_core::case::Case| {
             let fail = |why: String| JobEvent::Finished {
                 id,
-                result: Err(why),
+                result: Err(JobError::Failed(why)),
             };
             let (text, study_json) = match (case.to_toml(), serde_json::to_string(study)) {
                 (Ok(t), Ok(s)) => (t, s),
@@ -327,7 +327,7 @@ mod entry {
                 job.worker.terminate();
             }
         };
-        panel_flutter::app::jobs::WebJobs {
+        panel_flutter_live::jobs::WebJobs {
             start: Box::new(start),
             cancel: Box::new(cancel),
             poll: Box::new(move || std::mem::take(&mut *events.borrow_mut())),
@@ -335,8 +335,8 @@ mod entry {
     }
 
     /// A worker's message as the app's event (see web/study-worker.js for the format).
-    fn job_event(id: u64, data: &JsValue) -> Option<panel_flutter::app::jobs::JobEvent> {
-        use panel_flutter::app::jobs::JobEvent;
+    fn job_event(id: u64, data: &JsValue) -> Option<panel_flutter_live::jobs::JobEvent> {
+        use panel_flutter_live::jobs::{JobError, JobEvent};
         let get = |key: &str| {
             js_sys::Reflect::get(data, &key.into())
                 .ok()
@@ -349,9 +349,13 @@ mod entry {
         let text = get("result")?;
         let value: serde_json::Value = serde_json::from_str(&text).ok()?;
         let result = match (value.get("ok"), value.get("err")) {
-            (Some(ok), _) => serde_json::from_value(ok.clone()).map_err(|e| e.to_string()),
-            (None, Some(err)) => Err(err.as_str().unwrap_or("the study failed").to_string()),
-            (None, None) => Err("the study failed".into()),
+            (Some(ok), _) => {
+                serde_json::from_value(ok.clone()).map_err(|e| JobError::Failed(e.to_string()))
+            }
+            (None, Some(err)) => Err(JobError::Failed(
+                err.as_str().unwrap_or("the study failed").to_string(),
+            )),
+            (None, None) => Err(JobError::Failed("the study failed".into())),
         };
         Some(JobEvent::Finished { id, result })
     }

@@ -1,0 +1,756 @@
+//! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
+//! controls. The simulation runs in `panel-flutter-live`'s worker; this crate only draws and
+//! sends commands.
+
+pub mod controls;
+pub mod explorer;
+pub mod files;
+pub mod frame_bench;
+pub mod observer_panel;
+pub mod plots;
+pub mod presentation;
+pub mod readouts;
+pub mod view3d;
+
+pub use panel_flutter_live::{jobs, share, worker, AppSettings, LAMBDA_RANGE};
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use eframe::egui;
+
+use panel_flutter_core::atomic_file;
+use panel_flutter_core::case::{Case, ControllerKind, ModeSelection};
+use panel_flutter_scene::{OrbitCamera, SurfaceSampler};
+use worker::{Command, ControllerSettings, HistoryPoint, Message, ModelInfo, Snapshot};
+
+/// Where screenshots and recordings go (relative to the working directory).
+pub const SCREENSHOT_DIR: &str = "screenshots";
+pub const RECORDING_DIR: &str = "recordings";
+/// The 3-D view's resolution scale on a software rasteriser (see `view_render_scale`).
+pub const SOFTWARE_VIEW_SCALE: f32 = 0.75;
+/// History kept for the plots.
+const HISTORY_CAPACITY: usize = 60_000;
+
+enum Backend {
+    #[cfg(not(target_arch = "wasm32"))]
+    Thread(worker::WorkerThread),
+    /// The web build: the worker runs inside the frame, in time slices.
+    #[allow(dead_code)]
+    Inline(Box<worker::WorkerCore>, Vec<Command>),
+}
+
+impl Backend {
+    fn send(&mut self, command: Command) {
+        match self {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread(t) => t.send(command),
+            Backend::Inline(_, queue) => queue.push(command),
+        }
+    }
+
+    fn messages(&mut self, wall_dt: f64) -> Vec<Message> {
+        match self {
+            #[cfg(not(target_arch = "wasm32"))]
+            Backend::Thread(t) => t.messages(),
+            Backend::Inline(core, queue) => {
+                core.tick(std::mem::take(queue), wall_dt);
+                core.take_messages()
+            }
+        }
+    }
+}
+
+/// Status line entries.
+#[derive(Debug, Clone)]
+struct Notice {
+    text: String,
+    error: bool,
+}
+
+pub struct PanelApp {
+    pub settings: AppSettings,
+    backend: Backend,
+    model: Option<ModelInfo>,
+    sampler: Option<Arc<SurfaceSampler>>,
+    history: VecDeque<HistoryPoint>,
+    latest: Option<Snapshot>,
+    lambda_max: [Option<Result<[f64; 2], String>>; 2],
+    building: Option<String>,
+    diverged: Option<String>,
+    notices: VecDeque<Notice>,
+    recording: Option<PathBuf>,
+    screenshot_result: Arc<Mutex<Option<Result<PathBuf, String>>>>,
+    /// A screenshot for download (the web build), encoded as PNG.
+    screenshot_png: files::PendingPng,
+    /// The page's download and file-picker hooks (the web build).
+    web_files: Option<files::WebFiles>,
+    /// Background jobs: the lambda_max readout's searches and the explorer's studies.
+    pub(crate) jobs: jobs::Jobs,
+    /// The explorer's tabs, settings and results.
+    pub(crate) explorer: explorer::ExplorerState,
+    render_available: bool,
+    /// The adapter is a CPU rasteriser (lavapipe, llvmpipe, WARP).
+    software_adapter: bool,
+    /// Wall-clock seconds between frames (for the lag and frame-time readouts).
+    frame_dt: f64,
+    /// CPU time of the last frame's UI code, as eframe measures it.
+    cpu_frame_s: Option<f64>,
+    /// `app --bench-frames`: measuring frame times, then closing.
+    frame_bench: Option<frame_bench::FrameBench>,
+    /// Set for the whole of a frame benchmark: the settings are not saved.
+    benchmarking: bool,
+    /// `app --bench-frames --bench-during VIEW`: the explorer job the frames are measured under.
+    bench_during: Option<explorer::Tab>,
+    /// The page's address without its query (the web build): enables "Copy link".
+    share_base: Option<String>,
+    /// Frame the camera on the panel at the next 3-D frame (after a model change or a reset).
+    pub(crate) frame_camera: bool,
+    /// Presentation mode: the 3-D view large, one plot, readouts overlaid.
+    pub(crate) presentation: Option<presentation::Presentation>,
+    presentation_zoom_pending: bool,
+    zoom_before_presentation: Option<f32>,
+    adapter: String,
+}
+
+impl PanelApp {
+    /// The settings saved by the last session, or the defaults.
+    pub fn stored_settings(cc: &eframe::CreationContext<'_>) -> AppSettings {
+        cc.storage
+            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .unwrap_or_default()
+    }
+
+    pub fn new(cc: &eframe::CreationContext<'_>) -> PanelApp {
+        let settings: AppSettings = cc
+            .storage
+            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .unwrap_or_default();
+        Self::with_settings(cc, settings)
+    }
+
+    /// Starts with explicit settings (tests, and the command line's case options).
+    pub fn with_settings(cc: &eframe::CreationContext<'_>, settings: AppSettings) -> PanelApp {
+        cc.egui_ctx.set_theme(egui::Theme::Light);
+        style_for_projector(&cc.egui_ctx);
+        let explorer = explorer::ExplorerState::opened_on(&settings.tab);
+        let render_available = match cc.wgpu_render_state.as_ref() {
+            Some(rs) => {
+                view3d::install(rs);
+                true
+            }
+            None => false,
+        };
+        let software_adapter = cc.wgpu_render_state.as_ref().is_some_and(|rs| {
+            rs.adapter.get_info().device_type == eframe::egui_wgpu::wgpu::DeviceType::Cpu
+        });
+        if software_adapter && settings.view.plain_lines_in_software {
+            // Feathering (egui's anti-aliasing of lines and shapes) triples the triangles and
+            // widens every line: without a graphics card it costs 10 ms of a 43 ms frame.
+            cc.egui_ctx
+                .tessellation_options_mut(|t| t.feathering = false);
+        }
+        let adapter = cc.wgpu_render_state.as_ref().map_or_else(
+            || "none".to_string(),
+            |rs| {
+                let info = rs.adapter.get_info();
+                format!("{} ({:?})", info.name, info.backend)
+            },
+        );
+        let mut case = settings.case.clone();
+        case.control.controller = ControllerKind::None;
+        #[cfg(not(target_arch = "wasm32"))]
+        let backend = {
+            let ctx = cc.egui_ctx.clone();
+            match worker::WorkerThread::spawn(
+                case.clone(),
+                settings.controller.clone(),
+                settings.playback,
+                move || ctx.request_repaint(),
+            ) {
+                Ok(t) => Backend::Thread(t),
+                Err(_) => Backend::Inline(
+                    Box::new(worker::WorkerCore::new(
+                        case,
+                        settings.controller.clone(),
+                        settings.playback,
+                    )),
+                    Vec::new(),
+                ),
+            }
+        };
+        #[cfg(target_arch = "wasm32")]
+        let backend = Backend::Inline(
+            Box::new(worker::WorkerCore::new(
+                case,
+                settings.controller.clone(),
+                settings.playback,
+            )),
+            Vec::new(),
+        );
+        PanelApp {
+            settings,
+            backend,
+            model: None,
+            sampler: None,
+            history: VecDeque::with_capacity(HISTORY_CAPACITY),
+            latest: None,
+            lambda_max: [None, None],
+            building: None,
+            diverged: None,
+            notices: VecDeque::new(),
+            recording: None,
+            screenshot_result: Arc::new(Mutex::new(None)),
+            screenshot_png: Arc::new(Mutex::new(None)),
+            web_files: None,
+            jobs: jobs::Jobs::default(),
+            explorer,
+            render_available,
+            software_adapter,
+            frame_dt: 0.0,
+            cpu_frame_s: None,
+            frame_bench: None,
+            benchmarking: false,
+            bench_during: None,
+            share_base: None,
+            frame_camera: true,
+            presentation: None,
+            presentation_zoom_pending: false,
+            zoom_before_presentation: None,
+            adapter,
+        }
+    }
+
+    /// Enables "Copy link": links are `base?query` (see [`share`]).
+    pub fn set_share_base(&mut self, base: impl Into<String>) {
+        self.share_base = Some(base.into());
+    }
+
+    /// Shows a line in the status area (e.g. a link parameter that was ignored).
+    pub fn push_notice(&mut self, text: impl Into<String>, error: bool) {
+        self.notice(text, error);
+    }
+
+    /// Measures `frames` frames once the simulation is live, puts the result in `result` and
+    /// closes the app (`app --bench-frames`).
+    /// `app --bench-frames`: measures that many live frames, then closes; with `during`, the
+    /// explorer opens that view and the frames are measured while its job runs.
+    pub fn bench_frames(
+        &mut self,
+        frames: usize,
+        result: Arc<Mutex<Option<frame_bench::FrameBenchResult>>>,
+        during: Option<explorer::Tab>,
+    ) {
+        let mut bench = frame_bench::FrameBench::new(frames, result);
+        bench.adapter = self.adapter.clone();
+        bench.during = during.map(|t| t.stem().to_string());
+        self.frame_bench = Some(bench);
+        self.bench_during = during;
+        self.benchmarking = true;
+    }
+
+    fn bench_frame(&mut self, ctx: &egui::Context) {
+        // Measured once the background lambda_max searches of the start are done: the
+        // steady state a class sees (during them the frames are slower; see the README).
+        let searches_done = self.lambda_max.iter().all(Option::is_some);
+        let mut live = self.latest.as_ref().is_some_and(|s| !s.paused) && searches_done;
+        let size = ctx.content_rect().size() * ctx.pixels_per_point();
+        let size = [size.x as u32, size.y as u32];
+        let lag = self.latest.as_ref().map(|s| s.lag_s);
+        if let (Some(tab), true) = (self.bench_during, live) {
+            let slot = tab.slot();
+            let job = slot.and_then(|s| self.jobs.get(s)).map(|j| j.running);
+            match job {
+                None => {
+                    self.explorer.tab = tab;
+                    self.start_study(tab);
+                    live = false;
+                }
+                Some(running) => {
+                    if !running {
+                        // The job ended before enough frames: what was measured is the result.
+                        if let Some(bench) = self.frame_bench.as_mut() {
+                            bench.finish(size);
+                        }
+                        self.frame_bench = None;
+                        ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+                        return;
+                    }
+                }
+            }
+        }
+        let cpu = self.cpu_frame_s;
+        if let Some(bench) = self.frame_bench.as_mut() {
+            if bench.frame(live, cpu, lag, size) {
+                self.frame_bench = None;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+        }
+    }
+
+    fn notice(&mut self, text: impl Into<String>, error: bool) {
+        self.notices.push_back(Notice {
+            text: text.into(),
+            error,
+        });
+        while self.notices.len() > 4 {
+            self.notices.pop_front();
+        }
+    }
+
+    pub fn model(&self) -> Option<&ModelInfo> {
+        self.model.as_ref()
+    }
+
+    /// The plotted history (the last `HISTORY_CAPACITY` kept steps).
+    pub fn history(&self) -> &VecDeque<HistoryPoint> {
+        &self.history
+    }
+
+    pub fn latest(&self) -> Option<&Snapshot> {
+        self.latest.as_ref()
+    }
+
+    /// Installs the page's way of running background jobs (the web build: Web Workers).
+    pub fn set_web_jobs(&mut self, web: jobs::WebJobs) {
+        self.jobs.runner.set_web(web);
+    }
+
+    /// The explorer's state (tab, results), for the tests.
+    pub fn explorer(&self) -> &explorer::ExplorerState {
+        &self.explorer
+    }
+
+    /// The explorer's settings (each view's grid), for the tests.
+    pub fn explorer_mut(&mut self) -> &mut explorer::ExplorerState {
+        &mut self.explorer
+    }
+
+    /// The background jobs and their state, for the tests.
+    pub fn jobs(&self) -> &jobs::Jobs {
+        &self.jobs
+    }
+
+    /// lambda_max bracket of a controller, when known.
+    pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
+        match kind {
+            ControllerKind::None => None,
+            _ => self.lambda_max[lambda_max_slot(kind)].as_ref(),
+        }
+    }
+
+    fn pump(&mut self) {
+        for m in self.backend.messages(self.frame_dt) {
+            match m {
+                Message::Building(text) => self.building = Some(text),
+                Message::ModelReady(info) => {
+                    self.building = None;
+                    self.sampler = Some(Arc::new(SurfaceSampler::new(
+                        &info.built.model,
+                        &info.built.modal,
+                        96,
+                    )));
+                    self.history.clear();
+                    self.lambda_max = [None, None];
+                    self.diverged = None;
+                    let t_cr = info.t0_cr;
+                    self.notice(
+                        format!(
+                            "model ready in {:.2} s: lambda_cr = {}, T0_cr = {}",
+                            info.build_seconds,
+                            fmt_opt(info.lambda_cr, 1),
+                            fmt_opt(t_cr, 2)
+                        ),
+                        false,
+                    );
+                    self.model = Some(info);
+                    self.send_t0();
+                }
+                Message::Snapshot(s) => {
+                    for p in &s.history {
+                        if self.history.len() == HISTORY_CAPACITY {
+                            self.history.pop_front();
+                        }
+                        self.history.push_back(*p);
+                    }
+                    if let Some(last) = self.history.back() {
+                        // A reset starts tau again: drop the old history.
+                        if s.tau + 1e-12 < last.tau {
+                            self.history.clear();
+                        }
+                    }
+                    self.latest = Some(Snapshot {
+                        history: Vec::new(),
+                        ..s
+                    });
+                }
+                Message::LambdaMaxPending => {
+                    self.lambda_max = [None, None];
+                    for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+                        self.jobs.cancel(jobs::Slot::LambdaMax(kind));
+                    }
+                }
+                Message::LambdaMaxSearch { controller, case } => {
+                    let built = self.model.as_ref().map(|m| m.built.clone());
+                    self.jobs.start(
+                        panel_flutter_core::explorer::Study::LambdaMax { controller },
+                        &case,
+                        built,
+                    );
+                }
+                Message::Diverged(text) => {
+                    self.notice(text.clone(), true);
+                    self.diverged = Some(text);
+                }
+                Message::Error(text) => {
+                    self.building = None;
+                    self.notice(text, true);
+                }
+                #[cfg(not(target_arch = "wasm32"))]
+                Message::Recording { path, finished } => {
+                    self.recording = path;
+                    match finished {
+                        Some(Ok(p)) => {
+                            self.notice(format!("Rerun recording saved: {}", p.display()), false)
+                        }
+                        Some(Err(e)) => self.notice(e, true),
+                        None => {}
+                    }
+                }
+            }
+        }
+        let shot = self
+            .screenshot_result
+            .lock()
+            .ok()
+            .and_then(|mut r| r.take());
+        match shot {
+            Some(Ok(p)) => self.notice(format!("screenshot saved: {}", p.display()), false),
+            Some(Err(e)) => self.notice(format!("screenshot failed: {e}"), true),
+            None => {}
+        }
+        self.poll_web_files();
+        for slot in self.jobs.pump() {
+            let Some(job) = self.jobs.get(slot) else {
+                continue;
+            };
+            match (&job.result, &job.error) {
+                (
+                    Some(panel_flutter_core::explorer::StudyResult::LambdaMax {
+                        controller,
+                        bracket,
+                    }),
+                    _,
+                ) => self.lambda_max[lambda_max_slot(*controller)] = Some(bracket.clone()),
+                (_, Some(e)) if *e != jobs::JobError::Cancelled => {
+                    if let jobs::Slot::LambdaMax(kind) = slot {
+                        self.lambda_max[lambda_max_slot(kind)] = Some(Err(e.to_string()));
+                    } else {
+                        let text = format!("{slot:?} study failed: {e}");
+                        self.notice(text, true);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn send(&mut self, c: Command) {
+        self.backend.send(c);
+    }
+
+    fn send_t0(&mut self) {
+        if let Some(t_cr) = self.model.as_ref().and_then(|m| m.t0_cr) {
+            let t0 = self.settings.t0_ratio * t_cr;
+            self.settings.case.thermal.t0 = t0;
+            self.send(Command::SetT0(t0));
+        }
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    fn take_screenshot(&self, ctx: &egui::Context) {
+        let result = self.screenshot_result.clone();
+        let ctx2 = ctx.clone();
+        ctx.request_screenshot(move |image| {
+            let outcome = save_screenshot(&image);
+            if let Ok(mut r) = result.lock() {
+                *r = Some(outcome);
+            }
+            ctx2.request_repaint();
+        });
+    }
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+fn save_screenshot(image: &egui::ColorImage) -> Result<PathBuf, String> {
+    std::fs::create_dir_all(SCREENSHOT_DIR)
+        .map_err(|e| format!("cannot create {SCREENSHOT_DIR}/: {e}"))?;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis())
+        .unwrap_or(0);
+    let path = PathBuf::from(SCREENSHOT_DIR).join(format!("panel-flutter-{stamp}.png"));
+    let bytes = files::encode_png(image)?;
+    atomic_file::write_atomically(&path, &bytes)
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// PNG through its partial file: a failed save leaves nothing behind.
+pub fn save_png_atomically(image: &image::RgbaImage, path: &std::path::Path) -> Result<(), String> {
+    let mut bytes = Vec::new();
+    image
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| e.to_string())
+        .and_then(|()| atomic_file::write_atomically(path, &bytes).map_err(|e| e.to_string()))
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
+}
+
+/// Large type for a lecture hall.
+fn style_for_projector(ctx: &egui::Context) {
+    use egui::{FontId, TextStyle};
+    ctx.global_style_mut(|style| {
+        style.text_styles = [
+            (TextStyle::Small, FontId::proportional(13.0)),
+            (TextStyle::Body, FontId::proportional(16.0)),
+            (TextStyle::Button, FontId::proportional(16.0)),
+            (TextStyle::Heading, FontId::proportional(22.0)),
+            (TextStyle::Monospace, FontId::monospace(15.0)),
+        ]
+        .into();
+        style.spacing.slider_width = 190.0;
+    });
+    // On a software rasteriser (lavapipe, llvmpipe: a PC without a graphics card, a virtual
+    // machine, a remote desktop) every filled pixel costs: one full-window panel fill took
+    // 34 ms of a frame at 1280 x 800. The panels are therefore left unfilled and the frame is
+    // cleared to their colour instead (`clear_color`), which costs next to nothing.
+    ctx.all_styles_mut(|style| {
+        style.visuals.panel_fill = egui::Color32::TRANSPARENT;
+    });
+}
+
+/// What the panels would have been filled with: the frame is cleared to it.
+pub fn background_colour(visuals: &egui::Visuals) -> egui::Color32 {
+    if visuals.dark_mode {
+        egui::Color32::from_gray(27)
+    } else {
+        egui::Color32::from_gray(248)
+    }
+}
+
+/// Amplitude, peak voltage and saturated fraction over the recent history.
+pub(crate) struct Recent {
+    pub amplitude: f64,
+    pub peak_v: f64,
+    pub saturated_fraction: f64,
+}
+
+/// Green for a regime where the panel is safe (below lambda_cr, or suppressible), red else.
+pub fn regime_colour(regime: &str) -> egui::Color32 {
+    if regime.starts_with("below") || regime.starts_with("between") {
+        egui::Color32::from_rgb(20, 120, 40)
+    } else {
+        egui::Color32::from_rgb(190, 60, 20)
+    }
+}
+
+/// The slot of a controller in `lambda_max` (LQR 0, FL 1; none shares FL's, never read).
+fn lambda_max_slot(kind: ControllerKind) -> usize {
+    match kind {
+        ControllerKind::Lqr => 0,
+        _ => 1,
+    }
+}
+
+/// Where lambda stands against lambda_cr and the controller's lambda_max.
+pub fn regime_text(
+    lambda: f64,
+    lambda_cr: Option<f64>,
+    lambda_max: Option<&Result<[f64; 2], String>>,
+    controller: ControllerKind,
+) -> String {
+    let Some(lcr) = lambda_cr else {
+        return "no flutter boundary found".into();
+    };
+    if lambda < lcr {
+        return format!("below lambda_cr: the panel is stable (lambda {lambda:.0} < {lcr:.0})");
+    }
+    match (controller, lambda_max) {
+        (ControllerKind::None, _) => {
+            format!("beyond lambda_cr: limit-cycle flutter (lambda {lambda:.0} > {lcr:.0})")
+        }
+        (_, Some(Ok([lo, _]))) if lambda <= *lo => format!(
+            "between lambda_cr and lambda_max: suppressible ({lcr:.0} < {lambda:.0} <= {lo:.0})"
+        ),
+        (_, Some(Ok([lo, _]))) => {
+            format!("beyond lambda_max: not suppressible (lambda {lambda:.0} > {lo:.0})")
+        }
+        (_, Some(Err(e))) => format!("beyond lambda_cr; lambda_max unknown ({e})"),
+        (_, None) => "beyond lambda_cr; lambda_max being computed".into(),
+    }
+}
+
+impl eframe::App for PanelApp {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
+        self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
+        let ctx = ui.ctx().clone();
+        if self.jobs.any_running() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+        if self.frame_bench.is_some() {
+            self.bench_frame(&ctx);
+            ctx.request_repaint();
+        }
+        self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
+        self.pump();
+        self.shortcuts(&ctx);
+        self.apply_presentation_zoom(&ctx);
+        if self.presenting() {
+            self.presentation_ui(ui, &ctx);
+            if self.latest.as_ref().is_some_and(|s| !s.paused) {
+                ctx.request_repaint();
+            }
+            return;
+        }
+        egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
+        egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
+        egui::Panel::left("controls")
+            .resizable(true)
+            .default_size(340.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.controls_ui(ui, &ctx));
+            });
+        egui::CentralPanel::default().show(ui, |ui| self.central_ui(ui));
+        if self.latest.as_ref().is_some_and(|s| !s.paused) {
+            ctx.request_repaint();
+        }
+    }
+
+    /// egui's own memory (its UI zoom among it) is not saved from a benchmark or from
+    /// presentation mode, whose zoom would otherwise greet the next session.
+    fn persist_egui_memory(&self) -> bool {
+        !self.benchmarking && !self.presenting()
+    }
+
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        background_colour(visuals).to_normalized_gamma_f32()
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        if self.benchmarking {
+            return;
+        }
+        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+    }
+
+    fn on_exit(&mut self) {
+        // Stops the worker, which finishes (flushes) any Rerun recording.
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Backend::Thread(t) = &mut self.backend {
+            t.shutdown();
+        }
+    }
+}
+
+impl PanelApp {
+    fn shortcuts(&mut self, ctx: &egui::Context) {
+        if ctx.memory(|m| m.focused().is_some()) {
+            return;
+        }
+        let (shot, pause, kick, reset, present, escape) = ctx.input(|i| {
+            (
+                i.key_pressed(egui::Key::F12),
+                i.key_pressed(egui::Key::Space),
+                i.key_pressed(egui::Key::K),
+                i.key_pressed(egui::Key::R),
+                i.key_pressed(egui::Key::F11),
+                i.key_pressed(egui::Key::Escape),
+            )
+        });
+        if present {
+            self.set_presentation(!self.presenting());
+        } else if escape && self.presenting() {
+            self.set_presentation(false);
+        }
+        #[cfg(not(target_arch = "wasm32"))]
+        if shot {
+            self.take_screenshot(ctx);
+        }
+        #[cfg(target_arch = "wasm32")]
+        let _ = shot;
+        if pause {
+            let paused = self.latest.as_ref().is_some_and(|s| s.paused);
+            self.send(Command::Pause(!paused));
+        }
+        if kick {
+            self.send(Command::Kick(0.1));
+        }
+        if reset {
+            self.diverged = None;
+            self.send(Command::Reset);
+        }
+    }
+
+    fn central_ui(&mut self, ui: &mut egui::Ui) {
+        explorer::tab_bar(ui, self);
+        if self.explorer.tab != explorer::Tab::Live {
+            explorer::explorer_ui(ui, self);
+            return;
+        }
+        if let Some(d) = &self.diverged {
+            ui.colored_label(
+                egui::Color32::from_rgb(200, 30, 30),
+                format!("{d} - press Reset (R)"),
+            );
+        }
+        let avail = ui.available_size();
+        let top_h = (avail.y * 0.55).max(200.0);
+        ui.horizontal(|ui| {
+            let w3d = (avail.x * 0.66).max(200.0);
+            ui.vertical(|ui| {
+                ui.set_width(w3d);
+                view3d::panel_view_ui(ui, self, egui::vec2(w3d, top_h));
+            });
+            ui.vertical(|ui| {
+                view3d::top_view_ui(
+                    ui,
+                    self,
+                    egui::vec2((avail.x - w3d - 12.0).max(120.0), top_h),
+                );
+            });
+        });
+        plots::plots_ui(
+            ui,
+            &self.history,
+            &self.settings,
+            self.latest.as_ref().map_or(0, |s| s.eta.len()),
+        );
+    }
+
+    pub(crate) fn render_available(&self) -> bool {
+        self.render_available
+    }
+
+    /// Pixels of the 3-D view's own image per screen pixel, per direction: on a software
+    /// rasteriser (no graphics card) it is drawn at `SOFTWARE_VIEW_SCALE` and scaled up with
+    /// linear filtering, which saves about a third of its cost; on a GPU at full resolution.
+    pub(crate) fn view_render_scale(&self) -> f32 {
+        if self.software_adapter {
+            SOFTWARE_VIEW_SCALE
+        } else {
+            1.0
+        }
+    }
+
+    pub(crate) fn sampler(&self) -> Option<&Arc<SurfaceSampler>> {
+        self.sampler.as_ref()
+    }
+}

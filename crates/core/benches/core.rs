@@ -1,0 +1,191 @@
+//! Benchmarks of the core: model building, one nonlinear force evaluation, time integration.
+//! Run with `cargo bench`; the README and closing notes quote these numbers.
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use panel_flutter_core::analysis::BuiltCase;
+use panel_flutter_core::case::{Case, ControllerKind, IntegratorKind};
+use panel_flutter_core::experiment::simulation_for;
+
+fn build(c: &mut Criterion) {
+    let paper = Case::paper();
+    c.bench_function(
+        "build default model (12x6, assembly + modes + modal model)",
+        |b| b.iter(|| BuiltCase::build(black_box(&paper)).expect("build")),
+    );
+    let fine = paper
+        .with_overrides(&["mesh.nx=48".into(), "mesh.ny=24".into()])
+        .expect("case");
+    let mut group = c.benchmark_group("fine");
+    group.sample_size(10);
+    group.bench_function("build 48x24 model", |b| {
+        b.iter(|| BuiltCase::build(black_box(&fine)).expect("build"))
+    });
+    group.finish();
+}
+
+fn force(c: &mut Criterion) {
+    let built = BuiltCase::build(&Case::paper()).expect("build");
+    let cubic = &built.modal.cubic;
+    let eta: Vec<f64> = (0..cubic.n).map(|i| 0.3 / (1.0 + i as f64)).collect();
+    let mut f = vec![0.0; cubic.n];
+    let mut t = vec![0.0; cubic.n * cubic.n];
+    let mut work = cubic.work();
+    c.bench_function("nonlinear modal force, 6 modes", |b| {
+        b.iter(|| cubic.force(black_box(&eta), &mut f, &mut work))
+    });
+    c.bench_function("nonlinear modal force and tangent, 6 modes", |b| {
+        b.iter(|| cubic.force_and_tangent(black_box(&eta), &mut f, &mut t, &mut work))
+    });
+}
+
+fn integrate(c: &mut Criterion) {
+    let mut group = c.benchmark_group("integrate");
+    group.sample_size(10);
+    for integrator in [
+        IntegratorKind::Newmark,
+        IntegratorKind::Rk4,
+        IntegratorKind::Adaptive,
+    ] {
+        let mut case = Case::paper();
+        case.simulation.integrator = integrator;
+        let built = BuiltCase::build(&case).expect("build");
+        // Settle into the limit cycle first (setup, not timed), then time one second of
+        // physical time from there.
+        let one_second_tau = built.model.omega0;
+        group.bench_function(
+            format!("default panel, lambda 900, 1 s of limit cycle, {integrator:?}"),
+            |b| {
+                b.iter_batched(
+                    || {
+                        let mut sim = simulation_for(&built, &case).expect("sim");
+                        sim.advance_to(60.0).expect("settle");
+                        sim
+                    },
+                    |mut sim| {
+                        let end = sim.tau() + one_second_tau;
+                        sim.advance_to(end).expect("run");
+                        black_box(sim.w_over_h())
+                    },
+                    criterion::BatchSize::LargeInput,
+                )
+            },
+        );
+        let iso = {
+            let mut c = Case::isotropic_square();
+            c.aero.ca = 0.01;
+            c.simulation.integrator = integrator;
+            c
+        };
+        let built_iso = BuiltCase::build(&iso).expect("build");
+        group.bench_function(
+            format!("isotropic square, lambda 800, tau 0..100, {integrator:?}"),
+            |b| {
+                b.iter(|| {
+                    let mut sim = simulation_for(&built_iso, &iso).expect("sim");
+                    sim.advance_to(100.0).expect("run");
+                    black_box(sim.w_over_h())
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+fn lambda_max_search(c: &mut Criterion) {
+    let mut group = c.benchmark_group("control");
+    group.sample_size(10);
+    for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
+        let mut case = Case::paper();
+        case.control.controller = kind;
+        let built = BuiltCase::build(&case).expect("build");
+        // The full-interval scan of `lambda-max`: lambda_cr to 1500 at 1 % of lambda_cr.
+        let options = panel_flutter_core::experiment::LambdaMaxOptions::default();
+        group.bench_function(
+            format!("lambda-max scan to 1500, {kind:?}, default panel"),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        panel_flutter_core::experiment::lambda_max(
+                            &built,
+                            &case,
+                            &options,
+                            &|_| {},
+                        )
+                        .expect("search")
+                        .lambda_max,
+                    )
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+/// Time per step of a run that LQR has suppressed (the state decays towards zero) against the
+/// open-loop limit cycle: equal when the decayed state is kept out of subnormal numbers.
+fn suppressed_against_open_loop(c: &mut Criterion) {
+    let mut group = c.benchmark_group("suppressed run");
+    group.sample_size(10);
+    for kind in [ControllerKind::None, ControllerKind::Lqr] {
+        let mut case = Case::paper();
+        case.control.controller = kind;
+        let built = BuiltCase::build(&case).expect("build");
+        group.bench_function(
+            format!("1000 tau at lambda 900, {kind:?} from the start"),
+            |b| {
+                b.iter(|| {
+                    let mut sim = simulation_for(&built, &case).expect("sim");
+                    sim.switch_controller(true);
+                    sim.advance_to(1000.0).expect("run");
+                    black_box(sim.w_over_h())
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+/// The explorer's cheapest and most common studies on the default panel: the root loci on the
+/// app's grid, and one lambda_max readout (a V_max curve point or a map cell).
+fn explorer_studies(c: &mut Criterion) {
+    use panel_flutter_core::explorer::{run_study_on, LociSpec, Study, StudyControl};
+    let mut group = c.benchmark_group("explorer");
+    group.sample_size(10);
+    let case = Case::paper();
+    let built = BuiltCase::build(&case).expect("build");
+    let control = StudyControl {
+        cancel: Default::default(),
+        report: &|_| {},
+    };
+    let studies = [
+        (
+            "root loci 0:1200:5, three loops",
+            Study::Loci(LociSpec::default()),
+        ),
+        (
+            "lambda_max readout, LQR",
+            Study::LambdaMax {
+                controller: ControllerKind::Lqr,
+            },
+        ),
+    ];
+    for (name, study) in studies {
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(run_study_on(&built, &case, &study, &control).expect("study")))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    build,
+    force,
+    integrate,
+    lambda_max_search,
+    suppressed_against_open_loop,
+    explorer_studies
+);
+criterion_main!(benches);
