@@ -259,7 +259,7 @@ impl PanelApp {
         let path = self.settings.case_path.clone();
         match std::fs::read_to_string(&path)
             .map_err(|e| e.to_string())
-            .and_then(|t| Case::from_toml(&t).map_err(|e| e.to_string()))
+            .and_then(|t| panel_flutter_core::case::Case::from_toml(&t).map_err(|e| e.to_string()))
         {
             Ok(case) => {
                 self.settings.case = case;

@@ -20,6 +20,12 @@ pub trait Controller: Send + Sync {
     fn boxed_clone(&self) -> Box<dyn Controller>;
 }
 
+impl Clone for Box<dyn Controller> {
+    fn clone(&self) -> Box<dyn Controller> {
+        self.boxed_clone()
+    }
+}
+
 /// The controller's law linearised about rest, m x 2N: V = V(0) + G [eta; eta'] + O(|x|^2).
 /// Central differences: exact for LQR; for feedback linearisation the cubic terms have zero
 /// slope at rest, so this is its linearisation too.

@@ -126,7 +126,12 @@ pub(crate) fn gauss(l: f64, panels: usize) -> Vec<(f64, f64)> {
 /// immovable edges and bending-stretching coupling, written here: w in sin(m pi x/a)
 /// sin(n pi y/b), u and v in sin(i pi x/a) sin(j pi y/b) (zero on every edge), the in-plane
 /// terms condensed out (no in-plane inertia). `coupled = false` drops B.
-pub(crate) fn ritz_fundamental(c: &Case, bending_terms: usize, inplane_terms: usize, coupled: bool) -> f64 {
+pub(crate) fn ritz_fundamental(
+    c: &Case,
+    bending_terms: usize,
+    inplane_terms: usize,
+    coupled: bool,
+) -> f64 {
     let lam = bare_laminate(c).unwrap();
     let (a, b) = (c.plate.a, c.plate.b);
     let bm = if coupled {

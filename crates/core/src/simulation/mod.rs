@@ -1,0 +1,816 @@
+//! Time integration of the reduced nonlinear model (Eq. 12) in tau, and the simulation API
+//! that every front end shares: step, read the observation-point deflection, change lambda and
+//! T0 or the controller while running, and stop with a typed error when a run diverges.
+//!
+//! Control is continuous by default: the saturated voltages are evaluated wherever the
+//! integrator evaluates the equations of motion (every RK4 stage, every Newton iterate of
+//! Newmark). With `control.sample_rate_hz` > 0 the controller is digital: it samples the state
+//! at that rate and holds its voltages in between.
+
+mod adaptive;
+mod control_loop;
+mod equations;
+mod estimator;
+mod newmark;
+mod plant;
+mod rk4;
+
+use nalgebra::DMatrix;
+
+use crate::case::{IntegratorKind, ObserverKind};
+use crate::control::Controller;
+use crate::dopri::{AdaptiveStats, Dopri};
+use crate::error::{PanelError, Result};
+use crate::modal::ModalModel;
+use crate::observer::{ObserverSettings, StateObserver};
+use crate::sensing::SeededNoise;
+
+use control_loop::{law_model, saturate, ControlLoop};
+use equations::{Equations, State};
+use estimator::Estimator;
+use newmark::Newmark;
+use plant::Plant;
+use rk4::Rk4;
+
+/// Steps per period of the least-damped linear root (the one that grows into the limit cycle),
+/// when the case does not set dt_tau: 80 for Newmark (second order) and 40 for RK4 (fourth
+/// order) keep the default panel's limit-cycle amplitude within 0.6 % and 0.08 % of the
+/// converged one (see `integrators`).
+pub const STEPS_PER_REFERENCE_PERIOD: f64 = 80.0;
+pub const STEPS_PER_REFERENCE_PERIOD_RK4: f64 = 40.0;
+/// And at least this many steps per period of the highest linear frequency (RK4 stability),
+/// open loop and, with a controller installed, closed loop.
+pub const STEPS_PER_SHORTEST_PERIOD: f64 = 8.0;
+/// Output samples per period of the least-damped root for the adaptive integrator: its own
+/// steps follow its tolerance, and the run is reported (interpolated) on this grid.
+pub const OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE: f64 = 40.0;
+/// State components smaller than this (eta and its rates are of order one in a limit cycle)
+/// are set to zero after each step: a decayed state would otherwise reach subnormal numbers,
+/// on which every operation is many times slower.
+pub const FLUSH_TO_ZERO_BELOW: f64 = 1e-60;
+pub(crate) fn flatten(m: &DMatrix<f64>) -> Vec<f64> {
+    let (r, c) = m.shape();
+    let mut out = vec![0.0; r * c];
+    for i in 0..r {
+        for j in 0..c {
+            out[i * c + j] = m[(i, j)];
+        }
+    }
+    out
+}
+
+/// A snapshot of the state, in tau units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub tau: f64,
+    pub w_over_h: f64,
+    /// The channel voltage of largest magnitude, V.
+    pub voltage: f64,
+    pub eta: Vec<f64>,
+    pub eta_dot: Vec<f64>,
+}
+
+/// How the controller reaches the actuator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControlTiming {
+    /// Evaluated wherever the integrator evaluates the equations of motion.
+    Continuous,
+    /// Sampled every `period_tau` and held in between (zero-order hold).
+    Sampled { period_tau: f64 },
+}
+
+/// The integrator and its own scratch.
+#[derive(Debug, Clone)]
+enum Method {
+    Newmark(Newmark),
+    Rk4(Rk4),
+    Adaptive(Box<Dopri>),
+}
+
+impl Method {
+    fn kind(&self) -> IntegratorKind {
+        match self {
+            Method::Newmark(_) => IntegratorKind::Newmark,
+            Method::Rk4(_) => IntegratorKind::Rk4,
+            Method::Adaptive(_) => IntegratorKind::Adaptive,
+        }
+    }
+
+    /// The operators or the step changed: the implicit method refactors its Jacobian.
+    fn invalidate_tangent(&mut self) {
+        if let Method::Newmark(n) = self {
+            n.invalidate();
+        }
+    }
+}
+
+/// A running simulation of one reduced model: the plant closed by the control loop
+/// ([`Equations`]), the state, the integrator with its scratch, and the estimator. Clone
+/// forks it (the note's experiment runs forks from several switch-on phases).
+#[derive(Clone)]
+pub struct Simulation {
+    eqs: Equations,
+    state: State,
+    method: Method,
+    estimator: Estimator,
+    dt: f64,
+    /// The step follows the model (open and closed loop) instead of the case's dt_tau.
+    dt_auto: bool,
+    divergence_w_over_h: f64,
+}
+
+/// Settings of a simulation that do not belong to the model.
+#[derive(Debug, Clone)]
+pub struct SimulationOptions {
+    pub integrator: IntegratorKind,
+    /// 0 derives the step from the linear model (open loop, and closed loop once a controller
+    /// is installed).
+    pub dt_tau: f64,
+    pub lambda: f64,
+    pub t0: f64,
+    pub initial_w_over_h: f64,
+    pub divergence_w_over_h: f64,
+    pub v_max: f64,
+    /// 0: continuous control; above 0: sample-and-hold at this rate (Hz of physical time).
+    pub sample_rate_hz: f64,
+    /// Relative tolerance of the adaptive integrator.
+    pub rtol: f64,
+    /// The controller's model against the true one.
+    pub design_error: crate::case::DesignError,
+    /// Where the controller's state comes from; an observer needs `sample_rate_hz` > 0.
+    pub observer: ObserverKind,
+    /// Intensity of the modal acceleration noise the observer assumes (tau units).
+    pub process_noise: f64,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+}
+
+impl SimulationOptions {
+    pub fn from_case(case: &crate::case::Case) -> SimulationOptions {
+        SimulationOptions {
+            integrator: case.simulation.integrator,
+            dt_tau: case.simulation.dt_tau,
+            lambda: case.aero.lambda,
+            t0: case.thermal.t0,
+            initial_w_over_h: case.simulation.initial_w_over_h,
+            divergence_w_over_h: case.simulation.divergence_w_over_h,
+            v_max: case.v_max(),
+            sample_rate_hz: case.control.sample_rate_hz,
+            rtol: case.simulation.rtol,
+            design_error: case.control.design_error,
+            observer: case.control.observer,
+            process_noise: case.control.process_noise,
+            seed: case.simulation.seed,
+        }
+    }
+}
+
+/// The step rule applied to one linear state matrix: `per_period` steps per period of the
+/// least-damped root and `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
+fn step_for_matrix(
+    a: &DMatrix<f64>,
+    per_period: f64,
+    per_shortest_period: Option<f64>,
+    fallback_omega: f64,
+) -> Result<f64> {
+    let eig = crate::flutter::eigenvalues(a, "time step")?;
+    let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
+    let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+    let reference = eig
+        .iter()
+        .filter(|z| z.re >= top - 1e-6 * rho)
+        .map(|z| z.im.abs())
+        .fold(0.0, f64::max);
+    let reference = if reference > 1e-3 * rho {
+        reference
+    } else {
+        fallback_omega
+    };
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let step = two_pi / reference / per_period;
+    Ok(match per_shortest_period {
+        Some(k) => step.min(two_pi / rho / k),
+        None => step,
+    })
+}
+
+/// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
+/// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
+/// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one, for the open loop and, when
+/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins). For
+/// the adaptive integrator it is the output interval,
+/// `OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE` per period of the least-damped root.
+pub fn default_time_step(
+    modal: &ModalModel,
+    integrator: IntegratorKind,
+    lambda: f64,
+    t0: f64,
+    closed_loop: Option<&DMatrix<f64>>,
+) -> Result<f64> {
+    let (per_period, shortest) = match integrator {
+        IntegratorKind::Newmark => (STEPS_PER_REFERENCE_PERIOD, Some(STEPS_PER_SHORTEST_PERIOD)),
+        IntegratorKind::Rk4 => (
+            STEPS_PER_REFERENCE_PERIOD_RK4,
+            Some(STEPS_PER_SHORTEST_PERIOD),
+        ),
+        IntegratorKind::Adaptive => (OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE, None),
+    };
+    let fallback = modal.omega2[0].sqrt();
+    let open = step_for_matrix(
+        &modal.state_matrix(lambda, t0),
+        per_period,
+        shortest,
+        fallback,
+    )?;
+    match closed_loop {
+        Some(a) => Ok(open.min(step_for_matrix(a, per_period, shortest, fallback)?)),
+        None => Ok(open),
+    }
+}
+
+pub(crate) fn flush_tiny(values: &mut [f64]) {
+    for v in values {
+        if v.abs() < FLUSH_TO_ZERO_BELOW {
+            *v = 0.0;
+        }
+    }
+}
+
+impl Simulation {
+    pub fn new(modal: ModalModel, options: &SimulationOptions) -> Result<Simulation> {
+        let n = modal.n;
+        let m = modal.channels();
+        if !(options.sample_rate_hz.is_finite() && options.sample_rate_hz >= 0.0) {
+            return Err(PanelError::field(
+                "control.sample_rate_hz",
+                options.sample_rate_hz,
+                "a finite number >= 0 (0: continuous control)",
+            ));
+        }
+        let timing = if options.sample_rate_hz > 0.0 {
+            ControlTiming::Sampled {
+                period_tau: modal.omega0 / options.sample_rate_hz,
+            }
+        } else {
+            ControlTiming::Continuous
+        };
+        let period_tau = match timing {
+            ControlTiming::Sampled { period_tau } => period_tau,
+            ControlTiming::Continuous => 0.0,
+        };
+        if options.observer != ObserverKind::None && period_tau <= 0.0 {
+            return Err(PanelError::field(
+                "control.sample_rate_hz",
+                options.sample_rate_hz,
+                format!(
+                    "a rate > 0 Hz while control.observer = \"{}\": the sensors are read at this rate",
+                    options.observer.name()
+                ),
+            ));
+        }
+        if !(options.process_noise.is_finite() && options.process_noise > 0.0) {
+            return Err(PanelError::field(
+                "control.process_noise",
+                options.process_noise,
+                "a finite number > 0",
+            ));
+        }
+        let method = match options.integrator {
+            IntegratorKind::Adaptive => {
+                crate::case::check_rtol(options.rtol)?;
+                Method::Adaptive(Box::new(Dopri::new(options.rtol, 2 * n)))
+            }
+            IntegratorKind::Rk4 => Method::Rk4(Rk4::new(n)),
+            IntegratorKind::Newmark => Method::Newmark(Newmark::new(n, m)),
+        };
+        let control = ControlLoop {
+            controller: None,
+            on: false,
+            timing,
+            next_sample_tau: 0.0,
+            v_max: options.v_max,
+            voltages: vec![0.0; m],
+            held: vec![0.0; m],
+            acting: vec![0.0; m],
+            design_modal: (!options.design_error.is_exact())
+                .then(|| Box::new(modal.with_design_error(&options.design_error))),
+            design_error: options.design_error,
+        };
+        let estimator = Estimator {
+            observer: None,
+            settings: ObserverSettings {
+                kind: options.observer,
+                process_noise: options.process_noise,
+                period_tau,
+            },
+            readings: vec![0.0; modal.sensors.nrows()],
+            noise: SeededNoise::new(options.seed),
+            estimate: vec![0.0; 2 * n],
+            readings_taken: 0,
+            reading_error_w_over_h: 0.0,
+        };
+        let mut sim = Simulation {
+            eqs: Equations {
+                plant: Plant::new(modal, options.lambda, options.t0),
+                control,
+            },
+            state: State {
+                eta: vec![0.0; n],
+                vel: vec![0.0; n],
+                acc: vec![0.0; n],
+                tau: 0.0,
+                steps: 0,
+            },
+            method,
+            estimator,
+            dt: options.dt_tau,
+            dt_auto: options.dt_tau <= 0.0,
+            divergence_w_over_h: options.divergence_w_over_h,
+        };
+        sim.design_observer()?;
+        sim.update_time_step()?;
+        sim.perturb(options.initial_w_over_h);
+        Ok(sim)
+    }
+
+    fn update_operators(&mut self) {
+        self.method.invalidate_tangent();
+        self.eqs.plant.update_operators();
+    }
+
+    /// The linearised closed loop A + B G of the installed controller (None without one).
+    pub fn closed_loop_matrix(&mut self) -> Option<DMatrix<f64>> {
+        let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
+        let c = control.controller.as_mut()?;
+        // The law as the controller evaluates it (on its own model), closing the true plant.
+        let law_model = law_model(&control.design_modal, &plant.modal);
+        let gain = crate::control::linearised_gain(c.as_mut(), law_model);
+        Some(crate::control::closed_loop_matrix(
+            &plant.modal,
+            plant.lambda,
+            plant.t0,
+            &gain,
+        ))
+    }
+
+    /// Largest real part of the linearised loop (closed with the installed controller, open
+    /// without one), omega0 units; no saturation.
+    pub fn linear_growth_rate(&mut self) -> Result<f64> {
+        match self.closed_loop_matrix() {
+            Some(a) => crate::control::growth_rate(&a, "linearised closed loop"),
+            None => crate::control::growth_rate(
+                &self
+                    .eqs
+                    .plant
+                    .modal
+                    .state_matrix(self.eqs.plant.lambda, self.eqs.plant.t0),
+                "open loop",
+            ),
+        }
+    }
+
+    /// Re-derives the default step (when the case does not fix it) for the current lambda, T0
+    /// and installed controller; a sampled controller's period is a whole number of steps.
+    fn update_time_step(&mut self) -> Result<()> {
+        if !self.dt_auto {
+            return Ok(());
+        }
+        let closed = self.closed_loop_matrix();
+        let plant = &self.eqs.plant;
+        let mut dt = default_time_step(
+            &plant.modal,
+            self.method.kind(),
+            plant.lambda,
+            plant.t0,
+            closed.as_ref(),
+        )?;
+        if let ControlTiming::Sampled { period_tau } = self.eqs.control.timing {
+            dt = period_tau / (period_tau / dt).ceil().max(1.0);
+        }
+        if dt != self.dt {
+            self.dt = dt;
+            self.method.invalidate_tangent();
+        }
+        Ok(())
+    }
+
+    pub fn modal(&self) -> &ModalModel {
+        &self.eqs.plant.modal
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    pub fn timing(&self) -> ControlTiming {
+        self.eqs.control.timing
+    }
+
+    pub fn tau(&self) -> f64 {
+        self.state.tau
+    }
+
+    /// Steps on the output grid (for the fixed-step integrators, the steps taken).
+    pub fn steps(&self) -> u64 {
+        self.state.steps
+    }
+
+    /// The adaptive integrator's accepted and rejected steps (None for a fixed-step one).
+    pub fn adaptive_stats(&self) -> Option<AdaptiveStats> {
+        match &self.method {
+            Method::Adaptive(d) => Some(d.stats),
+            _ => None,
+        }
+    }
+
+    /// Evaluations of the nonlinear modal force since the start: right-hand sides of the
+    /// explicit integrators, residuals and tangents of Newmark's Newton iterations.
+    pub fn force_evaluations(&self) -> u64 {
+        self.eqs.plant.force_evaluations
+    }
+
+    pub fn integrator(&self) -> IntegratorKind {
+        self.method.kind()
+    }
+
+    pub fn lambda(&self) -> f64 {
+        self.eqs.plant.lambda
+    }
+
+    pub fn t0(&self) -> f64 {
+        self.eqs.plant.t0
+    }
+
+    pub fn eta(&self) -> &[f64] {
+        &self.state.eta
+    }
+
+    pub fn eta_dot(&self) -> &[f64] {
+        &self.state.vel
+    }
+
+    /// The voltage of largest magnitude over the channels at the current state (after
+    /// saturation), V; 0 without actuator.
+    pub fn voltage(&self) -> f64 {
+        self.eqs
+            .control
+            .voltages
+            .iter()
+            .copied()
+            .fold(0.0, |a: f64, v| if v.abs() > a.abs() { v } else { a })
+    }
+
+    /// What each channel receives at the current state (after saturation), V.
+    pub fn voltages(&self) -> &[f64] {
+        &self.eqs.control.voltages
+    }
+
+    pub fn v_max(&self) -> f64 {
+        self.eqs.control.v_max
+    }
+
+    pub fn controller_on(&self) -> bool {
+        self.eqs.control.controller_on()
+    }
+
+    /// A controller is installed (it acts once switched on).
+    pub fn has_controller(&self) -> bool {
+        self.eqs.control.controller.is_some()
+    }
+
+    /// w/h at the observation point.
+    pub fn w_over_h(&self) -> f64 {
+        self.eqs.plant.observed(&self.state.eta)
+    }
+
+    /// d(w/h)/dtau at the observation point.
+    pub fn w_dot_over_h(&self) -> f64 {
+        self.eqs.plant.observed(&self.state.vel)
+    }
+
+    pub fn sample(&self) -> Sample {
+        Sample {
+            tau: self.state.tau,
+            w_over_h: self.w_over_h(),
+            voltage: self.voltage(),
+            eta: self.state.eta.clone(),
+            eta_dot: self.state.vel.clone(),
+        }
+    }
+
+    pub fn set_lambda(&mut self, lambda: f64) -> Result<()> {
+        if !(lambda.is_finite() && lambda >= 0.0) {
+            return Err(PanelError::field(
+                "aero.lambda",
+                lambda,
+                "a finite number >= 0",
+            ));
+        }
+        self.eqs.plant.lambda = lambda;
+        self.update_operators();
+        self.retune_controller()
+    }
+
+    pub fn set_t0(&mut self, t0: f64) -> Result<()> {
+        if !t0.is_finite() {
+            return Err(PanelError::field("thermal.t0", t0, "a finite number"));
+        }
+        self.eqs.plant.t0 = t0;
+        self.update_operators();
+        self.refresh_acceleration();
+        self.retune_controller()
+    }
+
+    pub fn set_v_max(&mut self, v_max: f64) -> Result<()> {
+        if !(v_max.is_finite() && v_max > 0.0) {
+            return Err(PanelError::field("V_max", v_max, "a finite number > 0"));
+        }
+        self.eqs.control.v_max = v_max;
+        self.refresh_acceleration();
+        Ok(())
+    }
+
+    /// Installs a controller (designed at the current lambda and T0); it acts once switched
+    /// on. The default step then also resolves the closed-loop poles.
+    pub fn set_controller(&mut self, controller: Option<Box<dyn Controller>>) -> Result<()> {
+        self.eqs.control.controller = controller;
+        self.retune_controller()
+    }
+
+    pub fn switch_controller(&mut self, on: bool) {
+        let was_on = self.controller_on();
+        self.eqs.control.on = on;
+        if !self.controller_on() {
+            self.eqs.control.held.iter_mut().for_each(|v| *v = 0.0);
+        }
+        // With an observer the sensors are read on a fixed grid: the controller acts from
+        // the next reading.
+        if self.controller_on() && !was_on && self.estimator.observer.is_none() {
+            // A digital controller takes its first sample when it comes on.
+            self.eqs.control.next_sample_tau = self.state.tau;
+            self.sample_if_due();
+        }
+        // The voltage jumps here: Newmark's acceleration must match it.
+        self.refresh_acceleration();
+    }
+
+    fn retune_controller(&mut self) -> Result<()> {
+        let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
+        if let Some(c) = control.controller.as_mut() {
+            let e = control.design_error;
+            let law_model = law_model(&control.design_modal, &plant.modal);
+            c.design(law_model, plant.lambda * e.lambda, plant.t0 * e.t0)?;
+        }
+        self.design_observer()?;
+        self.update_time_step()?;
+        self.refresh_acceleration();
+        Ok(())
+    }
+
+    /// The controller's command at the current state, before saturation (zeros without one),
+    /// whether or not it is switched on: what it would ask of the actuator.
+    pub fn commanded_voltages(&mut self, out: &mut [f64]) {
+        out.iter_mut().for_each(|v| *v = 0.0);
+        let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
+        if let Some(c) = control.controller.as_mut() {
+            let law_model = law_model(&control.design_modal, &plant.modal);
+            c.voltages(law_model, &self.state.eta, &self.state.vel, out);
+        }
+    }
+
+    /// (Re)designs the observer on the controller's model at the design lambda and T0,
+    /// keeping its estimate.
+    fn design_observer(&mut self) -> Result<()> {
+        let estimator = &mut self.estimator;
+        if estimator.settings.kind == ObserverKind::None {
+            return Ok(());
+        }
+        let (plant, control) = (&self.eqs.plant, &self.eqs.control);
+        let e = control.design_error;
+        let (lambda, t0) = (plant.lambda * e.lambda, plant.t0 * e.t0);
+        let law_model = law_model(&control.design_modal, &plant.modal);
+        match estimator.observer.as_mut() {
+            Some(o) => o.redesign(law_model, lambda, t0, &estimator.settings)?,
+            None => {
+                estimator.observer =
+                    StateObserver::design(law_model, lambda, t0, &estimator.settings)?.map(Box::new)
+            }
+        }
+        Ok(())
+    }
+
+    /// The observer in use (None: the controller reads the exact state).
+    pub fn observer(&self) -> Option<&StateObserver> {
+        self.estimator.observer.as_deref()
+    }
+
+    pub fn observer_kind(&self) -> ObserverKind {
+        self.estimator.settings.kind
+    }
+
+    /// The observer's estimate [eta; eta'] at the latest reading: what the controller acted on
+    /// (held until the next reading).
+    pub fn estimate(&self) -> Option<&[f64]> {
+        self.estimator
+            .observer
+            .as_ref()
+            .map(|_| self.estimator.estimate.as_slice())
+    }
+
+    /// The estimated w/h at the observation point (at the latest reading).
+    pub fn estimated_w_over_h(&self) -> Option<f64> {
+        let n = self.eqs.plant.modal.n;
+        self.estimate().map(|x| self.eqs.plant.observed(&x[..n]))
+    }
+
+    /// Readings taken since the start, and the observer's error in w/h at the observation
+    /// point at the latest one (estimate after that reading minus the truth at that instant).
+    pub fn estimation_error(&self) -> Option<(u64, f64)> {
+        let e = &self.estimator;
+        e.observer
+            .as_ref()
+            .map(|_| (e.readings_taken, e.reading_error_w_over_h))
+    }
+
+    /// The sensors' latest readings, noise included (w/h or strain, as in `[[sensors]]`).
+    pub fn readings(&self) -> &[f64] {
+        &self.estimator.readings
+    }
+
+    /// Sensors are read (or the digital controller samples) on the sample grid now.
+    fn sampling(&self) -> bool {
+        self.controller_on() || self.estimator.observer.is_some()
+    }
+
+    /// Adds a deflection of `w_over_h` at the observation point in the shape of the first mode.
+    pub fn perturb(&mut self, w_over_h: f64) {
+        let o = self.eqs.plant.modal.observation[0];
+        let amp = if o.abs() > 1e-9 {
+            w_over_h / o
+        } else {
+            w_over_h
+        };
+        self.state.eta[0] += amp;
+        self.refresh_acceleration();
+    }
+
+    /// Puts the panel back at rest.
+    pub fn reset(&mut self, initial_w_over_h: f64) {
+        self.state.eta.iter_mut().for_each(|v| *v = 0.0);
+        self.state.vel.iter_mut().for_each(|v| *v = 0.0);
+        self.state.tau = 0.0;
+        self.state.steps = 0;
+        self.eqs.control.next_sample_tau = 0.0;
+        self.eqs.control.held.iter_mut().for_each(|v| *v = 0.0);
+        self.estimator.reset();
+        self.perturb(initial_w_over_h);
+    }
+
+    /// Voltages and acceleration at the current state; the adaptive integrator starts over
+    /// from it (whatever called this changed the state or the equations).
+    fn refresh_acceleration(&mut self) {
+        if let Method::Adaptive(d) = &mut self.method {
+            d.restart = true;
+        }
+        self.refresh_voltages();
+        let state = &mut self.state;
+        self.eqs.rate(&state.eta, &state.vel, &mut state.acc);
+    }
+
+    /// `voltages` for the current state: the continuous law, or the held sample.
+    fn refresh_voltages(&mut self) {
+        self.eqs.evaluate_acting(&self.state.eta, &self.state.vel);
+        let control = &mut self.eqs.control;
+        control.voltages.copy_from_slice(&control.acting);
+    }
+
+    /// Modal energy: kinetic + linear strain (symmetric part at lambda = 0) + cubic strain.
+    pub fn energy(&mut self) -> f64 {
+        let plant = &mut self.eqs.plant;
+        let n = plant.modal.n;
+        let ks = plant.modal.stiffness(0.0, plant.t0);
+        let (eta, vel) = (&self.state.eta, &self.state.vel);
+        let mut e = 0.0;
+        for i in 0..n {
+            e += 0.5 * vel[i] * vel[i];
+            for j in 0..n {
+                e += 0.5 * eta[i] * ks[(i, j)] * eta[j];
+            }
+        }
+        e + plant.modal.cubic.energy(eta, &mut plant.work)
+    }
+
+    /// A digital controller samples the state when a sample is due.
+    fn sample_if_due(&mut self) {
+        let ControlTiming::Sampled { period_tau } = self.eqs.control.timing else {
+            return;
+        };
+        if !self.sampling() || self.state.tau + 1e-9 * self.dt < self.eqs.control.next_sample_tau {
+            return;
+        }
+        let acting = self.controller_on();
+        let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
+        let law_model = law_model(&control.design_modal, &plant.modal);
+        let estimator = &mut self.estimator;
+        let n = plant.modal.n;
+        if estimator.observer.is_some() {
+            estimator.read_sensors(
+                &plant.modal.sensors,
+                &plant.modal.sensor_noise,
+                &self.state.eta,
+            );
+            if let Some(observer) = estimator.observer.as_mut() {
+                observer.correct(&estimator.readings);
+                estimator.estimate.copy_from_slice(observer.estimate());
+                control.held.iter_mut().for_each(|v| *v = 0.0);
+                if let (true, Some(c)) = (acting, control.controller.as_mut()) {
+                    let (eta, vel) = estimator.estimate.split_at(n);
+                    c.voltages(law_model, eta, vel, &mut control.held);
+                    saturate(&mut control.held, control.v_max);
+                }
+                observer.predict(law_model, &control.held);
+            }
+            estimator.reading_error_w_over_h =
+                plant.observed(&estimator.estimate[..n]) - plant.observed(&self.state.eta);
+            estimator.readings_taken += 1;
+        } else if let Some(c) = control.controller.as_mut() {
+            c.voltages(
+                law_model,
+                &self.state.eta,
+                &self.state.vel,
+                &mut control.held,
+            );
+            saturate(&mut control.held, control.v_max);
+        }
+        while control.next_sample_tau <= self.state.tau + 1e-9 * self.dt {
+            control.next_sample_tau += period_tau;
+        }
+        // The held voltage acts over the coming steps from their start: Newmark's acceleration
+        // at the start of the step must carry it (a zero-order hold, integrated as one).
+        self.refresh_acceleration();
+    }
+
+    /// One step of the integrator.
+    pub fn step(&mut self) -> Result<()> {
+        self.sample_if_due();
+        let limit = match self.eqs.control.timing {
+            ControlTiming::Sampled { .. } if self.sampling() => self.eqs.control.next_sample_tau,
+            _ => f64::INFINITY,
+        };
+        let outcome = match &mut self.method {
+            Method::Newmark(nm) => nm.step(&mut self.eqs, &mut self.state, self.dt),
+            Method::Rk4(rk) => {
+                rk.step(&mut self.eqs, &mut self.state, self.dt);
+                Ok(())
+            }
+            Method::Adaptive(d) => {
+                adaptive::step(d, &mut self.eqs, &mut self.state, self.dt, limit)
+            }
+        };
+        if let Err(reason) = outcome {
+            return Err(self.diverged(reason));
+        }
+        self.state.tau += self.dt;
+        self.state.steps += 1;
+        flush_tiny(&mut self.state.eta);
+        flush_tiny(&mut self.state.vel);
+        flush_tiny(&mut self.state.acc);
+        let w = self.w_over_h();
+        if !w.is_finite()
+            || self
+                .state
+                .eta
+                .iter()
+                .chain(&self.state.vel)
+                .any(|v| !v.is_finite())
+        {
+            return Err(self.diverged("non-finite modal state".into()));
+        }
+        if w.abs() > self.divergence_w_over_h {
+            return Err(self.diverged(format!(
+                "|w/h| = {:.3} at the observation point exceeds the limit {}",
+                w.abs(),
+                self.divergence_w_over_h
+            )));
+        }
+        self.refresh_voltages();
+        Ok(())
+    }
+
+    fn diverged(&self, reason: String) -> PanelError {
+        PanelError::Diverged {
+            tau: self.state.tau,
+            time_s: self.state.tau / self.eqs.plant.modal.omega0,
+            step: self.state.steps,
+            reason,
+        }
+    }
+
+    /// Steps until tau reaches `tau_end` (the last step may pass it by less than one step).
+    pub fn advance_to(&mut self, tau_end: f64) -> Result<()> {
+        while self.state.tau + 0.5 * self.dt < tau_end {
+            self.step()?;
+        }
+        Ok(())
+    }
+}
