@@ -99,6 +99,9 @@ pub fn closed_loop_basis_warning(model: &PanelModel, lambda_cr: f64) -> Result<O
 
 /// Everything that one case's model needs, built once.
 pub struct BuiltCase {
+    /// What it was built from: another case builds the same model exactly when its
+    /// `model_spec()` equals this.
+    pub spec: crate::case::ModelSpec,
     pub model: PanelModel,
     pub modal: ModalModel,
 }
@@ -107,7 +110,16 @@ impl BuiltCase {
     pub fn build(case: &Case) -> Result<BuiltCase> {
         let model = PanelModel::build(case)?;
         let modal = reduce(&model)?;
-        Ok(BuiltCase { model, modal })
+        Ok(BuiltCase {
+            spec: case.model_spec(),
+            model,
+            modal,
+        })
+    }
+
+    /// The model `case` would build is this one.
+    pub fn is_model_of(&self, case: &Case) -> bool {
+        self.spec == case.model_spec()
     }
 }
 

@@ -471,6 +471,30 @@ pub struct Case {
     pub sensors: Vec<Sensor>,
 }
 
+/// What decides the built model (the finite elements and the modal basis and reduction): the
+/// case without its operating point (lambda, and T0 where the basis does not depend on it),
+/// controller, actuator limit, simulation settings and name. Two cases with equal model
+/// specifications build the same `BuiltCase`, so "same model" is `==`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelSpec {
+    pub plate: Plate,
+    pub plies: Vec<Ply>,
+    pub materials: BTreeMap<String, Material>,
+    pub pzt: Pzt,
+    pub boundary: Boundary,
+    /// The aerodynamic damping coefficient c_a (the damping matrix is sqrt(lambda c_a) G).
+    pub ca: f64,
+    pub temperature_shape: TemperatureShape,
+    /// T0 (C) where the basis depends on it: the coalescence selection picks its modes at
+    /// lambda_cr of the case's T0. None for the other selections.
+    pub basis_t0: Option<f64>,
+    pub mesh: Mesh,
+    pub modes: Modes,
+    pub observation: Observation,
+    /// The sensors' rows of the modal model (reading per modal coordinate, noise).
+    pub sensors: Vec<Sensor>,
+}
+
 pub const PRESET_NAMES: [&str; 3] = ["paper", "paper-6ch", "isotropic-square"];
 
 /// The graphite/epoxy ply of physics.md section 1 (the Mei-group set).
@@ -526,6 +550,25 @@ pub const PAPER_6CH_COLUMN_PITCH: usize = 2;
 pub const PAPER_6CH_ROWS: (usize, usize) = (2, 4);
 
 impl Case {
+    /// The part of the case that decides the built model.
+    pub fn model_spec(&self) -> ModelSpec {
+        ModelSpec {
+            plate: self.plate.clone(),
+            plies: self.plies.clone(),
+            materials: self.materials.clone(),
+            pzt: self.pzt.clone(),
+            boundary: self.boundary.clone(),
+            ca: self.aero.ca,
+            temperature_shape: self.thermal.distribution,
+            basis_t0: (self.modes.selection == ModeSelection::Coalescence)
+                .then_some(self.thermal.t0),
+            mesh: self.mesh.clone(),
+            modes: self.modes.clone(),
+            observation: self.observation.clone(),
+            sensors: self.sensors.clone(),
+        }
+    }
+
     /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
     pub fn paper() -> Case {
         let a = 0.3;
@@ -1176,5 +1219,36 @@ fn known_keys(node: &toml::Value) -> Option<String> {
     match node {
         toml::Value::Table(t) => Some(t.keys().cloned().collect::<Vec<_>>().join(", ")),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(case: &Case, overrides: &[&str]) -> Case {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        case.with_overrides(&o).unwrap()
+    }
+
+    #[test]
+    fn the_model_spec_ignores_the_operating_point_and_controller_but_not_the_basis_t0() {
+        let base = Case::paper();
+        let moved = with(
+            &base,
+            &[
+                "aero.lambda=900",
+                "thermal.t0=20",
+                "control.controller=\"lqr\"",
+                "simulation.integrator=\"rk4\"",
+            ],
+        );
+        assert_eq!(base.model_spec(), moved.model_spec());
+        assert_ne!(base.model_spec(), with(&base, &["mesh.nx=24"]).model_spec());
+        assert_ne!(base.model_spec(), with(&base, &["aero.ca=0"]).model_spec());
+        // The coalescence basis is chosen at lambda_cr of the case's T0.
+        let coalescence = with(&base, &["modes.selection=\"coalescence\"", "modes.count=8"]);
+        let heated = with(&coalescence, &["thermal.t0=20"]);
+        assert_ne!(coalescence.model_spec(), heated.model_spec());
     }
 }

@@ -132,7 +132,7 @@ impl PanelApp {
         let built = self
             .model
             .as_ref()
-            .filter(|m| same_model(&m.built.model.case, &case))
+            .filter(|m| m.built.is_model_of(&case))
             .map(|m| m.built.clone());
         self.explorer.job_cases.insert(slot, study_key(&case));
         self.jobs.start(study, &case, built);
@@ -203,22 +203,6 @@ fn study_key(case: &Case) -> String {
     let mut c = case.clone();
     c.aero.lambda = 0.0;
     c.to_toml().unwrap_or_default()
-}
-
-/// Two cases give the same finite-element and modal model (the controller and the operating
-/// point may differ).
-fn same_model(a: &Case, b: &Case) -> bool {
-    let strip = |c: &Case| {
-        let mut c = c.clone();
-        c.control = Case::paper().control;
-        c.aero.lambda = 0.0;
-        c.thermal.t0 = 0.0;
-        c.actuator = Case::paper().actuator;
-        c.simulation = Case::paper().simulation;
-        c.sensors.clear();
-        c.to_toml().unwrap_or_default()
-    };
-    strip(a) == strip(b)
 }
 
 /// The explorer's central area: the view on the left, the live panel on the right.
