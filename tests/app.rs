@@ -204,9 +204,10 @@ fn the_app_moves_lambda_and_switches_the_controller() {
         ControllerKind::Lqr
     );
     // lambda_max of LQR arrives from the background search (at a lower priority, so a busy
-    // machine slows it: up to 60 s); 900 is inside it for the paper panel.
+    // machine slows it: up to 180 s while the other app tests run their studies beside it);
+    // 900 is inside it for the paper panel.
     let mut waited = 0;
-    while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 6000 {
+    while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 18000 {
         harness.run_steps(1);
         std::thread::sleep(std::time::Duration::from_millis(10));
         waited += 1;
@@ -446,6 +447,9 @@ fn the_app_sets_sensors_and_an_observer_and_plots_the_estimate() {
     image.save(scratch("observer.png")).unwrap();
 }
 
+// One app session through every explorer tab in turn: split, each part would restart the
+// app and its background jobs.
+#[allow(clippy::too_many_lines)]
 #[test]
 fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     use eframe::egui;

@@ -858,6 +858,9 @@ fn assert_matches_reference(image_path: &std::path::Path, reference: &str) {
     );
 }
 
+// One scenario over every view of one case: split, each part would rebuild the model and
+// rerun the views it compares against.
+#[allow(clippy::too_many_lines)]
 #[test]
 fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     let analysis = json(&["analyze", "--json"]);

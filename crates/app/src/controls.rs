@@ -27,6 +27,24 @@ impl PanelApp {
     }
 
     pub(crate) fn controls_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
+        self.flow_ui(ui);
+        ui.separator();
+        self.controller_ui(ui);
+        ui.separator();
+        self.observer_ui(ui);
+        ui.separator();
+        self.playback_ui(ui);
+        ui.separator();
+        self.view_ui(ui);
+        ui.separator();
+        self.model_ui(ui);
+        #[cfg(not(target_arch = "wasm32"))]
+        self.files_ui(ui, ctx);
+        self.web_files_ui(ui, ctx);
+    }
+
+    /// lambda and T0.
+    fn flow_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Flow and temperature");
         self.lambda_slider(ui, "lambda (dynamic pressure)");
         let mut ratio = self.settings.t0_ratio;
@@ -37,7 +55,10 @@ impl PanelApp {
             self.settings.t0_ratio = ratio;
             self.send_t0();
         }
-        ui.separator();
+    }
+
+    /// The controller, its weights and the voltage limit.
+    fn controller_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Controller");
         let mut c = self.settings.controller.clone();
         ui.horizontal(|ui| {
@@ -63,9 +84,10 @@ impl PanelApp {
                 .text("V_max"),
         );
         self.apply_controller_settings(c);
-        ui.separator();
-        self.observer_ui(ui);
-        ui.separator();
+    }
+
+    /// Playback rate, pause and the plotted window.
+    fn playback_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Playback");
         let mut rate = self.settings.playback;
         if ui
@@ -104,7 +126,10 @@ impl PanelApp {
                 .logarithmic(true)
                 .text("plot window (tau)"),
         );
-        ui.separator();
+    }
+
+    /// How the 3-D view looks.
+    fn view_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("View");
         ui.add(
             egui::Slider::new(&mut self.settings.view.exaggeration, 1.0..=100.0)
@@ -159,7 +184,10 @@ impl PanelApp {
                 self.set_presentation(true);
             }
         });
-        ui.separator();
+    }
+
+    /// The mesh, the basis and the PZT patch: applied by rebuilding the model.
+    fn model_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Model");
         let case = &mut self.settings.case;
         ui.add(egui::Slider::new(&mut case.mesh.nx, 2..=48).text("elements along x"));
@@ -185,9 +213,6 @@ impl PanelApp {
         {
             self.rebuild();
         }
-        #[cfg(not(target_arch = "wasm32"))]
-        self.files_ui(ui, ctx);
-        self.web_files_ui(ui, ctx);
     }
 
     #[cfg(not(target_arch = "wasm32"))]

@@ -771,6 +771,18 @@ impl Case {
 
     /// Checks every field that deserialisation cannot: ranges, references, NaN.
     pub fn validate(&self) -> Result<()> {
+        // In the order a reader meets the sections of a case file; the first error is reported.
+        self.validate_geometry()?;
+        self.validate_plies()?;
+        self.validate_operating_point_and_simulation()?;
+        self.validate_control()?;
+        self.validate_sensors()?;
+        self.validate_modal_frequencies()?;
+        self.validate_pzt()
+    }
+
+    /// The plate, the mesh and the modal basis.
+    fn validate_geometry(&self) -> Result<()> {
         positive("plate.a", self.plate.a)?;
         positive("plate.b", self.plate.b)?;
         positive("plate.h", self.plate.h)?;
@@ -805,6 +817,11 @@ impl Case {
                 "a fraction between 0 and 0.5 (0.02: frequencies within 2 % are one cluster)",
             ));
         }
+        Ok(())
+    }
+
+    /// The lay-up and the materials it names.
+    fn validate_plies(&self) -> Result<()> {
         if self.plies.is_empty() {
             return Err(PanelError::field("plies", "[]", "at least one ply"));
         }
@@ -829,6 +846,11 @@ impl Case {
         for (name, material) in &self.materials {
             validate_material(name, material)?;
         }
+        Ok(())
+    }
+
+    /// lambda, c_a, T0, the actuator limit, the observation point and the integrator's settings.
+    fn validate_operating_point_and_simulation(&self) -> Result<()> {
         finite("aero.lambda", self.aero.lambda)?;
         if self.aero.lambda < 0.0 {
             return Err(PanelError::field(
@@ -852,6 +874,11 @@ impl Case {
             "simulation.divergence_w_over_h",
             self.simulation.divergence_w_over_h,
         )?;
+        Ok(())
+    }
+
+    /// The controller's weights, timing and design errors.
+    fn validate_control(&self) -> Result<()> {
         positive("control.r", self.control.r)?;
         positive("control.zeta", self.control.zeta)?;
         non_negative("control.switch_on_tau", self.control.switch_on_tau)?;
@@ -871,7 +898,11 @@ impl Case {
                 ));
             }
         }
-        self.validate_sensors()?;
+        Ok(())
+    }
+
+    /// FL's target frequencies: none, or one per mode.
+    fn validate_modal_frequencies(&self) -> Result<()> {
         for (i, w) in self.control.omega_n.iter().enumerate() {
             positive(&format!("control.omega_n[{i}]"), *w)?;
         }
@@ -885,6 +916,11 @@ impl Case {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The PZT layer, its patches and their channels.
+    fn validate_pzt(&self) -> Result<()> {
         if self.pzt.enabled {
             positive("pzt.thickness", self.pzt.thickness)?;
             match self.materials.get(&self.pzt.material) {

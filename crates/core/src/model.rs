@@ -124,6 +124,232 @@ fn symmetrise<const N: usize>(k: &mut [[f64; N]; N]) {
     }
 }
 
+/// The actuator channel of every element (None: bare): each element takes the channel of the
+/// patches whose rectangle holds its centre; patches of two channels over one element would
+/// wire one PZT to two amplifiers, an error, and so is a patch or channel that drives no
+/// element of the mesh.
+fn element_channels(case: &Case, mesh: &Mesh) -> Result<Vec<Option<usize>>> {
+    let mut element_channel: Vec<Option<usize>> = vec![None; mesh.element_count()];
+    if case.pzt.enabled {
+        for (e, slot) in element_channel.iter_mut().enumerate() {
+            let (x, y) = mesh.element_centre(e);
+            for (i, p) in case.pzt.patches.iter().enumerate() {
+                if !(x > p.x0 && x < p.x1 && y > p.y0 && y < p.y1) {
+                    continue;
+                }
+                match *slot {
+                    Some(c) if c != p.channel => {
+                        return Err(PanelError::field(
+                            &format!("pzt.patches[{i}].channel"),
+                            p.channel,
+                            format!(
+                                "channel {c}: the patch overlaps a patch of channel {c} on the element at ({x:.4}, {y:.4}) m"
+                            ),
+                        ))
+                    }
+                    _ => *slot = Some(p.channel),
+                }
+            }
+        }
+    }
+    let patched_elements: Vec<bool> = element_channel.iter().map(Option::is_some).collect();
+    if case.pzt.enabled && !patched_elements.iter().any(|&p| p) {
+        return Err(PanelError::field(
+            "pzt.patches",
+            case.pzt
+                .patches
+                .iter()
+                .map(|p| format!("[x {}..{} m, y {}..{} m]", p.x0, p.x1, p.y0, p.y1))
+                .collect::<Vec<_>>()
+                .join(", "),
+            format!(
+                "patches that contain at least one element centre of the {} x {} mesh",
+                mesh.nx, mesh.ny
+            ),
+        ));
+    }
+    let channels = case.channel_count();
+    if let Some(empty) = (0..channels).find(|c| !element_channel.contains(&Some(*c))) {
+        let i = case
+            .pzt
+            .patches
+            .iter()
+            .position(|p| p.channel == empty)
+            .unwrap_or(0);
+        return Err(PanelError::field(
+            &format!("pzt.patches[{i}].channel"),
+            empty,
+            format!(
+                "a channel whose patches contain at least one element centre of the {} x {} mesh (channel {empty} drives no element)",
+                mesh.nx, mesh.ny
+            ),
+        ));
+    }
+    Ok(element_channel)
+}
+
+/// Per channel and volt, the in-plane strain and prestress at every quadrature point of the
+/// one-face PZT's in-plane push: K_m u_P = int B_m^T N_p over the elements the channel drives.
+fn piezo_in_plane_actuation<'a>(
+    mesh: &Mesh,
+    quad: &[QuadPoint],
+    inplane_map: &DofMap,
+    k_membrane_factor: &BandedCholesky,
+    channels: usize,
+    laminate_of: &dyn Fn(usize) -> &'a Laminate,
+    drives: &dyn Fn(usize, usize) -> bool,
+) -> PerChannelMembraneState {
+    let mut piezo_membrane_strain_per_volt = Vec::new();
+    let mut piezo_prestress_per_volt = Vec::new();
+    let elements = 0..mesh.element_count();
+    for ch in 0..channels {
+        let on = |e: usize| drives(e, ch);
+        let mut p_piezo = vec![0.0; inplane_map.full_count()];
+        for e in elements.clone().filter(|&e| on(e)) {
+            let lam = laminate_of(e);
+            let mdofs = mesh.inplane_dofs(e);
+            for q in quad {
+                for (i, &d) in mdofs.iter().enumerate() {
+                    p_piezo[d] += q.weight * membrane_row(&q.shape, i).dot(&lam.n_piezo);
+                }
+            }
+        }
+        let mut u = inplane_map.to_free(&p_piezo);
+        k_membrane_factor.solve_in_place(&mut u);
+        let u = inplane_map.to_full(&u);
+        let mut strains = Vec::with_capacity(mesh.element_count() * quad.len());
+        let mut prestress = Vec::with_capacity(mesh.element_count() * quad.len());
+        for e in elements.clone() {
+            let lam = laminate_of(e);
+            let mdofs = mesh.inplane_dofs(e);
+            for q in quad {
+                let mut eps = Vector3::zeros();
+                for (i, &d) in mdofs.iter().enumerate() {
+                    eps += membrane_row(&q.shape, i) * u[d];
+                }
+                let actuation = if on(e) { lam.n_piezo } else { Vector3::zeros() };
+                strains.push(eps);
+                prestress.push(lam.a * eps - actuation);
+            }
+        }
+        piezo_membrane_strain_per_volt.push(strains);
+        piezo_prestress_per_volt.push(prestress);
+    }
+    (piezo_membrane_strain_per_volt, piezo_prestress_per_volt)
+}
+
+/// Membrane strain and prestress at every quadrature point, one list per actuator channel.
+type PerChannelMembraneState = (Vec<Vec<Vector3<f64>>>, Vec<Vec<Vector3<f64>>>);
+
+/// Per degree of T0: the prestress N0 = A eps0 - N_T theta and the membrane strain eps0 at
+/// every quadrature point, and each element's geometric stiffness.
+fn thermal_prestress<'a>(
+    mesh: &Mesh,
+    quad: &[QuadPoint],
+    u_thermal: &[f64],
+    laminate_of: &dyn Fn(usize) -> &'a Laminate,
+    theta: &dyn Fn(usize, &QuadPoint) -> f64,
+) -> ThermalPrestress {
+    let mut prestress_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
+    let mut membrane_strain_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
+    let mut kg_elements = Vec::with_capacity(mesh.element_count());
+    for e in 0..mesh.element_count() {
+        let lam = laminate_of(e);
+        let mdofs = mesh.inplane_dofs(e);
+        let mut kg = [[0.0; NB]; NB];
+        for q in quad {
+            let mut eps = Vector3::zeros();
+            for (i, &d) in mdofs.iter().enumerate() {
+                eps += membrane_row(&q.shape, i) * u_thermal[d];
+            }
+            let n0 = lam.a * eps - lam.n_thermal * theta(e, q);
+            prestress_per_t0.push(n0);
+            membrane_strain_per_t0.push(eps);
+            let sh = &q.shape;
+            for i in 0..NB {
+                let gx = n0[0] * sh.nx[i] + n0[2] * sh.ny[i];
+                let gy = n0[2] * sh.nx[i] + n0[1] * sh.ny[i];
+                for j in 0..=i {
+                    kg[i][j] += q.weight * (gx * sh.nx[j] + gy * sh.ny[j]);
+                }
+            }
+        }
+        symmetrise(&mut kg);
+        kg_elements.push(kg);
+    }
+    ThermalPrestress {
+        prestress_per_t0,
+        membrane_strain_per_t0,
+        kg_elements,
+    }
+}
+
+/// What `thermal_prestress` gives, per degree of T0.
+struct ThermalPrestress {
+    prestress_per_t0: Vec<Vector3<f64>>,
+    membrane_strain_per_t0: Vec<Vector3<f64>>,
+    kg_elements: Vec<[[f64; NB]; NB]>,
+}
+
+/// The in-plane thermal load per degree, and the bending loads per degree of T0 and per volt
+/// of each channel.
+fn loads<'a>(
+    mesh: &Mesh,
+    quad: &[QuadPoint],
+    inplane_map: &DofMap,
+    bending_map: &DofMap,
+    channels: usize,
+    laminate_of: &dyn Fn(usize) -> &'a Laminate,
+    theta: &dyn Fn(usize, &QuadPoint) -> f64,
+    driven_by: &dyn Fn(usize) -> Option<usize>,
+) -> Loads {
+    let mut p_thermal = vec![0.0; inplane_map.full_count()];
+    let mut thermal_load = vec![0.0; bending_map.full_count()];
+    let mut piezo_load = vec![vec![0.0; bending_map.full_count()]; channels];
+    for e in 0..mesh.element_count() {
+        let lam = laminate_of(e);
+        let mdofs = mesh.inplane_dofs(e);
+        let bdofs = mesh.bending_dofs(e);
+        for q in quad {
+            let th = theta(e, q);
+            for (i, &d) in mdofs.iter().enumerate() {
+                p_thermal[d] += q.weight * th * membrane_row(&q.shape, i).dot(&lam.n_thermal);
+            }
+            for (i, &d) in bdofs.iter().enumerate() {
+                let row = curvature_row(&q.shape, i);
+                thermal_load[d] += q.weight * th * row.dot(&lam.m_thermal);
+                if let Some(ch) = driven_by(e) {
+                    piezo_load[ch][d] += q.weight * row.dot(&lam.m_piezo);
+                }
+            }
+        }
+    }
+    Loads {
+        p_thermal,
+        thermal_load,
+        piezo_load,
+    }
+}
+
+struct Loads {
+    p_thermal: Vec<f64>,
+    thermal_load: Vec<f64>,
+    piezo_load: Vec<Vec<f64>>,
+}
+
+/// The temperature rise per degree of T0 at quadrature point `q` of element `e`.
+fn temperature_shape(shape: TemperatureShape, mesh: &Mesh, e: usize, q: &QuadPoint) -> f64 {
+    match shape {
+        TemperatureShape::Uniform => 1.0,
+        TemperatureShape::Sine => {
+            let (ex, ey) = mesh.element_origin(e);
+            let x = (ex as f64 + q.s) * mesh.dx;
+            let y = (ey as f64 + q.t) * mesh.dy;
+            (std::f64::consts::PI * x / mesh.a).sin() * (std::f64::consts::PI * y / mesh.b).sin()
+        }
+    }
+}
+
 impl PanelModel {
     /// Assembles the model of a (validated) case.
     pub fn build(case: &Case) -> Result<PanelModel> {
@@ -135,64 +361,9 @@ impl PanelModel {
         } else {
             None
         };
-        // Each element takes the channel of the patches whose rectangle holds its centre;
-        // patches of two channels over one element would wire one PZT to two amplifiers.
-        let mut element_channel: Vec<Option<usize>> = vec![None; mesh.element_count()];
-        if case.pzt.enabled {
-            for (e, slot) in element_channel.iter_mut().enumerate() {
-                let (x, y) = mesh.element_centre(e);
-                for (i, p) in case.pzt.patches.iter().enumerate() {
-                    if !(x > p.x0 && x < p.x1 && y > p.y0 && y < p.y1) {
-                        continue;
-                    }
-                    match *slot {
-                        Some(c) if c != p.channel => {
-                            return Err(PanelError::field(
-                                &format!("pzt.patches[{i}].channel"),
-                                p.channel,
-                                format!(
-                                    "channel {c}: the patch overlaps a patch of channel {c} on the element at ({x:.4}, {y:.4}) m"
-                                ),
-                            ))
-                        }
-                        _ => *slot = Some(p.channel),
-                    }
-                }
-            }
-        }
+        let element_channel = element_channels(case, &mesh)?;
         let patched_elements: Vec<bool> = element_channel.iter().map(Option::is_some).collect();
-        if case.pzt.enabled && !patched_elements.iter().any(|&p| p) {
-            return Err(PanelError::field(
-                "pzt.patches",
-                case.pzt
-                    .patches
-                    .iter()
-                    .map(|p| format!("[x {}..{} m, y {}..{} m]", p.x0, p.x1, p.y0, p.y1))
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                format!(
-                    "patches that contain at least one element centre of the {} x {} mesh",
-                    mesh.nx, mesh.ny
-                ),
-            ));
-        }
         let channels = case.channel_count();
-        if let Some(empty) = (0..channels).find(|c| !element_channel.contains(&Some(*c))) {
-            let i = case
-                .pzt
-                .patches
-                .iter()
-                .position(|p| p.channel == empty)
-                .unwrap_or(0);
-            return Err(PanelError::field(
-                &format!("pzt.patches[{i}].channel"),
-                empty,
-                format!(
-                    "a channel whose patches contain at least one element centre of the {} x {} mesh (channel {empty} drives no element)",
-                    mesh.nx, mesh.ny
-                ),
-            ));
-        }
         let d110 = reference_bending_stiffness(case)?;
         let rho_h = bare.mass_per_area;
         let omega0 = (d110 / (rho_h * case.plate.a.powi(4))).sqrt();
@@ -259,39 +430,22 @@ impl PanelModel {
         let k_membrane_factor = k_membrane.cholesky("in-plane stiffness K_m")?;
 
         // Temperature shape at the quadrature points, and the in-plane thermal load.
-        let theta = |e: usize, q: &QuadPoint| -> f64 {
-            match case.thermal.distribution {
-                TemperatureShape::Uniform => 1.0,
-                TemperatureShape::Sine => {
-                    let (ex, ey) = mesh.element_origin(e);
-                    let x = (ex as f64 + q.s) * mesh.dx;
-                    let y = (ey as f64 + q.t) * mesh.dy;
-                    (std::f64::consts::PI * x / mesh.a).sin()
-                        * (std::f64::consts::PI * y / mesh.b).sin()
-                }
-            }
-        };
-        let mut p_thermal = vec![0.0; inplane_map.full_count()];
-        let mut thermal_load = vec![0.0; bending_map.full_count()];
-        let mut piezo_load = vec![vec![0.0; bending_map.full_count()]; channels];
-        for e in elements.clone() {
-            let lam = laminate_of(e);
-            let mdofs = mesh.inplane_dofs(e);
-            let bdofs = mesh.bending_dofs(e);
-            for q in &quad {
-                let th = theta(e, q);
-                for (i, &d) in mdofs.iter().enumerate() {
-                    p_thermal[d] += q.weight * th * membrane_row(&q.shape, i).dot(&lam.n_thermal);
-                }
-                for (i, &d) in bdofs.iter().enumerate() {
-                    let row = curvature_row(&q.shape, i);
-                    thermal_load[d] += q.weight * th * row.dot(&lam.m_thermal);
-                    if let (true, Some(ch)) = (pick(e), element_channel[e]) {
-                        piezo_load[ch][d] += q.weight * row.dot(&lam.m_piezo);
-                    }
-                }
-            }
-        }
+        let theta =
+            |e: usize, q: &QuadPoint| temperature_shape(case.thermal.distribution, &mesh, e, q);
+        let Loads {
+            p_thermal,
+            thermal_load,
+            piezo_load,
+        } = loads(
+            &mesh,
+            &quad,
+            &inplane_map,
+            &bending_map,
+            channels,
+            &laminate_of,
+            &theta,
+            &|e| if pick(e) { element_channel[e] } else { None },
+        );
         let mut u_thermal = inplane_map.to_free(&p_thermal);
         k_membrane_factor.solve_in_place(&mut u_thermal);
         let u_thermal = inplane_map.to_full(&u_thermal);
@@ -300,72 +454,27 @@ impl PanelModel {
         let pushes_in_plane = patched
             .as_ref()
             .is_some_and(|p| p.n_piezo.norm() * case.plate.h > 1e-9 * p.m_piezo.norm());
-        let mut piezo_membrane_strain_per_volt = Vec::new();
-        let mut piezo_prestress_per_volt = Vec::new();
-        if pushes_in_plane {
-            for ch in 0..channels {
-                let on = |e: usize| pick(e) && element_channel[e] == Some(ch);
-                let mut p_piezo = vec![0.0; inplane_map.full_count()];
-                for e in elements.clone().filter(|&e| on(e)) {
-                    let lam = laminate_of(e);
-                    let mdofs = mesh.inplane_dofs(e);
-                    for q in &quad {
-                        for (i, &d) in mdofs.iter().enumerate() {
-                            p_piezo[d] += q.weight * membrane_row(&q.shape, i).dot(&lam.n_piezo);
-                        }
-                    }
-                }
-                let mut u = inplane_map.to_free(&p_piezo);
-                k_membrane_factor.solve_in_place(&mut u);
-                let u = inplane_map.to_full(&u);
-                let mut strains = Vec::with_capacity(mesh.element_count() * quad.len());
-                let mut prestress = Vec::with_capacity(mesh.element_count() * quad.len());
-                for e in elements.clone() {
-                    let lam = laminate_of(e);
-                    let mdofs = mesh.inplane_dofs(e);
-                    for q in &quad {
-                        let mut eps = Vector3::zeros();
-                        for (i, &d) in mdofs.iter().enumerate() {
-                            eps += membrane_row(&q.shape, i) * u[d];
-                        }
-                        let actuation = if on(e) { lam.n_piezo } else { Vector3::zeros() };
-                        strains.push(eps);
-                        prestress.push(lam.a * eps - actuation);
-                    }
-                }
-                piezo_membrane_strain_per_volt.push(strains);
-                piezo_prestress_per_volt.push(prestress);
-            }
-        }
+        let (piezo_membrane_strain_per_volt, piezo_prestress_per_volt) = if pushes_in_plane {
+            let drives = |e: usize, ch: usize| pick(e) && element_channel[e] == Some(ch);
+            piezo_in_plane_actuation(
+                &mesh,
+                &quad,
+                &inplane_map,
+                &k_membrane_factor,
+                channels,
+                &laminate_of,
+                &drives,
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
 
         // Prestress N0 = A eps0 - N_T theta, and its geometric stiffness.
-        let mut prestress_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
-        let mut membrane_strain_per_t0 = Vec::with_capacity(mesh.element_count() * quad.len());
-        let mut kg_elements = Vec::with_capacity(mesh.element_count());
-        for e in elements.clone() {
-            let lam = laminate_of(e);
-            let mdofs = mesh.inplane_dofs(e);
-            let mut kg = [[0.0; NB]; NB];
-            for q in &quad {
-                let mut eps = Vector3::zeros();
-                for (i, &d) in mdofs.iter().enumerate() {
-                    eps += membrane_row(&q.shape, i) * u_thermal[d];
-                }
-                let n0 = lam.a * eps - lam.n_thermal * theta(e, q);
-                prestress_per_t0.push(n0);
-                membrane_strain_per_t0.push(eps);
-                let sh = &q.shape;
-                for i in 0..NB {
-                    let gx = n0[0] * sh.nx[i] + n0[2] * sh.ny[i];
-                    let gy = n0[2] * sh.nx[i] + n0[1] * sh.ny[i];
-                    for j in 0..=i {
-                        kg[i][j] += q.weight * (gx * sh.nx[j] + gy * sh.ny[j]);
-                    }
-                }
-            }
-            symmetrise(&mut kg);
-            kg_elements.push(kg);
-        }
+        let ThermalPrestress {
+            prestress_per_t0,
+            membrane_strain_per_t0,
+            kg_elements,
+        } = thermal_prestress(&mesh, &quad, &u_thermal, &laminate_of, &theta);
         let k_geometric = assemble(
             &bending_map,
             bw_b,
