@@ -389,6 +389,49 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     }
 }
 
+/// The live run records through the app's Rerun recorder (the live crate knows no recording
+/// format): the worker takes the command, and the finished file holds a sample of every step
+/// it ran, the controller and the surface.
+#[test]
+fn the_live_run_records_through_the_apps_rerun_recorder() {
+    let mut core = WorkerCore::new(Case::paper(), controller(ControllerKind::Lqr), 0.005);
+    core.slice_budget_s = 10.0;
+    let path = scratch("live.rrd");
+    let start = Command::StartRecording(
+        path.clone(),
+        panel_flutter_app::recording::rerun_recording(),
+    );
+    assert!(core.tick([start], 0.0));
+    let mut steps_recorded = 0;
+    for _ in 0..5 {
+        assert!(core.tick([], 1.0 / 60.0));
+    }
+    assert!(core.tick([Command::StopRecording], 0.0));
+    let mut finished = None;
+    for m in core.take_messages() {
+        match m {
+            Message::Recording {
+                finished: Some(f), ..
+            } => finished = Some(f),
+            Message::Snapshot(s) => steps_recorded += s.history.len(),
+            _ => {}
+        }
+    }
+    assert_eq!(finished, Some(Ok(path.clone())));
+    assert!(!scratch("live.rrd.partial").exists());
+    let counts = entity_counts(&path);
+    let samples = counts.get("/panel/w_over_h").copied().unwrap_or(0);
+    assert!(
+        samples > 0 && samples >= steps_recorded,
+        "{samples} samples for {steps_recorded} plotted steps: {counts:?}"
+    );
+    assert_eq!(counts.get("/panel/controller"), Some(&1), "{counts:?}");
+    assert!(
+        counts.get("/panel/surface").copied().unwrap_or(0) > 0,
+        "{counts:?}"
+    );
+}
+
 /// The observer controls: an EKF on one displacement sensor, applied (the model is rebuilt),
 /// then LQR acting on the estimate, which the plots receive beside the true w/h.
 #[test]

@@ -253,6 +253,7 @@ impl PanelApp {
                             .unwrap_or(0);
                         self.send(Command::StartRecording(
                             PathBuf::from(RECORDING_DIR).join(format!("panel-flutter-{stamp}.rrd")),
+                            crate::recording::rerun_recording(),
                         ));
                     } else {
                         self.notice(format!("cannot create {RECORDING_DIR}/"), true);

@@ -10,6 +10,8 @@ pub mod observer_panel;
 pub mod plots;
 pub mod presentation;
 pub mod readouts;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod recording;
 pub mod view3d;
 
 pub use panel_flutter_live::{jobs, share, worker, AppSettings, LAMBDA_RANGE};

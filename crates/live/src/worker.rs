@@ -40,11 +40,41 @@ pub enum Command {
     Kick(f64),
     /// Builds a new model (mesh, modes, plate...) and restarts on it.
     Rebuild(Box<Case>),
+    /// Records the run from now on into a file, through the front end's recording.
     #[cfg(not(target_arch = "wasm32"))]
-    StartRecording(std::path::PathBuf),
+    StartRecording(std::path::PathBuf, RecordingStarter),
     #[cfg(not(target_arch = "wasm32"))]
     StopRecording,
     Quit,
+}
+
+/// A recording of the live run, fed every step. The app hands the worker a Rerun recorder
+/// (`panel-flutter-record`); the live run knows no recording format, so this crate links no
+/// rerun.
+#[cfg(not(target_arch = "wasm32"))]
+pub trait LiveRecording: Send {
+    /// The state after one step; `playback` (simulated seconds per wall-clock second) paces
+    /// what the recording keeps of the surface.
+    fn log_step(&mut self, sim: &Simulation, controller: &str, playback: f64);
+    /// Flushes the recording and moves its file into place.
+    fn finish(self: Box<Self>) -> Result<std::path::PathBuf, String>;
+}
+
+/// Opens a recording of a built model at a path.
+#[cfg(not(target_arch = "wasm32"))]
+pub type StartRecording =
+    dyn Fn(&std::path::Path, &BuiltCase) -> Result<Box<dyn LiveRecording>, String> + Send + Sync;
+
+/// How the front end records (a command carries it, so the worker needs no recording crate).
+#[cfg(not(target_arch = "wasm32"))]
+#[derive(Clone)]
+pub struct RecordingStarter(pub Arc<StartRecording>);
+
+#[cfg(not(target_arch = "wasm32"))]
+impl std::fmt::Debug for RecordingStarter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RecordingStarter")
+    }
 }
 
 /// One kept step of the history.
@@ -160,18 +190,11 @@ pub struct WorkerCore {
     history: Vec<HistoryPoint>,
     outbox: VecDeque<Message>,
     #[cfg(not(target_arch = "wasm32"))]
-    recorder: Option<RecorderState>,
+    recorder: Option<Box<dyn LiveRecording>>,
     /// Wall-clock seconds one tick may spend stepping.
     pub slice_budget_s: f64,
     /// When a debounced lambda_max search is due (wall-clock seconds).
     lambda_max_due: Option<f64>,
-}
-
-#[cfg(not(target_arch = "wasm32"))]
-struct RecorderState {
-    recorder: panel_flutter_record::Recorder,
-    sampler: panel_flutter_scene::SurfaceSampler,
-    last_surface_tau: f64,
 }
 
 impl WorkerCore {
@@ -357,7 +380,7 @@ impl WorkerCore {
                 self.rebuild();
             }
             #[cfg(not(target_arch = "wasm32"))]
-            Command::StartRecording(path) => self.start_recording(&path),
+            Command::StartRecording(path, starter) => self.start_recording(&path, &starter),
             #[cfg(not(target_arch = "wasm32"))]
             Command::StopRecording => self.stop_recording(),
             Command::Quit => {
@@ -370,34 +393,25 @@ impl WorkerCore {
     }
 
     #[cfg(not(target_arch = "wasm32"))]
-    fn start_recording(&mut self, path: &std::path::Path) {
+    fn start_recording(&mut self, path: &std::path::Path, starter: &RecordingStarter) {
         self.stop_recording();
         let Some(info) = &self.info else { return };
-        match panel_flutter_record::Recorder::create(path) {
+        match (starter.0)(path, &info.built) {
             Ok(recorder) => {
-                let sampler = panel_flutter_scene::SurfaceSampler::new(
-                    &info.built.model,
-                    &info.built.modal,
-                    48,
-                );
-                self.recorder = Some(RecorderState {
-                    recorder,
-                    sampler,
-                    last_surface_tau: f64::NEG_INFINITY,
-                });
+                self.recorder = Some(recorder);
                 self.outbox.push_back(Message::Recording {
                     path: Some(path.to_path_buf()),
                     finished: None,
                 });
             }
-            Err(e) => self.outbox.push_back(Message::Error(e.to_string())),
+            Err(e) => self.outbox.push_back(Message::Error(e)),
         }
     }
 
     #[cfg(not(target_arch = "wasm32"))]
     fn stop_recording(&mut self) {
         if let Some(state) = self.recorder.take() {
-            let finished = state.recorder.finish().map_err(|e| e.to_string());
+            let finished = state.finish();
             self.outbox.push_back(Message::Recording {
                 path: None,
                 finished: Some(finished),
@@ -465,37 +479,13 @@ impl WorkerCore {
                 });
             }
             #[cfg(not(target_arch = "wasm32"))]
-            if let Some(state) = self.recorder.as_mut() {
+            if let Some(recorder) = self.recorder.as_mut() {
                 let controller = if sim.controller_on() {
-                    self.controller.kind.name().to_string()
+                    self.controller.kind.name()
                 } else {
-                    "none".into()
+                    "none"
                 };
-                state.recorder.log_sample(
-                    &panel_flutter_record::RecordSample {
-                        step: sim.steps(),
-                        time_s: sim.tau() / omega0,
-                        tau: sim.tau(),
-                        w_over_h: sim.w_over_h(),
-                        voltage_v: sim.voltage(),
-                        voltages_v: sim.voltages(),
-                        eta: sim.eta(),
-                        lambda: sim.lambda(),
-                    },
-                    &controller,
-                );
-                // The surface at about 60 frames per simulated-and-played second.
-                if sim.tau() - state.last_surface_tau
-                    >= (self.playback * omega0 / 60.0).max(sim.dt())
-                {
-                    state.last_surface_tau = sim.tau();
-                    let w = state.sampler.deflection(sim.eta());
-                    state.recorder.log_surface(
-                        &state.sampler,
-                        &w,
-                        &panel_flutter_scene::ViewSettings::default(),
-                    );
-                }
+                recorder.log_step(sim, controller, self.playback);
             }
         }
         if let Some(e) = diverged {
