@@ -20,28 +20,28 @@ pub(super) struct Estimator {
 }
 
 impl Estimator {
-    /// Reads the sensors at the true modal state `eta`: sensor matrix times eta plus each
-    /// sensor's seeded noise.
-    pub fn read_sensors(
-        &mut self,
-        sensors: &nalgebra::DMatrix<f64>,
-        noise_sigma: &[f64],
-        eta: &[f64],
-    ) {
-        self.readings
-            .copy_from_slice((sensors * nalgebra::DVector::from_column_slice(eta)).as_slice());
-        for (y, sigma) in self.readings.iter_mut().zip(noise_sigma) {
-            if *sigma > 0.0 {
-                *y += sigma * self.noise.normal();
-            }
-        }
-    }
-
     pub fn reset(&mut self) {
         if let Some(o) = self.observer.as_mut() {
             o.reset();
         }
         self.estimate.iter_mut().for_each(|v| *v = 0.0);
         self.noise.restart();
+    }
+}
+
+/// Reads the sensors at the true modal state `eta` into `readings`: the model's sensor matrix
+/// times eta plus each sensor's seeded noise.
+pub(super) fn read_sensors(
+    readings: &mut [f64],
+    noise: &mut SeededNoise,
+    modal: &crate::modal::ModalModel,
+    eta: &[f64],
+) {
+    readings
+        .copy_from_slice((&modal.sensors * nalgebra::DVector::from_column_slice(eta)).as_slice());
+    for (y, sigma) in readings.iter_mut().zip(&modal.sensor_noise) {
+        if *sigma > 0.0 {
+            *y += sigma * noise.normal();
+        }
     }
 }

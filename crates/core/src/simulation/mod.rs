@@ -711,28 +711,30 @@ impl Simulation {
         let acting = self.controller_on();
         let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
         let law_model = law_model(&control.design_modal, &plant.modal);
-        let estimator = &mut self.estimator;
+        let Estimator {
+            observer,
+            readings,
+            noise,
+            estimate,
+            readings_taken,
+            reading_error_w_over_h,
+            ..
+        } = &mut self.estimator;
         let n = plant.modal.n;
-        if estimator.observer.is_some() {
-            estimator.read_sensors(
-                &plant.modal.sensors,
-                &plant.modal.sensor_noise,
-                &self.state.eta,
-            );
-            if let Some(observer) = estimator.observer.as_mut() {
-                observer.correct(&estimator.readings);
-                estimator.estimate.copy_from_slice(observer.estimate());
-                control.held.iter_mut().for_each(|v| *v = 0.0);
-                if let (true, Some(c)) = (acting, control.controller.as_mut()) {
-                    let (eta, vel) = estimator.estimate.split_at(n);
-                    c.voltages(law_model, eta, vel, &mut control.held);
-                    saturate(&mut control.held, control.v_max);
-                }
-                observer.predict(law_model, &control.held);
+        if let Some(observer) = observer.as_mut() {
+            estimator::read_sensors(readings, noise, &plant.modal, &self.state.eta);
+            observer.correct(readings);
+            estimate.copy_from_slice(observer.estimate());
+            control.held.iter_mut().for_each(|v| *v = 0.0);
+            if let (true, Some(c)) = (acting, control.controller.as_mut()) {
+                let (eta, vel) = estimate.split_at(n);
+                c.voltages(law_model, eta, vel, &mut control.held);
+                saturate(&mut control.held, control.v_max);
             }
-            estimator.reading_error_w_over_h =
-                plant.observed(&estimator.estimate[..n]) - plant.observed(&self.state.eta);
-            estimator.readings_taken += 1;
+            observer.predict(law_model, &control.held);
+            *reading_error_w_over_h =
+                plant.observed(&estimate[..n]) - plant.observed(&self.state.eta);
+            *readings_taken += 1;
         } else if let Some(c) = control.controller.as_mut() {
             c.voltages(
                 law_model,
