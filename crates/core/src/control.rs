@@ -198,25 +198,32 @@ pub fn solve_care(
     })
 }
 
-/// Solves A^T X + X A = C through the Kronecker form (the systems here have at most 2 x 40 states).
+/// Solves A^T X + X A = C for a stable A (the closed loop of a Newton-Kleinman step) with the
+/// matrix sign function of [[A, 0], [C, -A^T]], whose lower-left block is -2X: O(n^3) per
+/// iteration, where the Kronecker form costs O(n^6) (seconds at 2 x 24 states). None when A is
+/// not stable (the sign of A is not -I) or an iterate is singular.
 fn solve_lyapunov(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let n = a.nrows();
-    let mut k = DMatrix::zeros(n * n, n * n);
-    // vec(A^T X + X A) = (I kron A^T + A^T kron I) vec(X), column-major vec.
-    for j in 0..n {
-        for i in 0..n {
-            let row = j * n + i;
-            for p in 0..n {
-                // (A^T X)_ij = sum_p A_pi X_pj
-                k[(row, j * n + p)] += a[(p, i)];
-                // (X A)_ij = sum_p X_ip A_pj
-                k[(row, p * n + i)] += a[(p, j)];
-            }
+    let mut ak = a.clone();
+    let mut qk = c.clone();
+    for _ in 0..100 {
+        let lu = ak.clone().lu();
+        let log_det: f64 = (0..n).map(|i| lu.u()[(i, i)].abs().ln()).sum();
+        if !log_det.is_finite() {
+            return None;
+        }
+        let scale = (log_det / n as f64).exp();
+        let inv = lu.try_inverse()?;
+        let next_a = (&ak / scale + &inv * scale) * 0.5;
+        qk = (&qk / scale + inv.transpose() * &qk * &inv * scale) * 0.5;
+        let change = frob(&(&next_a - &ak)) / frob(&next_a);
+        ak = next_a;
+        if change < 1e-13 {
+            break;
         }
     }
-    let rhs = DVector::from_iterator(n * n, c.iter().copied());
-    let sol = k.lu().solve(&rhs)?;
-    Some(DMatrix::from_column_slice(n, n, sol.as_slice()))
+    let off_sign = frob(&(&ak + DMatrix::identity(n, n))) / (n as f64).sqrt();
+    (off_sign < 1e-8 && qk.iter().all(|v| v.is_finite())).then(|| qk * -0.5)
 }
 
 /// The structural stiffness used for the LQR state weight: Omega^2 + T0 K_G (symmetric), or
@@ -618,5 +625,36 @@ impl ModelReport {
                 omega_n,
             },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stable, non-normal test matrix with complex eigenvalues: -(M M^T + I) plus a skew part.
+    fn stable_matrix(n: usize) -> DMatrix<f64> {
+        let m = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0 - 0.4);
+        let skew = DMatrix::from_fn(n, n, |i, j| (i as f64 - j as f64) * 0.3);
+        -(&m * m.transpose() + DMatrix::identity(n, n)) + skew + &m * 0.5
+    }
+
+    #[test]
+    fn the_lyapunov_solution_satisfies_its_equation() {
+        let n = 14;
+        let a = stable_matrix(n);
+        assert!(growth_rate(&a, "test").unwrap() < 0.0);
+        let c = DMatrix::from_fn(n, n, |i, j| 1.0 / (1.0 + i as f64 + j as f64));
+        let x = solve_lyapunov(&a, &c).expect("stable A");
+        let residual = a.transpose() * &x + &x * &a - &c;
+        assert!(frob(&residual) < 1e-10 * frob(&c), "{}", frob(&residual));
+    }
+
+    #[test]
+    fn an_unstable_matrix_has_no_lyapunov_solution_here() {
+        let n = 6;
+        let a = -stable_matrix(n);
+        let c = DMatrix::identity(n, n);
+        assert!(solve_lyapunov(&a, &c).is_none());
     }
 }

@@ -34,9 +34,9 @@ pub struct CubicTensor {
     pair_count: usize,
     /// C over pairs, pair_count x pair_count, row-major, in tau units.
     c: Vec<f64>,
-    /// C again, each row zero-padded to `padded` (a multiple of `LANE_BLOCK`) entries, for
-    /// the blocked product in `fill_g`.
-    c_padded: Vec<f64>,
+    /// C again in the order `symmetric_product` reads it: slabs of `LANE_BLOCK` columns, the
+    /// columns past pair_count zero (`padded` columns in all, a multiple of `LANE_BLOCK`).
+    c_blocked: Vec<f64>,
     padded: usize,
     /// E[p][j][t] = C_(p)(jt), pair_count x N x N entries.
     by_pair: Vec<f64>,
@@ -58,56 +58,73 @@ pub struct CubicWork {
     y: Vec<f64>,
 }
 
-/// Rows of C handled at once by `symmetric_product`: eight accumulators stay in registers.
-const LANE_BLOCK: usize = 8;
+/// Rows of C handled at once by `symmetric_product`: sixteen accumulators (four 4-wide
+/// registers) per set, two sets (even and odd columns), so eight independent chains of fused
+/// multiply-adds hide their latency.
+const LANE_BLOCK: usize = 16;
 
-/// g = C x for symmetric C stored with rows padded to `stride`: g is built from C's rows
-/// (= its columns) scaled by x_q, eight entries of g at a time in registers, so each
-/// multiply-add needs one load and the lanes vectorise. This product is 90 % of the nonlinear
-/// force's arithmetic. With AVX2 and FMA (checked at run time) the same loop runs with
-/// 256-bit fused multiply-adds.
-fn symmetric_product(c_padded: &[f64], stride: usize, x: &[f64], g: &mut [f64]) {
+/// g = C x for symmetric C stored as `blocked`: for each block of `LANE_BLOCK` entries of g,
+/// the matching columns of every row of C one after the other (a slab of pair_count x
+/// LANE_BLOCK), so the product streams through memory once in the order it reads it. g is
+/// built from C's rows (= its columns) scaled by x_q, sixteen entries at a time in registers,
+/// two rows at a time into separate accumulators, so each multiply-add needs one load and
+/// consecutive ones do not wait for each other. This product is 90 % of the nonlinear force's
+/// arithmetic. With AVX2 and FMA (checked at run time) the same loop runs with 256-bit fused
+/// multiply-adds.
+fn symmetric_product(blocked: &[f64], x: &[f64], g: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has the features the function is compiled for (checked above).
-            unsafe { symmetric_product_avx2(c_padded, stride, x, g) };
+            unsafe { symmetric_product_avx2(blocked, x, g) };
             return;
         }
     }
-    symmetric_product_blocked::<false>(c_padded, stride, x, g);
+    symmetric_product_blocked::<false>(blocked, x, g);
 }
 
 /// `FUSED`: use fused multiply-adds (only where the CPU has them; in software they are slow).
 #[inline(always)]
-fn symmetric_product_blocked<const FUSED: bool>(
-    c_padded: &[f64],
-    stride: usize,
-    x: &[f64],
-    g: &mut [f64],
-) {
-    for (block, out) in g[..stride].chunks_exact_mut(LANE_BLOCK).enumerate() {
-        let mut acc = [0.0f64; LANE_BLOCK];
-        let p0 = block * LANE_BLOCK;
-        for (q, &xq) in x.iter().enumerate() {
-            let row = &c_padded[q * stride + p0..q * stride + p0 + LANE_BLOCK];
+fn symmetric_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+    let madd = |a: f64, b: f64, acc: f64| {
+        if FUSED {
+            a.mul_add(b, acc)
+        } else {
+            acc + a * b
+        }
+    };
+    let slab_len = x.len() * LANE_BLOCK;
+    for (slab, out) in blocked
+        .chunks_exact(slab_len)
+        .zip(g.chunks_exact_mut(LANE_BLOCK))
+    {
+        let mut even = [0.0f64; LANE_BLOCK];
+        let mut odd = [0.0f64; LANE_BLOCK];
+        let rows = slab.chunks_exact(2 * LANE_BLOCK);
+        let tail = rows.remainder();
+        for (two_rows, xs) in rows.zip(x.chunks_exact(2)) {
+            let (row0, row1) = two_rows.split_at(LANE_BLOCK);
             for l in 0..LANE_BLOCK {
-                acc[l] = if FUSED {
-                    row[l].mul_add(xq, acc[l])
-                } else {
-                    acc[l] + row[l] * xq
-                };
+                even[l] = madd(row0[l], xs[0], even[l]);
+                odd[l] = madd(row1[l], xs[1], odd[l]);
             }
         }
-        out.copy_from_slice(&acc);
+        if let (false, Some(&x_last)) = (tail.is_empty(), x.last()) {
+            for l in 0..LANE_BLOCK {
+                even[l] = madd(tail[l], x_last, even[l]);
+            }
+        }
+        for l in 0..LANE_BLOCK {
+            out[l] = even[l] + odd[l];
+        }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn symmetric_product_avx2(c_padded: &[f64], stride: usize, x: &[f64], g: &mut [f64]) {
-    symmetric_product_blocked::<true>(c_padded, stride, x, g)
+unsafe fn symmetric_product_avx2(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+    symmetric_product_blocked::<true>(blocked, x, g)
 }
 
 impl CubicTensor {
@@ -131,9 +148,16 @@ impl CubicTensor {
             .map(|(i, j)| (i, j, if i == j { 1.0 } else { 2.0 }))
             .collect();
         let padded = np.div_ceil(LANE_BLOCK) * LANE_BLOCK;
-        let mut c_padded = vec![0.0; np * padded];
-        for q in 0..np {
-            c_padded[q * padded..q * padded + np].copy_from_slice(&c[q * np..(q + 1) * np]);
+        let mut c_blocked = vec![0.0; np * padded];
+        for (block, slab) in c_blocked.chunks_exact_mut(np * LANE_BLOCK).enumerate() {
+            for (q, row) in slab.chunks_exact_mut(LANE_BLOCK).enumerate() {
+                for (l, v) in row.iter_mut().enumerate() {
+                    let p = block * LANE_BLOCK + l;
+                    if p < np {
+                        *v = c[q * np + p];
+                    }
+                }
+            }
         }
         CubicTensor {
             n,
@@ -141,7 +165,7 @@ impl CubicTensor {
             pair_members,
             pair_count: np,
             c,
-            c_padded,
+            c_blocked,
             padded,
             by_pair,
             quadratic: Vec::new(),
@@ -176,7 +200,7 @@ impl CubicTensor {
         for (x, &(i, j, m)) in work.x.iter_mut().zip(&self.pair_members) {
             *x = m * eta[i] * eta[j];
         }
-        symmetric_product(&self.c_padded, self.padded, &work.x, &mut work.g);
+        symmetric_product(&self.c_blocked, &work.x, &mut work.g);
     }
 
     /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t, plus the

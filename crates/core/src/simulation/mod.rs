@@ -114,8 +114,12 @@ pub struct Simulation {
     method: Method,
     estimator: Estimator,
     dt: f64,
-    /// The step follows the model (open and closed loop) instead of the case's dt_tau.
+    /// The step follows the model instead of the case's dt_tau.
     dt_auto: bool,
+    /// The derived steps [open loop, closed loop] (equal without a controller): the step in
+    /// use follows the loop, so the open-loop phase before a switch-on is not integrated at
+    /// the step the faster closed-loop poles need.
+    derived_steps: [f64; 2],
     divergence_w_over_h: f64,
 }
 
@@ -123,8 +127,8 @@ pub struct Simulation {
 #[derive(Debug, Clone)]
 pub struct SimulationOptions {
     pub integrator: IntegratorKind,
-    /// 0 derives the step from the linear model (open loop, and closed loop once a controller
-    /// is installed).
+    /// 0 derives the step from the linear model: from the open loop, and from the closed loop
+    /// too while an installed controller is switched on.
     pub dt_tau: f64,
     pub lambda: f64,
     pub t0: f64,
@@ -325,6 +329,7 @@ impl Simulation {
             estimator,
             dt: options.dt_tau,
             dt_auto: options.dt_tau <= 0.0,
+            derived_steps: [options.dt_tau; 2],
             divergence_w_over_h: options.divergence_w_over_h,
         };
         sim.design_observer()?;
@@ -369,29 +374,44 @@ impl Simulation {
         }
     }
 
-    /// Re-derives the default step (when the case does not fix it) for the current lambda, T0
-    /// and installed controller; a sampled controller's period is a whole number of steps.
+    /// Re-derives the default steps (when the case does not fix them) for the current lambda,
+    /// T0 and installed controller, and takes the one of the loop as it is now (switched on or
+    /// not); a sampled controller's period is a whole number of steps.
     fn update_time_step(&mut self) -> Result<()> {
         if !self.dt_auto {
             return Ok(());
         }
         let closed = self.closed_loop_matrix();
         let plant = &self.eqs.plant;
-        let mut dt = default_time_step(
-            &plant.modal,
-            self.method.kind(),
-            plant.lambda,
-            plant.t0,
-            closed.as_ref(),
-        )?;
+        let kind = self.method.kind();
+        let open = default_time_step(&plant.modal, kind, plant.lambda, plant.t0, None)?;
+        let mut steps = match &closed {
+            Some(a) => [
+                open,
+                default_time_step(&plant.modal, kind, plant.lambda, plant.t0, Some(a))?,
+            ],
+            None => [open; 2],
+        };
         if let ControlTiming::Sampled { period_tau } = self.eqs.control.timing {
-            dt = period_tau / (period_tau / dt).ceil().max(1.0);
+            for dt in &mut steps {
+                *dt = period_tau / (period_tau / *dt).ceil().max(1.0);
+            }
         }
+        self.derived_steps = steps;
+        self.select_time_step();
+        Ok(())
+    }
+
+    /// The derived step of the loop as it is now: closed-loop once the controller is on.
+    fn select_time_step(&mut self) {
+        if !self.dt_auto {
+            return;
+        }
+        let dt = self.derived_steps[usize::from(self.controller_on())];
         if dt != self.dt {
             self.dt = dt;
             self.method.invalidate_tangent();
         }
-        Ok(())
     }
 
     pub fn modal(&self) -> &ModalModel {
@@ -531,7 +551,7 @@ impl Simulation {
     }
 
     /// Installs a controller (designed at the current lambda and T0); it acts once switched
-    /// on. The default step then also resolves the closed-loop poles.
+    /// on. While it is on, the default step also resolves the closed-loop poles.
     pub fn set_controller(&mut self, controller: Option<Box<dyn Controller>>) -> Result<()> {
         self.eqs.control.controller = controller;
         self.retune_controller()
@@ -543,6 +563,7 @@ impl Simulation {
         if !self.controller_on() {
             self.eqs.control.held.iter_mut().for_each(|v| *v = 0.0);
         }
+        self.select_time_step();
         // With an observer the sensors are read on a fixed grid: the controller acts from
         // the next reading.
         if self.controller_on() && !was_on && self.estimator.observer.is_none() {
