@@ -5,7 +5,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use panel_flutter_core::analysis::BuiltCase;
-use panel_flutter_core::case::{Case, ControllerKind, IntegratorKind};
+use panel_flutter_core::case::{Case, ControllerKind, IntegratorKind, ModeSelection};
 use panel_flutter_core::experiment::simulation_for;
 
 fn build(c: &mut Criterion) {
@@ -38,6 +38,25 @@ fn force(c: &mut Criterion) {
     c.bench_function("nonlinear modal force and tangent, 6 modes", |b| {
         b.iter(|| cubic.force_and_tangent(black_box(&eta), &mut f, &mut t, &mut work))
     });
+    // The force's cost against its count of multiply-adds, (N(N+1)/2)^2 for g = C x, as the
+    // basis grows (docs/benchmarks.md divides one by the other).
+    let mut group = c.benchmark_group("force by basis size");
+    for n in [12, 24, 32, 40] {
+        let mut case = Case::paper();
+        case.modes.count = n;
+        case.modes.selection = ModeSelection::Coalescence;
+        let built = BuiltCase::build(&case).expect("build");
+        let cubic = &built.modal.cubic;
+        let eta: Vec<f64> = (0..n).map(|i| 0.3 / (1.0 + i as f64)).collect();
+        let mut f = vec![0.0; n];
+        let mut work = cubic.work();
+        let pairs = n * (n + 1) / 2;
+        group.bench_function(
+            format!("{n} modes ({} multiply-adds)", pairs * pairs),
+            |b| b.iter(|| cubic.force(black_box(&eta), &mut f, &mut work)),
+        );
+    }
+    group.finish();
 }
 
 fn integrate(c: &mut Criterion) {

@@ -52,6 +52,7 @@ pub mod laminate;
 pub mod modal;
 pub mod model;
 pub mod observer;
+pub mod pair_product;
 pub mod scan;
 pub mod sensing;
 pub mod simulation;

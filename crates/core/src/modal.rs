@@ -12,6 +12,7 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use crate::error::{PanelError, Result};
 use crate::fem::{Shape, NB};
 use crate::model::PanelModel;
+use crate::pair_product::PairProduct;
 
 /// A selected mode: its frequency and its dominant half-wave numbers.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -34,10 +35,8 @@ pub struct CubicTensor {
     pair_count: usize,
     /// C over pairs, pair_count x pair_count, row-major, in tau units.
     c: Vec<f64>,
-    /// C again in the order `symmetric_product` reads it: slabs of `LANE_BLOCK` columns, the
-    /// columns past pair_count zero (`padded` columns in all, a multiple of `LANE_BLOCK`).
-    c_blocked: Vec<f64>,
-    padded: usize,
+    /// C again, laid out for g = C x at its size.
+    product: PairProduct,
     /// E[p][j][t] = C_(p)(jt), pair_count x N x N entries.
     by_pair: Vec<f64>,
     /// Quadratic terms of a lay-up with bending-stretching coupling: G[r][p], N x pair_count,
@@ -48,83 +47,14 @@ pub struct CubicTensor {
 /// Scratch space for force and tangent evaluation, so the time loop allocates nothing.
 #[derive(Debug, Clone)]
 pub struct CubicWork {
-    /// x_p = multiplicity * eta_i eta_j
+    /// x_p = multiplicity * eta_i eta_j, zero past the pairs (to a whole number of tiles)
     x: Vec<f64>,
     /// q_p = sum_r eta_r G_rp (quadratic terms only)
     q: Vec<f64>,
-    /// g_p = sum_p' C_pp' x_p'
+    /// g_p = sum_p' C_pp' x_p' (zero past the pairs)
     g: Vec<f64>,
     /// y_(p, j) = sum_t C_(p)(jt) eta_t
     y: Vec<f64>,
-}
-
-/// Rows of C handled at once by `symmetric_product`: sixteen accumulators (four 4-wide
-/// registers) per set, two sets (even and odd columns), so eight independent chains of fused
-/// multiply-adds hide their latency.
-const LANE_BLOCK: usize = 16;
-
-/// g = C x for symmetric C stored as `blocked`: for each block of `LANE_BLOCK` entries of g,
-/// the matching columns of every row of C one after the other (a slab of pair_count x
-/// LANE_BLOCK), so the product streams through memory once in the order it reads it. g is
-/// built from C's rows (= its columns) scaled by x_q, sixteen entries at a time in registers,
-/// two rows at a time into separate accumulators, so each multiply-add needs one load and
-/// consecutive ones do not wait for each other. This product is 90 % of the nonlinear force's
-/// arithmetic. With AVX2 and FMA (checked at run time) the same loop runs with 256-bit fused
-/// multiply-adds.
-fn symmetric_product(blocked: &[f64], x: &[f64], g: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has the features the function is compiled for (checked above).
-            unsafe { symmetric_product_avx2(blocked, x, g) };
-            return;
-        }
-    }
-    symmetric_product_blocked::<false>(blocked, x, g);
-}
-
-/// `FUSED`: use fused multiply-adds (only where the CPU has them; in software they are slow).
-#[inline(always)]
-fn symmetric_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [f64]) {
-    let madd = |a: f64, b: f64, acc: f64| {
-        if FUSED {
-            a.mul_add(b, acc)
-        } else {
-            acc + a * b
-        }
-    };
-    let slab_len = x.len() * LANE_BLOCK;
-    for (slab, out) in blocked
-        .chunks_exact(slab_len)
-        .zip(g.chunks_exact_mut(LANE_BLOCK))
-    {
-        let mut even = [0.0f64; LANE_BLOCK];
-        let mut odd = [0.0f64; LANE_BLOCK];
-        let rows = slab.chunks_exact(2 * LANE_BLOCK);
-        let tail = rows.remainder();
-        for (two_rows, xs) in rows.zip(x.chunks_exact(2)) {
-            let (row0, row1) = two_rows.split_at(LANE_BLOCK);
-            for l in 0..LANE_BLOCK {
-                even[l] = madd(row0[l], xs[0], even[l]);
-                odd[l] = madd(row1[l], xs[1], odd[l]);
-            }
-        }
-        if let (false, Some(&x_last)) = (tail.is_empty(), x.last()) {
-            for l in 0..LANE_BLOCK {
-                even[l] = madd(tail[l], x_last, even[l]);
-            }
-        }
-        for l in 0..LANE_BLOCK {
-            out[l] = even[l] + odd[l];
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn symmetric_product_avx2(blocked: &[f64], x: &[f64], g: &mut [f64]) {
-    symmetric_product_blocked::<true>(blocked, x, g)
 }
 
 impl CubicTensor {
@@ -147,26 +77,14 @@ impl CubicTensor {
             .into_iter()
             .map(|(i, j)| (i, j, if i == j { 1.0 } else { 2.0 }))
             .collect();
-        let padded = np.div_ceil(LANE_BLOCK) * LANE_BLOCK;
-        let mut c_blocked = vec![0.0; np * padded];
-        for (block, slab) in c_blocked.chunks_exact_mut(np * LANE_BLOCK).enumerate() {
-            for (q, row) in slab.chunks_exact_mut(LANE_BLOCK).enumerate() {
-                for (l, v) in row.iter_mut().enumerate() {
-                    let p = block * LANE_BLOCK + l;
-                    if p < np {
-                        *v = c[q * np + p];
-                    }
-                }
-            }
-        }
+        let product = PairProduct::new(&c, np);
         CubicTensor {
             n,
             pair,
             pair_members,
             pair_count: np,
             c,
-            c_blocked,
-            padded,
+            product,
             by_pair,
             quadratic: Vec::new(),
         }
@@ -189,9 +107,9 @@ impl CubicTensor {
 
     pub fn work(&self) -> CubicWork {
         CubicWork {
-            x: vec![0.0; self.pair_count],
+            x: vec![0.0; PairProduct::padded_len(self.pair_count)],
             q: vec![0.0; self.pair_count],
-            g: vec![0.0; self.padded],
+            g: vec![0.0; PairProduct::padded_len(self.pair_count)],
             y: vec![0.0; self.pair_count * self.n],
         }
     }
@@ -200,7 +118,7 @@ impl CubicTensor {
         for (x, &(i, j, m)) in work.x.iter_mut().zip(&self.pair_members) {
             *x = m * eta[i] * eta[j];
         }
-        symmetric_product(&self.c_blocked, &work.x, &mut work.g);
+        self.product.apply(&work.x, self.pair_count, &mut work.g);
     }
 
     /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t, plus the

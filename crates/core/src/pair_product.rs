@@ -1,0 +1,331 @@
+//! g = C x, the product that is 90 % of the nonlinear modal force's arithmetic (C symmetric,
+//! pair_count x pair_count, x and g over the pairs of modes). Two layouts, picked by size:
+//! slabs (each entry read once, the whole matrix streamed in the order it is read) while C fits
+//! the core's cache, upper tiles (each stored entry read once and used twice: half the memory
+//! traffic) beyond. `panel-flutter`'s benchmarks (`force by basis size`) measure both sides of
+//! the switch.
+
+/// From this many pairs (17 modes) up the tiles are faster on the machine the benchmarks ran
+/// on (docs/benchmarks.md): below it the slabs' simpler loop wins and C fits the cache anyway.
+pub const TILES_FROM_PAIRS: usize = 150;
+
+/// C laid out for the product.
+#[derive(Debug, Clone)]
+pub enum PairProduct {
+    Slabs { data: Vec<f64> },
+    Tiles { data: Vec<f64>, blocks: usize },
+}
+
+impl PairProduct {
+    /// C (np x np, row-major, symmetric) in the layout for its size.
+    pub fn new(c: &[f64], np: usize) -> PairProduct {
+        if np >= TILES_FROM_PAIRS {
+            let blocks = np.div_ceil(TILE);
+            PairProduct::Tiles {
+                data: upper_tiles(c, np, blocks),
+                blocks,
+            }
+        } else {
+            PairProduct::Slabs { data: slabs(c, np) }
+        }
+    }
+
+    /// Length x and g must have: the pairs, rounded up to the layout's block (x zero beyond).
+    pub fn padded_len(np: usize) -> usize {
+        if np >= TILES_FROM_PAIRS {
+            np.div_ceil(TILE) * TILE
+        } else {
+            np.div_ceil(LANE_BLOCK) * LANE_BLOCK
+        }
+    }
+
+    /// g = C x; `x` holds `np` pairs (the slabs read exactly those), zero beyond for the tiles.
+    pub fn apply(&self, x: &[f64], np: usize, g: &mut [f64]) {
+        match self {
+            PairProduct::Slabs { data } => slab_product(data, &x[..np], g),
+            PairProduct::Tiles { data, blocks } => tile_product(data, *blocks, x, g),
+        }
+    }
+}
+
+/// For each block of `LANE_BLOCK` entries of g, the matching columns of every row of C one
+/// after the other (pair_count x LANE_BLOCK), the columns past pair_count zero.
+fn slabs(c: &[f64], np: usize) -> Vec<f64> {
+    let padded = np.div_ceil(LANE_BLOCK) * LANE_BLOCK;
+    let mut out = vec![0.0; np * padded];
+    for (block, slab) in out.chunks_exact_mut(np * LANE_BLOCK).enumerate() {
+        for (q, row) in slab.chunks_exact_mut(LANE_BLOCK).enumerate() {
+            for (l, v) in row.iter_mut().enumerate() {
+                let p = block * LANE_BLOCK + l;
+                if p < np {
+                    *v = c[q * np + p];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Rows of C handled at once by `slab_product`: sixteen accumulators (four 4-wide
+/// registers) per set, two sets (even and odd columns), so eight independent chains of fused
+/// multiply-adds hide their latency.
+const LANE_BLOCK: usize = 16;
+
+/// g = C x for symmetric C stored as `blocked`: for each block of `LANE_BLOCK` entries of g,
+/// the matching columns of every row of C one after the other (a slab of pair_count x
+/// LANE_BLOCK), so the product streams through memory once in the order it reads it. g is
+/// built from C's rows (= its columns) scaled by x_q, sixteen entries at a time in registers,
+/// two rows at a time into separate accumulators, so each multiply-add needs one load and
+/// consecutive ones do not wait for each other. With AVX2 and FMA (checked at run time) the same loop runs with 256-bit fused
+/// multiply-adds.
+fn slab_product(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked above).
+            unsafe { slab_product_avx2(blocked, x, g) };
+            return;
+        }
+    }
+    slab_product_blocked::<false>(blocked, x, g);
+}
+
+/// `FUSED`: use fused multiply-adds (only where the CPU has them; in software they are slow).
+#[inline(always)]
+fn slab_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+    let madd = |a: f64, b: f64, acc: f64| {
+        if FUSED {
+            a.mul_add(b, acc)
+        } else {
+            acc + a * b
+        }
+    };
+    let slab_len = x.len() * LANE_BLOCK;
+    for (slab, out) in blocked
+        .chunks_exact(slab_len)
+        .zip(g.chunks_exact_mut(LANE_BLOCK))
+    {
+        let mut even = [0.0f64; LANE_BLOCK];
+        let mut odd = [0.0f64; LANE_BLOCK];
+        let rows = slab.chunks_exact(2 * LANE_BLOCK);
+        let tail = rows.remainder();
+        for (two_rows, xs) in rows.zip(x.chunks_exact(2)) {
+            let (row0, row1) = two_rows.split_at(LANE_BLOCK);
+            for l in 0..LANE_BLOCK {
+                even[l] = madd(row0[l], xs[0], even[l]);
+                odd[l] = madd(row1[l], xs[1], odd[l]);
+            }
+        }
+        if let (false, Some(&x_last)) = (tail.is_empty(), x.last()) {
+            for l in 0..LANE_BLOCK {
+                even[l] = madd(tail[l], x_last, even[l]);
+            }
+        }
+        for l in 0..LANE_BLOCK {
+            out[l] = even[l] + odd[l];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn slab_product_avx2(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+    slab_product_blocked::<true>(blocked, x, g)
+}
+
+/// Side of the square tiles C is stored in for `tile_product`: sixteen entries of g are
+/// four 4-wide registers.
+const TILE: usize = 16;
+
+/// g = C x for symmetric C stored as its upper tiles (`upper_tiles`): each stored entry is
+/// read once and used twice, for g_J += C_IJ x_J's transpose and g_I += C_IJ x_J, so the
+/// product needs half the memory traffic of a full matrix and fits the core's cache for twice
+/// the pair count. With AVX2 and FMA
+/// (checked at run time) it runs with 256-bit fused multiply-adds. `x` and `g` have
+/// `tiles * TILE` entries, x zero past the pairs.
+fn tile_product(upper_tiles: &[f64], blocks: usize, x: &[f64], g: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked above);
+            // the slices have the lengths the layout needs (checked inside).
+            unsafe { tile_product_avx2(upper_tiles, blocks, x, g) };
+            return;
+        }
+    }
+    tile_product_portable(upper_tiles, blocks, x, g);
+}
+
+/// The tiles (I, J), I <= J, in the order I, then J: tile (I, J) holds C[I TILE + r][J TILE +
+/// l] at r TILE + l.
+fn upper_tiles(c: &[f64], np: usize, blocks: usize) -> Vec<f64> {
+    let mut tiles = Vec::with_capacity(blocks * (blocks + 1) / 2 * TILE * TILE);
+    for bi in 0..blocks {
+        for bj in bi..blocks {
+            for r in 0..TILE {
+                for l in 0..TILE {
+                    let (q, p) = (bi * TILE + r, bj * TILE + l);
+                    tiles.push(if q < np && p < np { c[q * np + p] } else { 0.0 });
+                }
+            }
+        }
+    }
+    tiles
+}
+
+fn tile_product_portable(tiles: &[f64], blocks: usize, x: &[f64], g: &mut [f64]) {
+    g.iter_mut().for_each(|v| *v = 0.0);
+    let mut tile_iter = tiles.chunks_exact(TILE * TILE);
+    for bi in 0..blocks {
+        for bj in bi..blocks {
+            let Some(tile) = tile_iter.next() else {
+                return;
+            };
+            let mut acc = [0.0f64; TILE];
+            for (r, row) in tile.chunks_exact(TILE).enumerate() {
+                let q = bi * TILE + r;
+                let xq = x[q];
+                let mut dot = 0.0;
+                for l in 0..TILE {
+                    acc[l] += row[l] * xq;
+                    dot += row[l] * x[bj * TILE + l];
+                }
+                if bi != bj {
+                    g[q] += dot;
+                }
+            }
+            for (o, a) in g[bj * TILE..(bj + 1) * TILE].iter_mut().zip(acc) {
+                *o += a;
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tile_product_avx2(tiles: &[f64], blocks: usize, x: &[f64], g: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let len = blocks * TILE;
+    if tiles.len() < blocks * (blocks + 1) / 2 * TILE * TILE || x.len() < len || g.len() < len {
+        return tile_product_portable(tiles, blocks, x, g);
+    }
+    g[..len].iter_mut().for_each(|v| *v = 0.0);
+    let (tp, xp, gp) = (tiles.as_ptr(), x.as_ptr(), g.as_mut_ptr());
+    let mut k = 0;
+    for bi in 0..blocks {
+        for bj in bi..blocks {
+            let tile = tp.add(k * TILE * TILE);
+            k += 1;
+            let xj = xp.add(bj * TILE);
+            let xj = [
+                _mm256_loadu_pd(xj),
+                _mm256_loadu_pd(xj.add(4)),
+                _mm256_loadu_pd(xj.add(8)),
+                _mm256_loadu_pd(xj.add(12)),
+            ];
+            let mut acc = [_mm256_setzero_pd(); 4];
+            for group in 0..TILE / 4 {
+                let mut dots = [_mm256_setzero_pd(); 4];
+                for (rr, dot) in dots.iter_mut().enumerate() {
+                    let r = group * 4 + rr;
+                    let row = tile.add(r * TILE);
+                    let xq = _mm256_set1_pd(*xp.add(bi * TILE + r));
+                    let lanes = [
+                        _mm256_loadu_pd(row),
+                        _mm256_loadu_pd(row.add(4)),
+                        _mm256_loadu_pd(row.add(8)),
+                        _mm256_loadu_pd(row.add(12)),
+                    ];
+                    for m in 0..4 {
+                        acc[m] = _mm256_fmadd_pd(lanes[m], xq, acc[m]);
+                    }
+                    if bi != bj {
+                        let mut d = _mm256_mul_pd(lanes[0], xj[0]);
+                        d = _mm256_fmadd_pd(lanes[1], xj[1], d);
+                        d = _mm256_fmadd_pd(lanes[2], xj[2], d);
+                        *dot = _mm256_fmadd_pd(lanes[3], xj[3], d);
+                    }
+                }
+                if bi != bj {
+                    // The four row sums side by side: [sum d0, sum d1, sum d2, sum d3].
+                    let h01 = _mm256_hadd_pd(dots[0], dots[1]);
+                    let h23 = _mm256_hadd_pd(dots[2], dots[3]);
+                    let sums = _mm256_add_pd(
+                        _mm256_permute2f128_pd::<0x20>(h01, h23),
+                        _mm256_permute2f128_pd::<0x31>(h01, h23),
+                    );
+                    let out = gp.add(bi * TILE + group * 4);
+                    _mm256_storeu_pd(out, _mm256_add_pd(_mm256_loadu_pd(out), sums));
+                }
+            }
+            let out = gp.add(bj * TILE);
+            for (m, a) in acc.iter().enumerate() {
+                let o = out.add(4 * m);
+                _mm256_storeu_pd(o, _mm256_add_pd(_mm256_loadu_pd(o), *a));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both layouts, with and without FMA, agree with the plain product on sizes around the
+    /// switch and the block edges.
+    #[test]
+    fn both_layouts_give_the_plain_product() {
+        for np in [1, 15, 16, 17, 21, 149, 150, 151, 300] {
+            let c: Vec<f64> = (0..np * np)
+                .map(|k| {
+                    let (i, j) = (k / np, k % np);
+                    1.0 / (1.0 + i.min(j) as f64 + 0.5 * i.max(j) as f64)
+                })
+                .collect();
+            let x: Vec<f64> = (0..np).map(|i| (i as f64 * 0.37).sin()).collect();
+            let plain: Vec<f64> = (0..np)
+                .map(|p| (0..np).map(|q| c[p * np + q] * x[q]).sum())
+                .collect();
+            let layouts = [
+                PairProduct::Slabs {
+                    data: slabs(&c, np),
+                },
+                PairProduct::Tiles {
+                    data: upper_tiles(&c, np, np.div_ceil(TILE)),
+                    blocks: np.div_ceil(TILE),
+                },
+            ];
+            for layout in layouts {
+                let width = match &layout {
+                    PairProduct::Slabs { .. } => np.div_ceil(LANE_BLOCK) * LANE_BLOCK,
+                    PairProduct::Tiles { blocks, .. } => blocks * TILE,
+                };
+                let mut xs = x.clone();
+                xs.resize(width, 0.0);
+                let mut g = vec![f64::NAN; width];
+                layout.apply(&xs, np, &mut g);
+                for p in 0..np {
+                    let scale = plain[p].abs().max(1.0);
+                    assert!(
+                        (g[p] - plain[p]).abs() < 1e-12 * scale * np as f64,
+                        "np {np}, {layout:?}: g[{p}] = {} against {}",
+                        g[p],
+                        plain[p]
+                    );
+                }
+                if let PairProduct::Tiles { data, blocks } = &layout {
+                    let mut portable = vec![f64::NAN; width];
+                    tile_product_portable(data, *blocks, &xs, &mut portable);
+                    for p in 0..np {
+                        assert!(
+                            (portable[p] - plain[p]).abs()
+                                < 1e-12 * plain[p].abs().max(1.0) * np as f64
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
