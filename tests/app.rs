@@ -275,9 +275,16 @@ fn the_worker_handles_every_command_keeps_up_and_reports_divergence() {
         }
     }
     assert_eq!(handled, 500 + 120, "every command is handled exactly once");
+    // Keeping up means less than one time step behind (the last command left lambda at 802);
+    // at 0.005 s/s one tick of 1/120 s asks for about half an RK4 step.
+    let mut at_802 = Case::paper();
+    at_802.aero.lambda = 802.0;
+    let built = BuiltCase::build(&at_802).unwrap();
+    let sim = simulation_for(&built, &at_802).unwrap();
+    let one_step_s = sim.dt() / (0.005 * built.model.omega0);
     assert!(
-        lag < 1e-3,
-        "one second of playback at 0.005 s/s keeps up: lag {lag} s"
+        lag < one_step_s,
+        "one second of playback at 0.005 s/s keeps up: lag {lag} s, one step {one_step_s} s"
     );
     // A panel heated far past buckling with a tight limit: the run stops with a report.
     let mut bad = Case::paper();

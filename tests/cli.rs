@@ -266,6 +266,108 @@ fn model_and_lambda_max_report_their_keys() {
     assert_eq!(v["lambda_to"].as_f64(), Some(300.0));
 }
 
+#[test]
+fn convergence_closed_loop_rows_are_the_lambda_max_scans_of_their_bases() {
+    let scan = ["--resolution", "20", "--lambda-to", "400", "--phases", "1"];
+    let mut args = vec![
+        "convergence",
+        "--closed-loop",
+        "--controller",
+        "fl",
+        "--selection",
+        "streamwise",
+        "--counts",
+        "4,6",
+        "--json",
+    ];
+    args.extend(scan);
+    let table = json(&args);
+    assert_eq!(table["controller"], "fl");
+    let rows = table["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, count) in rows.iter().zip(["4", "6"]) {
+        for key in [
+            "selection",
+            "count",
+            "phases",
+            "lambda_cr",
+            "lambda_max",
+            "intervals",
+            "wall_s",
+        ] {
+            assert!(row.get(key).is_some(), "row without {key}: {row}");
+        }
+        assert_eq!(row["selection"], "streamwise");
+        assert_eq!(row["count"].to_string(), count);
+        // The same scan through `lambda-max` in that basis gives the same numbers.
+        let set_count = format!("modes.count={count}");
+        let mut lmax_args = vec![
+            "lambda-max",
+            "--controller",
+            "fl",
+            "--set",
+            &set_count,
+            "--set",
+            "modes.selection=\"streamwise\"",
+            "--json",
+        ];
+        lmax_args.extend(scan);
+        let single = json(&lmax_args);
+        for key in ["lambda_cr", "lambda_max", "intervals"] {
+            assert_eq!(row[key], single[key], "{count} modes, {key}");
+        }
+    }
+    // `converged` follows the 2 % rule on lambda_max and lambda_cr.
+    let value = |r: &serde_json::Value, k: &str| r[k].as_f64();
+    let agree = match (value(&rows[0], "lambda_max"), value(&rows[1], "lambda_max")) {
+        (Some(a), Some(b)) => {
+            let (c0, c1) = (
+                value(&rows[0], "lambda_cr").unwrap(),
+                value(&rows[1], "lambda_cr").unwrap(),
+            );
+            (a - b).abs() <= 0.02 * b && (c0 - c1).abs() <= 0.02 * c1
+        }
+        _ => false,
+    };
+    if agree {
+        assert_eq!(table["converged"]["count"], 4, "{table}");
+    } else {
+        assert!(table["converged"].is_null(), "{table}");
+        assert!(table["note"].as_str().unwrap().contains("not converged"));
+    }
+    // The controller may come from --set instead of the flag.
+    let mut args = vec![
+        "convergence",
+        "--closed-loop",
+        "--set",
+        "control.controller=fl",
+        "--selection",
+        "streamwise",
+        "--counts",
+        "4,6",
+        "--json",
+    ];
+    args.extend(scan);
+    assert_eq!(json(&args)["controller"], "fl");
+    // Closed-loop settings without --closed-loop, and bad ones, are named.
+    assert_fails_naming(
+        &["convergence", "--counts", "4,6"],
+        &["--counts", "--closed-loop"],
+    );
+    assert_fails_naming(
+        &["convergence", "--closed-loop", "--counts", "6,4"],
+        &["--counts", "increasing"],
+    );
+    assert_fails_naming(
+        &["convergence", "--closed-loop", "--counts", "4,x"],
+        &["--counts", "\"x\""],
+    );
+    assert_fails_naming(
+        &["convergence", "--closed-loop", "--selection", "diagonal"],
+        &["--selection", "coalescence"],
+    );
+}
+
 /// `simulate --json` with the given extra arguments, 30 tau at lambda 900.
 fn simulate(extra: &[&str]) -> serde_json::Value {
     let mut args = vec!["simulate", "--duration-tau", "30", "--json"];

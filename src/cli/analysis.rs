@@ -85,10 +85,157 @@ pub(super) struct ConvergenceArgs {
     case: CaseArgs,
     #[arg(long)]
     json: bool,
+    /// lambda_max instead of the linear answers: the full lambda_max scan in each basis of
+    /// --counts, and the smallest basis the next one confirms within 2 %.
+    #[arg(long)]
+    closed_loop: bool,
+    #[command(flatten)]
+    closed: ClosedLoopConvergenceArgs,
+}
+
+/// The settings of `convergence --closed-loop` (errors without it).
+#[derive(Args)]
+pub(super) struct ClosedLoopConvergenceArgs {
+    /// lqr or fl (default: the case's control.controller, else lqr).
+    #[arg(long)]
+    controller: Option<String>,
+    /// Basis selection of every row: coalescence (default), lowest or streamwise.
+    #[arg(long)]
+    selection: Option<String>,
+    /// Basis sizes, increasing, comma-separated (default 8,12,16,24,32).
+    #[arg(long)]
+    counts: Option<String>,
+    /// Switch-on phases per lambda (default 4): a lambda counts as suppressed when every
+    /// phase is.
+    #[arg(long)]
+    phases: Option<usize>,
+    /// Grid step of each scan in lambda (default: 1 % of each basis's lambda_cr).
+    #[arg(long)]
+    resolution: Option<f64>,
+    /// Upper end of each scan (default 1500).
+    #[arg(long)]
+    lambda_to: Option<f64>,
+}
+
+/// Default switch-on phases of the closed-loop table: near lambda_max suppression depends on
+/// the switch-on state, so a lambda counts only when it is suppressed from every one of them.
+const CONVERGENCE_PHASES: usize = 4;
+
+impl ClosedLoopConvergenceArgs {
+    fn given(&self) -> Option<&'static str> {
+        [
+            (self.controller.is_some(), "--controller"),
+            (self.selection.is_some(), "--selection"),
+            (self.counts.is_some(), "--counts"),
+            (self.phases.is_some(), "--phases"),
+            (self.resolution.is_some(), "--resolution"),
+            (self.lambda_to.is_some(), "--lambda-to"),
+        ]
+        .into_iter()
+        .find_map(|(given, flag)| given.then_some(flag))
+    }
+}
+
+fn parse_selection(text: &str) -> Result<panel_flutter_core::case::ModeSelection> {
+    use panel_flutter_core::case::ModeSelection;
+    [
+        ModeSelection::Coalescence,
+        ModeSelection::Lowest,
+        ModeSelection::Streamwise,
+    ]
+    .into_iter()
+    .find(|s| s.name() == text)
+    .with_context(|| format!("--selection = {text:?}: expected coalescence, lowest or streamwise"))
+}
+
+fn parse_counts(text: &str) -> Result<Vec<usize>> {
+    text.split(',')
+        .map(|part| {
+            part.trim().parse::<usize>().map_err(|_| {
+                anyhow::anyhow!(
+                    "--counts = {text:?}: {part:?} is not a basis size (expected integers such as 8,12,16)"
+                )
+            })
+        })
+        .collect()
+}
+
+fn run_closed_loop_convergence(
+    case: CaseArgs,
+    args: ClosedLoopConvergenceArgs,
+    json: bool,
+) -> Result<()> {
+    use panel_flutter_core::closed_loop_convergence::closed_loop_convergence;
+    let mut case = case.resolve_with_controller(args.controller.as_deref())?;
+    note_model_assumptions(&case);
+    if args.controller.is_none() && case.control.controller == ControllerKind::None {
+        case.control.controller = ControllerKind::Lqr;
+    }
+    let selection = parse_selection(args.selection.as_deref().unwrap_or("coalescence"))?;
+    let counts = parse_counts(args.counts.as_deref().unwrap_or("8,12,16,24,32"))?;
+    let phases = args.phases.unwrap_or(CONVERGENCE_PHASES);
+    if phases == 0 {
+        bail!("--phases = 0: expected an integer >= 1");
+    }
+    let options = experiment::LambdaMaxOptions {
+        lambda_to: args.lambda_to.unwrap_or(experiment::LMAX_SCAN_TO),
+        resolution: args.resolution,
+        phases,
+        ..Default::default()
+    };
+    let bar = indicatif::ProgressBar::new_spinner();
+    let table = closed_loop_convergence(&case, selection, &counts, &options, &|p| {
+        bar.set_message(format!(
+            "{} modes: trial {} at lambda {:.1}",
+            p.count, p.trials, p.last.lambda
+        ));
+        bar.tick();
+    })?;
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&table)?);
+        return Ok(());
+    }
+    println!(
+        "controller {}  phases {}  scan to lambda {:.0}",
+        table.controller, phases, table.lambda_to
+    );
+    println!("| selection | modes | lambda_cr | lambda_max | suppressible intervals | trials | wall (s) |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in &table.rows {
+        let intervals: Vec<String> = r
+            .intervals
+            .iter()
+            .map(|[lo, hi]| format!("{lo:.1}-{hi:.1}"))
+            .collect();
+        println!(
+            "| {} | {} | {:.2} | {} | {} | {} | {:.1} |",
+            r.selection,
+            r.count,
+            r.lambda_cr,
+            opt(r.lambda_max, 1),
+            intervals.join(", "),
+            r.trials,
+            r.wall_s
+        );
+    }
+    println!("converged: {}", table.note);
+    Ok(())
 }
 
 pub(super) fn run_convergence(args: ConvergenceArgs) -> Result<()> {
-    let ConvergenceArgs { case, json } = args;
+    let ConvergenceArgs {
+        case,
+        json,
+        closed_loop,
+        closed,
+    } = args;
+    if closed_loop {
+        return run_closed_loop_convergence(case, closed, json);
+    }
+    if let Some(flag) = closed.given() {
+        bail!("{flag} belongs to the closed-loop table: add --closed-loop");
+    }
     use panel_flutter_core::case::ModeSelection;
     let case = case.resolve()?;
     let meshes = [[12, 6], [24, 12], [48, 24]];

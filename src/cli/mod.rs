@@ -122,7 +122,8 @@ enum Command {
     /// Linear analyses: frequencies, modal basis, thermal buckling, flutter boundary.
     Analyze(analysis::AnalyzeArgs),
     /// Frequencies, T0_cr and lambda_cr for meshes 12x6, 24x12, 48x24 and 4, 6, 8, 12 modes
-    /// (streamwise and coalescence) and 4 to 32 (lowest).
+    /// (streamwise and coalescence) and 4 to 32 (lowest); with --closed-loop, lambda_max
+    /// against the basis size.
     Convergence(analysis::ConvergenceArgs),
     /// T0_cr and lambda_cr against the size of a leading-edge PZT patch (whole elements).
     PatchStudy(analysis::PatchStudyArgs),

@@ -293,7 +293,7 @@ pub fn convergence_study(
                 rows.push(ConvergenceRow {
                     mesh: [nx, ny],
                     modes: count,
-                    selection: format!("{selection:?}").to_lowercase(),
+                    selection: selection.name().into(),
                     first_frequencies_hz: freqs,
                     delta_t_cr_c: built.model.critical_temperature()?,
                     lambda_cr: flutter.map(|f| f.lambda_cr),

@@ -160,6 +160,17 @@ pub enum ModeSelection {
     Coalescence,
 }
 
+impl ModeSelection {
+    /// The name a case file and a flag use: streamwise, lowest, coalescence.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModeSelection::Streamwise => "streamwise",
+            ModeSelection::Lowest => "lowest",
+            ModeSelection::Coalescence => "coalescence",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Modes {
@@ -625,7 +636,7 @@ impl Case {
                 y_over_b: 0.5,
             },
             simulation: SimulationSettings {
-                integrator: IntegratorKind::Newmark,
+                integrator: IntegratorKind::Rk4,
                 dt_tau: 0.0,
                 rtol: DEFAULT_RTOL,
                 initial_w_over_h: 0.01,

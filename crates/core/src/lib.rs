@@ -40,6 +40,7 @@ pub mod analysis;
 pub mod atomic_file;
 pub mod basis;
 pub mod case;
+pub mod closed_loop_convergence;
 pub mod control;
 pub mod dopri;
 pub mod error;
