@@ -139,6 +139,32 @@ fn lambda_max_search(c: &mut Criterion) {
             },
         );
     }
+    // One trial of the scan in the large bases the converged answers need (docs/benchmarks.md,
+    // "Large bases"): the note's experiment at lambda 600, one switch-on phase.
+    for (selection, count) in [
+        (ModeSelection::Coalescence, 24),
+        (ModeSelection::Lowest, 32),
+    ] {
+        let mut case = Case::paper();
+        case.control.controller = ControllerKind::Lqr;
+        case.modes.selection = selection;
+        case.modes.count = count;
+        let built = BuiltCase::build(&case).expect("build");
+        group.bench_function(
+            format!("one lambda-max trial at lambda 600, LQR, {count} {selection:?} modes"),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        panel_flutter_core::experiment::note_experiment(
+                            &built, &case, 600.0, 1, false,
+                        )
+                        .expect("trial")
+                        .suppressed_fraction,
+                    )
+                })
+            },
+        );
+    }
     group.finish();
 }
 
