@@ -165,7 +165,9 @@ fn run_closed_loop_convergence(
     args: ClosedLoopConvergenceArgs,
     json: bool,
 ) -> Result<()> {
-    use panel_flutter_core::closed_loop_convergence::closed_loop_convergence;
+    use panel_flutter_core::closed_loop_convergence::{
+        closed_loop_convergence, ConvergenceProgress,
+    };
     let mut case = case.resolve_with_controller(args.controller.as_deref())?;
     note_model_assumptions(&case);
     if args.controller.is_none() && case.control.controller == ControllerKind::None {
@@ -184,12 +186,30 @@ fn run_closed_loop_convergence(
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new_spinner();
-    let table = closed_loop_convergence(&case, selection, &counts, &options, &|p| {
-        bar.set_message(format!(
-            "{} modes: trial {} at lambda {:.1}",
-            p.count, p.trials, p.last.lambda
-        ));
-        bar.tick();
+    // A row can take many minutes: each one is reported on stderr as it finishes.
+    let table = closed_loop_convergence(&case, selection, &counts, &options, &|p| match p {
+        ConvergenceProgress::Trial {
+            count,
+            trials,
+            last,
+        } => {
+            bar.set_message(format!(
+                "{count} modes: trial {trials} at lambda {:.1}",
+                last.lambda
+            ));
+            bar.tick();
+        }
+        ConvergenceProgress::Row(r) => bar.suspend(|| {
+            eprintln!(
+                "{} {} modes: lambda_cr {:.2}, lambda_max {} ({} trials, {:.1} s)",
+                r.count,
+                r.selection,
+                r.lambda_cr,
+                opt(r.lambda_max, 1),
+                r.trials,
+                r.wall_s
+            )
+        }),
     })?;
     bar.finish_and_clear();
     if json {

@@ -51,12 +51,15 @@ pub struct ClosedLoopConvergence {
     pub note: String,
 }
 
-/// Where the table has come: the basis being scanned and its trials so far.
+/// Where the table has come: a trial of the basis being scanned, or a finished row.
 #[derive(Debug, Clone)]
-pub struct ConvergenceProgress {
-    pub count: usize,
-    pub trials: usize,
-    pub last: TrialPoint,
+pub enum ConvergenceProgress {
+    Trial {
+        count: usize,
+        trials: usize,
+        last: TrialPoint,
+    },
+    Row(ConvergenceRow),
 }
 
 fn relative_difference(a: f64, b: f64) -> f64 {
@@ -111,13 +114,13 @@ pub fn closed_loop_convergence(
         let trials = std::sync::atomic::AtomicUsize::new(0);
         let result = lambda_max(&built, &c, options, &|t| {
             let done = trials.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            progress(&ConvergenceProgress {
+            progress(&ConvergenceProgress::Trial {
                 count,
                 trials: done,
                 last: t.clone(),
             });
         })?;
-        rows.push(ConvergenceRow {
+        let row = ConvergenceRow {
             selection: selection.name().into(),
             count,
             phases: options.phases,
@@ -127,7 +130,9 @@ pub fn closed_loop_convergence(
             trials: result.trials.len(),
             wall_s: start.elapsed().as_secs_f64(),
             message: result.message,
-        });
+        };
+        progress(&ConvergenceProgress::Row(row.clone()));
+        rows.push(row);
     }
     let converged = rows
         .windows(2)
