@@ -117,7 +117,8 @@ fn slab_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [
                 odd[l] = madd(row1[l], xs[1], odd[l]);
             }
         }
-        if let (false, Some(&x_last)) = (tail.is_empty(), x.last()) {
+        // An odd pair count leaves one row.
+        if let (Some(&x_last), [_, ..]) = (x.last(), tail) {
             for l in 0..LANE_BLOCK {
                 even[l] = madd(tail[l], x_last, even[l]);
             }

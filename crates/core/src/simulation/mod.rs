@@ -211,6 +211,19 @@ pub fn default_time_step(
     t0: f64,
     closed_loop: Option<&DMatrix<f64>>,
 ) -> Result<f64> {
+    let [open, closed] = default_time_steps(modal, integrator, lambda, t0, closed_loop)?;
+    Ok(open.min(closed))
+}
+
+/// [`default_time_step`] of the open loop alone and of the open and closed loops together
+/// (equal without `closed_loop`), from one eigen-decomposition of each matrix.
+fn default_time_steps(
+    modal: &ModalModel,
+    integrator: IntegratorKind,
+    lambda: f64,
+    t0: f64,
+    closed_loop: Option<&DMatrix<f64>>,
+) -> Result<[f64; 2]> {
     let (per_period, shortest) = match integrator {
         IntegratorKind::Newmark => (STEPS_PER_REFERENCE_PERIOD, Some(STEPS_PER_SHORTEST_PERIOD)),
         IntegratorKind::Rk4 => (
@@ -226,10 +239,13 @@ pub fn default_time_step(
         shortest,
         fallback,
     )?;
-    match closed_loop {
-        Some(a) => Ok(open.min(step_for_matrix(a, per_period, shortest, fallback)?)),
-        None => Ok(open),
-    }
+    Ok(match closed_loop {
+        Some(a) => [
+            open,
+            open.min(step_for_matrix(a, per_period, shortest, fallback)?),
+        ],
+        None => [open; 2],
+    })
 }
 
 pub(crate) fn flush_tiny(values: &mut [f64]) {
@@ -384,14 +400,8 @@ impl Simulation {
         let closed = self.closed_loop_matrix();
         let plant = &self.eqs.plant;
         let kind = self.method.kind();
-        let open = default_time_step(&plant.modal, kind, plant.lambda, plant.t0, None)?;
-        let mut steps = match &closed {
-            Some(a) => [
-                open,
-                default_time_step(&plant.modal, kind, plant.lambda, plant.t0, Some(a))?,
-            ],
-            None => [open; 2],
-        };
+        let mut steps =
+            default_time_steps(&plant.modal, kind, plant.lambda, plant.t0, closed.as_ref())?;
         if let ControlTiming::Sampled { period_tau } = self.eqs.control.timing {
             for dt in &mut steps {
                 *dt = period_tau / (period_tau / *dt).ceil().max(1.0);
