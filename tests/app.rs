@@ -746,4 +746,49 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     harness.get_by_label_contains("Hint:");
     let image = harness.render().expect("the explorer renders");
     image.save(scratch("explorer-placement.png")).unwrap();
+
+    // Open study: a study computed elsewhere (the file `study run` and `study merge` write)
+    // opens in its tab, on its case and its control settings, marked as read from the file.
+    use panel_flutter_core::explorer::{LociSpec, Study, StudyControl};
+    use panel_flutter_core::study::{run_unsharded, StudyJob, StudyOutcome, StudySpec};
+    let mut case = Case::paper();
+    case.control.r *= 2.0;
+    let spec = StudySpec {
+        case: case.clone(),
+        job: StudyJob::View {
+            study: Study::Loci(LociSpec {
+                lambda_from: 0.0,
+                lambda_to: 400.0,
+                lambda_step: 50.0,
+            }),
+        },
+    };
+    let quiet = |_| {};
+    let control = StudyControl {
+        cancel: Default::default(),
+        report: &quiet,
+    };
+    let file = run_unsharded(&spec, &control).unwrap();
+    let path = scratch("opened-study.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&file).unwrap()).unwrap();
+    harness.state_mut().settings.study_path = path.display().to_string();
+    // The Files section lies at the foot of the side panel, below the window's edge: the
+    // button is pressed through the accessibility tree, as a screen reader would.
+    harness.get_by_label("Open study").click_accesskit();
+    harness.run_steps(3);
+    let app = harness.state();
+    assert_eq!(app.explorer().tab, panel_flutter_app::explorer::Tab::Loci);
+    let StudyOutcome::View(expected) = &file.outcome else {
+        panic!("not a view")
+    };
+    assert_eq!(
+        app.jobs().get(Slot::Loci).unwrap().result.as_ref(),
+        Some(expected)
+    );
+    assert_eq!(
+        app.settings.case.pzt, case.pzt,
+        "the dragged patch is back as in the file"
+    );
+    assert_eq!(app.settings.controller.r, case.control.r);
+    harness.get_by_label_contains("opened from");
 }

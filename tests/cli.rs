@@ -1234,3 +1234,259 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     );
     assert!(!scratch("x.png").exists(), "a failed render leaves no file");
 }
+
+/// `study run --shard K/N` then `study merge` gives, byte for byte, the file the unsharded run
+/// writes (the app's and `render --view`'s code path), for a lambda_max map and for the full
+/// lambda_max scan, whose merged answer is also `lambda-max --json`'s. A complete shard is
+/// skipped on resubmission and a stopped one resumes; parts that do not fit together are errors
+/// that name the files or the shard.
+// One scenario: the error cases reuse the parts the first half computes.
+#[allow(clippy::too_many_lines)]
+#[test]
+fn study_shards_merge_into_the_unsharded_run() {
+    // File names of their own: the tests run in parallel in one scratch folder.
+    let file = |name: &str| scratch(&format!("study-{name}"));
+    let path = |name: &str| file(name).to_str().unwrap().to_string();
+    let read = |name: &str| std::fs::read_to_string(file(name)).unwrap();
+    let run = |args: &[&str]| {
+        let (ok, _, err) = panel(args);
+        assert!(ok, "{args:?} failed: {err}");
+        err
+    };
+    // A 2 x 2 map on 3 shards: shard 0 owns two cells, the others one each.
+    let map = ["--view", "map", "--v-max", "40,80", "--t0-ratio", "0,0.5"];
+    let with = |extra: &[&str]| -> Vec<String> {
+        ["study", "run"]
+            .iter()
+            .chain(map.iter())
+            .chain(extra.iter())
+            .map(|s| s.to_string())
+            .collect()
+    };
+    fn argv(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    run(&argv(&with(&["--out", &path("map.json")])));
+    for k in 0..3 {
+        let shard = format!("{k}/3");
+        run(&argv(&with(&[
+            "--shard",
+            &shard,
+            "--out",
+            &path(&format!("map-{k}.json")),
+        ])));
+    }
+    run(&[
+        "study",
+        "merge",
+        &path("map-2.json"),
+        &path("map-0.json"),
+        &path("map-1.json"),
+        "--out",
+        &path("merged.json"),
+    ]);
+    assert_eq!(
+        read("merged.json"),
+        read("map.json"),
+        "merged map differs from the unsharded one"
+    );
+    let part: serde_json::Value = serde_json::from_str(&read("map-0.json")).unwrap();
+    assert_eq!(part["units_owned"], serde_json::json!([0, 3]));
+    assert_eq!(part["complete"], true);
+
+    // The merged file draws as the computed view does, with the same numbers.
+    run(&[
+        "render",
+        "--view",
+        "map",
+        "--v-max",
+        "40,80",
+        "--t0-ratio",
+        "0,0.5",
+        "--out",
+        &path("map.png"),
+        "--csv",
+        &path("map.csv"),
+    ]);
+    run(&[
+        "render",
+        "--from",
+        &path("merged.json"),
+        "--out",
+        &path("from.png"),
+        "--csv",
+        &path("from.csv"),
+    ]);
+    assert_eq!(read("from.csv"), read("map.csv"));
+    assert!(file("from.png").metadata().unwrap().len() > 1000);
+
+    // Resubmitting a complete shard does nothing; a checkpoint resumes to the same part.
+    let again = run(&argv(&with(&[
+        "--shard",
+        "0/3",
+        "--out",
+        &path("map-0.json"),
+    ])));
+    assert!(again.contains("already complete"), "{again}");
+    let mut stopped = part.clone();
+    stopped["complete"] = serde_json::json!(false);
+    stopped["results"]["units"]
+        .as_array_mut()
+        .unwrap()
+        .truncate(1);
+    std::fs::write(file("map-0.json"), serde_json::to_string(&stopped).unwrap()).unwrap();
+    let resumed = run(&argv(&with(&[
+        "--shard",
+        "0/3",
+        "--out",
+        &path("map-0.json"),
+    ])));
+    assert!(
+        resumed.contains("resuming shard 0/3 (1 of its units done)"),
+        "{resumed}"
+    );
+    let mut after: serde_json::Value = serde_json::from_str(&read("map-0.json")).unwrap();
+    let mut before = part.clone();
+    after["wall_s"] = serde_json::json!(0);
+    before["wall_s"] = serde_json::json!(0);
+    assert_eq!(
+        after, before,
+        "the resumed part differs from the one run straight through"
+    );
+
+    // Parts that do not fit together.
+    let merge_fails = |parts: &[&str], words: &[&str]| {
+        let mut args = vec!["study".to_string(), "merge".into()];
+        args.extend(parts.iter().map(|p| path(p)));
+        args.extend(["--out".into(), path("bad.json")]);
+        assert_fails_naming(&argv(&args), words);
+        assert!(
+            !file("bad.json").exists(),
+            "a failed merge wrote its output"
+        );
+    };
+    merge_fails(&["map-0.json", "map-1.json"], &["shard 2/3 missing"]);
+    merge_fails(
+        &["map-0.json", "map-1.json", "map-1.json"],
+        &["map-1.json", "both shard 1/3"],
+    );
+    run(&[
+        "study",
+        "run",
+        "--view",
+        "map",
+        "--v-max",
+        "40,80",
+        "--t0-ratio",
+        "0,0.4",
+        "--shard",
+        "2/3",
+        "--out",
+        &path("other-2.json"),
+    ]);
+    merge_fails(
+        &["map-0.json", "map-1.json", "other-2.json"],
+        &["other-2.json", "map-0.json", "different specs"],
+    );
+    merge_fails(&["map.json"], &["map.json", "not a study part"]);
+    assert_fails_naming(
+        &argv(&with(&["--shard", "3/3", "--out", &path("x.json")])),
+        &["--shard", "shard 3 does not exist in 3"],
+    );
+    assert_fails_naming(
+        &argv(&with(&["--shard", "1/3", "--out", &path("map-0.json")])),
+        &["map-0.json", "shard 0/3", "not shard 1/3"],
+    );
+    assert_fails_naming(
+        &argv(&with(&["--phases", "2", "--out", &path("x.json")])),
+        &["--phases", "not a setting of the explorer views"],
+    );
+    assert_fails_naming(
+        &[
+            "render",
+            "--from",
+            &path("map-1.json"),
+            "--out",
+            &path("x.png"),
+        ],
+        &["map-1.json", "study merge"],
+    );
+
+    // The controller named by the flag, by --set and by a case file: one spec, one hash.
+    let hash = |extra: &[&str]| {
+        let mut args = vec![
+            "study",
+            "run",
+            "--view",
+            "vmax",
+            "--v-max",
+            "50",
+            "--dry-run",
+            "--count-only",
+        ];
+        args.extend_from_slice(extra);
+        let (ok, out, err) = panel(&args);
+        assert!(ok, "{args:?}: {err}");
+        out.split_whitespace()
+            .nth(2)
+            .unwrap_or_default()
+            .to_string()
+    };
+    std::fs::write(
+        file("fl.toml"),
+        panel(&["case", "--set", "control.controller=\"fl\""]).1,
+    )
+    .unwrap();
+    let by_flag = hash(&["--controller", "fl"]);
+    assert_eq!(by_flag, hash(&["--set", "control.controller=\"fl\""]));
+    assert_eq!(by_flag, hash(&["--case", &path("fl.toml")]));
+    assert_ne!(by_flag, hash(&["--controller", "lqr"]));
+
+    // The full lambda_max scan in 2 blocks: the grid's boundary falls in one of them.
+    let scan = [
+        "--view",
+        "lambda-max",
+        "--controller",
+        "lqr",
+        "--resolution",
+        "150",
+        "--lambda-to",
+        "900",
+    ];
+    let scan_run = |extra: &[&str]| {
+        let mut args = vec!["study", "run"];
+        args.extend_from_slice(&scan);
+        args.extend_from_slice(extra);
+        run(&args);
+    };
+    scan_run(&["--out", &path("scan.json")]);
+    scan_run(&["--shard", "0/2", "--out", &path("scan-0.json")]);
+    scan_run(&["--shard", "1/2", "--out", &path("scan-1.json")]);
+    run(&[
+        "study",
+        "merge",
+        &path("scan-0.json"),
+        &path("scan-1.json"),
+        "--out",
+        &path("scan-merged.json"),
+    ]);
+    assert_eq!(read("scan-merged.json"), read("scan.json"));
+    let merged: serde_json::Value = serde_json::from_str(&read("scan-merged.json")).unwrap();
+    let direct = json(&[
+        "lambda-max",
+        "--controller",
+        "lqr",
+        "--resolution",
+        "150",
+        "--lambda-to",
+        "900",
+        "--json",
+    ]);
+    let mut outcome = merged["outcome"].clone();
+    outcome.as_object_mut().unwrap().remove("kind");
+    assert_eq!(
+        outcome, direct,
+        "the merged scan is not lambda-max's answer"
+    );
+    assert!(direct["lambda_max"].as_f64().is_some(), "{direct}");
+}

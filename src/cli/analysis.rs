@@ -119,7 +119,7 @@ pub(super) struct ClosedLoopConvergenceArgs {
 
 /// Default switch-on phases of the closed-loop table: near lambda_max suppression depends on
 /// the switch-on state, so a lambda counts only when it is suppressed from every one of them.
-const CONVERGENCE_PHASES: usize = 4;
+pub(super) const CONVERGENCE_PHASES: usize = 4;
 
 impl ClosedLoopConvergenceArgs {
     fn given(&self) -> Option<&'static str> {
@@ -136,7 +136,7 @@ impl ClosedLoopConvergenceArgs {
     }
 }
 
-fn parse_selection(text: &str) -> Result<panel_flutter_core::case::ModeSelection> {
+pub(super) fn parse_selection(text: &str) -> Result<panel_flutter_core::case::ModeSelection> {
     use panel_flutter_core::case::ModeSelection;
     [
         ModeSelection::Coalescence,
@@ -148,7 +148,7 @@ fn parse_selection(text: &str) -> Result<panel_flutter_core::case::ModeSelection
     .with_context(|| format!("--selection = {text:?}: expected coalescence, lowest or streamwise"))
 }
 
-fn parse_counts(text: &str) -> Result<Vec<usize>> {
+pub(super) fn parse_counts(text: &str) -> Result<Vec<usize>> {
     text.split(',')
         .map(|part| {
             part.trim().parse::<usize>().map_err(|_| {

@@ -17,6 +17,7 @@ mod app;
 mod experiments;
 mod output;
 mod render;
+mod study;
 
 use output::*;
 use panel_flutter_core::atomic_file;
@@ -78,6 +79,15 @@ impl CaseArgs {
             case.control.observer = parse_observer(o)?;
         }
         Ok(case)
+    }
+
+    /// Whether any flag names or changes the case (anything but the default preset).
+    fn changes_the_case(&self) -> bool {
+        self.preset != "paper"
+            || self.case.is_some()
+            || !self.set.is_empty()
+            || !self.sensors.is_empty()
+            || self.observer.is_some()
     }
 
     /// The resolved and checked case (flags applied).
@@ -143,6 +153,10 @@ enum Command {
     Simulate(experiments::SimulateArgs),
     /// Limit-cycle amplitude and frequency against lambda (parallel over lambda).
     Bifurcation(experiments::BifurcationArgs),
+    /// A study as shards for a batch engine (Slurm array, Kubernetes indexed job): `study run
+    /// --shard K/N` computes one part, `study merge` puts the parts together.
+    #[command(subcommand)]
+    Study(study::StudyCommand),
 }
 
 pub(super) fn parse_controller(text: &str) -> Result<ControllerKind> {
@@ -208,5 +222,6 @@ pub fn run() -> Result<()> {
         Command::Integrators(args) => experiments::run_integrators(args),
         Command::Simulate(args) => experiments::run_simulate(args),
         Command::Bifurcation(args) => experiments::run_bifurcation(args),
+        Command::Study(command) => study::run_study_command(command),
     }
 }

@@ -15,6 +15,10 @@ pub(super) struct RenderArgs {
     /// The view's numbers as CSV (explorer views).
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Draw a study already computed (`study run` or `study merge`) instead of running it;
+    /// --view defaults to the file's.
+    #[arg(long, value_name = "F.json")]
+    from: Option<PathBuf>,
     /// lambda grid of bifurcation and loci, START:STOP:STEP (default 0:1500:25 and 0:1200:5).
     #[arg(long, value_name = "START:STOP:STEP")]
     lambda: Option<String>,
@@ -70,6 +74,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         out,
         view: render_view,
         csv,
+        from,
         lambda,
         duration_tau,
         no_intervals,
@@ -125,6 +130,22 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         ("--t0-ratio", t0_ratio.is_some()),
         ("--complex-plane", complex_plane),
     ];
+    let (from, render_view) = match from {
+        Some(path) => {
+            // --complex-plane is how the loci are drawn, not what was computed.
+            let changed = explorer_flags[..4]
+                .iter()
+                .find(|(_, given)| *given)
+                .map(|(flag, _)| *flag)
+                .or(controller.is_some().then_some("--controller"))
+                .or(case
+                    .changes_the_case()
+                    .then_some("--preset, --case, --set, --sensor and --observer"));
+            let (file, view) = study_file_view(&path, render_view, changed)?;
+            (Some(file), view)
+        }
+        None => (None, render_view),
+    };
     if render_view != RenderView::Panel {
         if time_tau != 0.0 {
             bail!("--time-tau: only --view panel simulates before the picture");
@@ -150,6 +171,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
             &out,
             csv.as_deref(),
             (width, height),
+            from,
         );
     }
     if csv.is_some() {
@@ -195,16 +217,31 @@ pub(super) enum RenderView {
     Placement,
 }
 
+impl RenderView {
+    /// The name --view takes.
+    pub(super) fn name(self) -> &'static str {
+        match self {
+            RenderView::Panel => "panel",
+            RenderView::Bifurcation => "bifurcation",
+            RenderView::Loci => "loci",
+            RenderView::Vmax => "vmax",
+            RenderView::Map => "map",
+            RenderView::Modes => "modes",
+            RenderView::Placement => "placement",
+        }
+    }
+}
+
 /// The explorer-view flags of `render`.
 pub(super) struct ViewOptions {
-    lambda: Option<String>,
-    duration_tau: f64,
-    intervals: bool,
-    v_max: Option<String>,
-    t0_ratio: Option<String>,
-    loops: String,
-    complex_plane: bool,
-    controller: Option<String>,
+    pub(super) lambda: Option<String>,
+    pub(super) duration_tau: f64,
+    pub(super) intervals: bool,
+    pub(super) v_max: Option<String>,
+    pub(super) t0_ratio: Option<String>,
+    pub(super) loops: String,
+    pub(super) complex_plane: bool,
+    pub(super) controller: Option<String>,
 }
 
 pub(super) fn parse_list(flag: &str, text: &str) -> Result<Vec<f64>> {
@@ -232,8 +269,68 @@ pub(super) fn parse_grid(flag: &str, text: &str) -> Result<(f64, f64, f64)> {
     Ok((parts[0], parts[1], parts[2]))
 }
 
-/// `render --view` for the explorer's views: runs the study with a progress bar, draws it as the
-/// app does, writes the PNG (and the CSV) whole or not at all.
+/// The study in `path` (`study run`, `study merge`) and the view that draws it: --view when
+/// given (it must be the file's), else the file's. `changed` names a flag that would change
+/// what was computed, which is an error.
+fn study_file_view(
+    path: &Path,
+    view: RenderView,
+    changed: Option<&str>,
+) -> Result<(panel_flutter_core::study::StudyFile, RenderView)> {
+    let file = super::study::read_study_file(path)?;
+    if let Some(flag) = changed {
+        bail!(
+            "{flag}: --from draws the study in {} as it was computed, on its case and settings",
+            path.display()
+        );
+    }
+    let found = file.spec.view_name();
+    let drawn = match found {
+        "bifurcation" => RenderView::Bifurcation,
+        "loci" => RenderView::Loci,
+        "vmax" => RenderView::Vmax,
+        "map" => RenderView::Map,
+        "placement" => RenderView::Placement,
+        other => bail!(
+            "{}: a {other} study, which has no picture; render draws the explorer views (bifurcation, loci, vmax, map, placement)",
+            path.display()
+        ),
+    };
+    if view != RenderView::Panel && view != drawn {
+        bail!(
+            "--view {}: {} holds a {found} study (give --view {found}, or leave --view out)",
+            view.name(),
+            path.display()
+        );
+    }
+    Ok((file, drawn))
+}
+
+/// The controller an explorer view uses: --controller, else the case's (--set, --case), else
+/// None (each view's default).
+pub(super) fn view_controller(
+    options: &ViewOptions,
+    case: &Case,
+) -> Result<Option<ControllerKind>> {
+    Ok(
+        match options
+            .controller
+            .as_deref()
+            .map(parse_controller)
+            .transpose()?
+        {
+            Some(k) => Some(k),
+            None => {
+                (case.control.controller != ControllerKind::None).then_some(case.control.controller)
+            }
+        },
+    )
+}
+
+/// `render --view` for the explorer's views: runs the study with a progress bar (or reads it
+/// from a study file, `--from`), draws it as the app does, writes the PNG (and the CSV) whole
+/// or not at all.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn render_explorer_view(
     args: &CaseArgs,
     view: RenderView,
@@ -242,23 +339,80 @@ pub(super) fn render_explorer_view(
     out: &Path,
     csv: Option<&Path>,
     (width, height): (u32, u32),
+    from: Option<panel_flutter_core::study::StudyFile>,
 ) -> Result<()> {
     use panel_flutter_app::explorer::{offscreen, views::LociOptions};
-    use panel_flutter_core::explorer::{self as ex, Study};
-    let case = args.resolve()?;
-    // The controller named by --controller, else the case's (--set, --case), else each view's
-    // default.
-    let controller = match options
-        .controller
-        .as_deref()
-        .map(parse_controller)
-        .transpose()?
-    {
-        Some(k) => Some(k),
+    use panel_flutter_core::explorer as ex;
+    let mut loci = LociOptions {
+        loops: [false; 3],
+        complex_plane: options.complex_plane,
+    };
+    for name in options.loops.split(',') {
+        match name.trim() {
+            "open" => loci.loops[0] = true,
+            "lqr" => loci.loops[1] = true,
+            "fl" => loci.loops[2] = true,
+            other => {
+                bail!("--loops: {other:?} is not a loop; expected open, lqr or fl, comma-separated")
+            }
+        }
+    }
+    let (case, result) = match from {
+        Some(file) => {
+            let panel_flutter_core::study::StudyOutcome::View(result) = file.outcome else {
+                bail!("the study file holds no explorer view");
+            };
+            (file.spec.case, result)
+        }
         None => {
-            (case.control.controller != ControllerKind::None).then_some(case.control.controller)
+            let case = args.resolve()?;
+            let controller = view_controller(options, &case)?;
+            if view == RenderView::Modes {
+                let built = BuiltCase::build(&case)?;
+                let image = offscreen::render_modes(&built, view_settings, width, height)?;
+                panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
+                if let Some(path) = csv {
+                    write_atomically(path, offscreen::modes_csv(&built).as_bytes())?;
+                }
+                eprintln!("wrote {} ({width} x {height})", out.display());
+                return Ok(());
+            }
+            let study = explorer_study(view, options, controller)?;
+            let bar = progress_bar(0, "study");
+            let report = |p: ex::StudyProgress| {
+                bar.set_length(p.total as u64);
+                bar.set_position(p.done as u64);
+            };
+            let control = ex::StudyControl {
+                cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+                report: &report,
+            };
+            let result = ex::run_study(&case, &study, &control)?;
+            bar.finish_and_clear();
+            (case, result)
         }
     };
+    let image = if view == RenderView::Placement {
+        offscreen::render_placement(&case, &result, width, height)?
+    } else {
+        offscreen::render_result(&result, &loci, Some(case.aero.lambda), width, height)?
+    };
+    panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
+    if let Some(path) = csv {
+        write_atomically(path, result.to_csv().as_bytes())?;
+    }
+    eprintln!("wrote {} ({width} x {height})", out.display());
+    Ok(())
+}
+
+/// The study an explorer view runs, from the view's flags. `controller` is the one named by
+/// --controller, else the case's, else None (each view's default).
+pub(super) fn explorer_study(
+    view: RenderView,
+    options: &ViewOptions,
+    controller: Option<ControllerKind>,
+) -> Result<panel_flutter_core::explorer::Study> {
+    use panel_flutter_core::explorer::{self as ex, Study};
     let grid = |default: (f64, f64, f64)| -> Result<(f64, f64, f64)> {
         options
             .lambda
@@ -270,17 +424,7 @@ pub(super) fn render_explorer_view(
         .as_deref()
         .map(|t| parse_list("--v-max", t))
         .transpose()?;
-    if view == RenderView::Modes {
-        let built = BuiltCase::build(&case)?;
-        let image = offscreen::render_modes(&built, view_settings, width, height)?;
-        panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
-        if let Some(path) = csv {
-            write_atomically(path, offscreen::modes_csv(&built).as_bytes())?;
-        }
-        eprintln!("wrote {} ({width} x {height})", out.display());
-        return Ok(());
-    }
-    let study = match view {
+    Ok(match view {
         RenderView::Bifurcation => {
             let (from, to, step) = grid((0.0, 1500.0, 25.0))?;
             Study::Bifurcation(ex::BifurcationSpec {
@@ -326,41 +470,5 @@ pub(super) fn render_explorer_view(
             controller: controller.unwrap_or(ControllerKind::Lqr),
         }),
         RenderView::Panel | RenderView::Modes => bail!("the {view:?} view has no study to run"),
-    };
-    let mut loci = LociOptions {
-        loops: [false; 3],
-        complex_plane: options.complex_plane,
-    };
-    for name in options.loops.split(',') {
-        match name.trim() {
-            "open" => loci.loops[0] = true,
-            "lqr" => loci.loops[1] = true,
-            "fl" => loci.loops[2] = true,
-            other => {
-                bail!("--loops: {other:?} is not a loop; expected open, lqr or fl, comma-separated")
-            }
-        }
-    }
-    let bar = progress_bar(0, "study");
-    let report = |p: ex::StudyProgress| {
-        bar.set_length(p.total as u64);
-        bar.set_position(p.done as u64);
-    };
-    let control = ex::StudyControl {
-        cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
-        report: &report,
-    };
-    let result = ex::run_study(&case, &study, &control)?;
-    bar.finish_and_clear();
-    let image = if view == RenderView::Placement {
-        offscreen::render_placement(&case, &result, width, height)?
-    } else {
-        offscreen::render_result(&result, &loci, Some(case.aero.lambda), width, height)?
-    };
-    panel_flutter_app::save_png_atomically(&image, out).map_err(anyhow::Error::msg)?;
-    if let Some(path) = csv {
-        write_atomically(path, result.to_csv().as_bytes())?;
-    }
-    eprintln!("wrote {} ({width} x {height})", out.display());
-    Ok(())
+    })
 }

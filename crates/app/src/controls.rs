@@ -233,6 +233,18 @@ impl PanelApp {
             }
         });
         ui.horizontal(|ui| {
+            let label = ui.label("study file");
+            ui.text_edit_singleline(&mut self.settings.study_path)
+                .labelled_by(label.id);
+        });
+        if ui
+            .button("Open study")
+            .on_hover_text("a study computed by `panel-flutter study run` or `study merge`")
+            .clicked()
+        {
+            self.open_study();
+        }
+        ui.horizontal(|ui| {
             if ui.button("Screenshot (F12)").clicked() {
                 self.take_screenshot(ctx);
             }
@@ -292,6 +304,20 @@ impl PanelApp {
                 self.notice(format!("opened {path}"), false);
                 self.rebuild();
             }
+            Err(e) => self.notice(format!("cannot open {path}: {e}"), true),
+        }
+    }
+
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(crate) fn open_study(&mut self) {
+        let path = self.settings.study_path.clone();
+        match std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| {
+                serde_json::from_str::<panel_flutter_core::study::StudyFile>(&t)
+                    .map_err(|e| format!("not a merged study file ({e})"))
+            }) {
+            Ok(file) => self.show_study_file(file, &path),
             Err(e) => self.notice(format!("cannot open {path}: {e}"), true),
         }
     }

@@ -2,7 +2,7 @@
 //! the full lambda_max scan (`experiment::lambda_max`) in one basis per row, and the smallest
 //! basis whose answer the next one confirms.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::analysis::BuiltCase;
 use crate::case::{Case, ModeSelection};
@@ -13,7 +13,7 @@ use crate::experiment::{lambda_max, LambdaMaxOptions, TrialPoint};
 pub const AGREEMENT: f64 = 0.02;
 
 /// One basis of the table.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConvergenceRow {
     pub selection: String,
     pub count: usize,
@@ -30,14 +30,14 @@ pub struct ConvergenceRow {
 }
 
 /// The smallest basis that the next larger one confirms.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Converged {
     pub selection: String,
     pub count: usize,
     pub lambda_max: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClosedLoopConvergence {
     pub controller: String,
     pub lambda_to: f64,
@@ -89,6 +89,16 @@ pub fn closed_loop_convergence(
     options: &LambdaMaxOptions,
     progress: &(dyn Fn(&ConvergenceProgress) + Sync),
 ) -> Result<ClosedLoopConvergence> {
+    check_counts(counts)?;
+    let rows = counts
+        .iter()
+        .map(|&count| convergence_row(case, selection, count, options, progress))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(convergence_table(case, selection, options, rows))
+}
+
+/// Checks the basis sizes of a convergence table: at least two, increasing, none zero.
+pub fn check_counts(counts: &[usize]) -> Result<()> {
     if counts.len() < 2 {
         return Err(PanelError::field(
             "--counts",
@@ -103,37 +113,54 @@ pub fn closed_loop_convergence(
             "increasing basis sizes >= 1",
         ));
     }
-    let mut rows = Vec::with_capacity(counts.len());
-    for &count in counts {
-        let mut c = case.clone();
-        c.modes.count = count;
-        c.modes.selection = selection;
-        c.validate()?;
-        let start = web_time::Instant::now();
-        let built = BuiltCase::build(&c)?;
-        let trials = std::sync::atomic::AtomicUsize::new(0);
-        let result = lambda_max(&built, &c, options, &|t| {
-            let done = trials.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            progress(&ConvergenceProgress::Trial {
-                count,
-                trials: done,
-                last: t.clone(),
-            });
-        })?;
-        let row = ConvergenceRow {
-            selection: selection.name().into(),
+    Ok(())
+}
+
+/// One row of the table: the full lambda_max scan in the basis `selection` x `count`.
+pub fn convergence_row(
+    case: &Case,
+    selection: ModeSelection,
+    count: usize,
+    options: &LambdaMaxOptions,
+    progress: &(dyn Fn(&ConvergenceProgress) + Sync),
+) -> Result<ConvergenceRow> {
+    let mut c = case.clone();
+    c.modes.count = count;
+    c.modes.selection = selection;
+    c.validate()?;
+    let start = web_time::Instant::now();
+    let built = BuiltCase::build(&c)?;
+    let trials = std::sync::atomic::AtomicUsize::new(0);
+    let result = lambda_max(&built, &c, options, &|t| {
+        let done = trials.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress(&ConvergenceProgress::Trial {
             count,
-            phases: options.phases,
-            lambda_cr: result.lambda_cr,
-            lambda_max: result.lambda_max,
-            intervals: result.intervals,
-            trials: result.trials.len(),
-            wall_s: start.elapsed().as_secs_f64(),
-            message: result.message,
-        };
-        progress(&ConvergenceProgress::Row(row.clone()));
-        rows.push(row);
-    }
+            trials: done,
+            last: t.clone(),
+        });
+    })?;
+    let row = ConvergenceRow {
+        selection: selection.name().into(),
+        count,
+        phases: options.phases,
+        lambda_cr: result.lambda_cr,
+        lambda_max: result.lambda_max,
+        intervals: result.intervals,
+        trials: result.trials.len(),
+        wall_s: start.elapsed().as_secs_f64(),
+        message: result.message,
+    };
+    progress(&ConvergenceProgress::Row(row.clone()));
+    Ok(row)
+}
+
+/// The table from its rows (in increasing basis size): which basis the next one confirms.
+pub fn convergence_table(
+    case: &Case,
+    selection: ModeSelection,
+    options: &LambdaMaxOptions,
+    rows: Vec<ConvergenceRow>,
+) -> ClosedLoopConvergence {
     let converged = rows
         .windows(2)
         .find(|w| agrees(&w[0], &w[1]))
@@ -166,13 +193,13 @@ pub fn closed_loop_convergence(
             format!(
                 "no basis size agrees with the next within {:.0} %: lambda_max is not converged at {} {} modes ({})",
                 100.0 * AGREEMENT,
-                counts[counts.len() - 1],
+                rows.last().map_or(0, |r| r.count),
                 selection.name(),
                 trend.join(", ")
             )
         }
     };
-    Ok(ClosedLoopConvergence {
+    ClosedLoopConvergence {
         controller: case.control.controller.name().into(),
         lambda_to: options.lambda_to,
         resolution_of_lambda_cr: options.resolution_of_lambda_cr,
@@ -181,7 +208,7 @@ pub fn closed_loop_convergence(
         rows,
         converged,
         note,
-    })
+    }
 }
 
 #[cfg(test)]

@@ -38,6 +38,10 @@ pub enum PanelError {
         reason: String,
     },
 
+    /// The files of a sharded study do not fit together (`study`): which file, which shard.
+    #[error("study: {0}")]
+    Study(String),
+
     /// A background study was stopped by its user.
     #[error("cancelled")]
     Cancelled,

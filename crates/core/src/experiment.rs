@@ -9,7 +9,7 @@ use crate::analysis::BuiltCase;
 use crate::case::Case;
 use crate::control::controller_for;
 use crate::error::{PanelError, Result};
-use crate::scan::{par_map, scan, Interval, ScanRange};
+use crate::scan::{par_map, scan, scan_block, Interval, ScanBlock, ScanRange, ScanResult};
 use crate::simulation::{ControlTiming, Simulation, SimulationOptions};
 
 /// The limit-cycle amplitude and frequency are read over this last fraction of a run.
@@ -908,7 +908,7 @@ fn least_damped_frequency(sim: &Simulation) -> Option<f64> {
 }
 
 /// One lambda of the scan, compactly.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct TrialPoint {
     pub lambda: f64,
     pub suppressed: bool,
@@ -951,7 +951,7 @@ impl Default for LambdaMaxOptions {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct LambdaMax {
     pub controller: String,
     pub channels: usize,
@@ -985,6 +985,19 @@ pub fn lambda_max(
     options: &LambdaMaxOptions,
     progress: &(dyn Fn(&TrialPoint) + Sync),
 ) -> Result<LambdaMax> {
+    let (lambda_cr, range) = lambda_max_range(built, case, options)?;
+    let result = scan(range, options.first_interval_only, |lambda| {
+        lambda_max_trial(built, case, options, lambda, progress)
+    })?;
+    lambda_max_from_scan(built, case, options, lambda_cr, result)
+}
+
+/// lambda_cr and the scan grid of a lambda_max search (checks the controller and the options).
+pub fn lambda_max_range(
+    built: &BuiltCase,
+    case: &Case,
+    options: &LambdaMaxOptions,
+) -> Result<(f64, ScanRange)> {
     if case.control.controller == crate::case::ControllerKind::None {
         return Err(PanelError::field(
             "control.controller",
@@ -1009,27 +1022,68 @@ pub fn lambda_max(
         resolution,
         tolerance: options.tolerance,
     };
-    let result = scan(range, options.first_interval_only, |lambda| {
-        if options
-            .cancel
-            .as_ref()
-            .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
-        {
-            return Err(PanelError::Cancelled);
-        }
-        let e = note_experiment(built, case, lambda, options.phases, false)?;
-        let point = TrialPoint {
-            lambda,
-            suppressed: e.suppressed_fraction >= 1.0,
-            suppressed_fraction: e.suppressed_fraction,
-            open_loop_amplitude_w_over_h: e.open_loop_amplitude_w_over_h,
-            peak_voltage_v: e.peak_voltage_v.map_or(0.0, |s| s.max),
-            diverged: e.open_loop_diverged.is_some()
-                || e.trials.iter().any(|t| t.diverged.is_some()),
-        };
-        progress(&point);
-        Ok((point.suppressed, point))
-    })?;
+    range.validate()?;
+    Ok((lambda_cr, range))
+}
+
+/// Grid points `block` of the lambda_max scan, with the boundaries that start there bisected:
+/// one shard of the full scan (see `scan::scan_block`; `first_interval_only` does not split).
+pub fn lambda_max_block(
+    built: &BuiltCase,
+    case: &Case,
+    options: &LambdaMaxOptions,
+    block: std::ops::Range<usize>,
+    progress: &(dyn Fn(&TrialPoint) + Sync),
+) -> Result<ScanBlock<TrialPoint>> {
+    if options.first_interval_only {
+        return Err(PanelError::field(
+            "first_interval_only",
+            true,
+            "false: a scan that stops at its first failure cannot be split into blocks",
+        ));
+    }
+    let (_, range) = lambda_max_range(built, case, options)?;
+    scan_block(range, block, |lambda| {
+        lambda_max_trial(built, case, options, lambda, progress)
+    })
+}
+
+fn lambda_max_trial(
+    built: &BuiltCase,
+    case: &Case,
+    options: &LambdaMaxOptions,
+    lambda: f64,
+    progress: &(dyn Fn(&TrialPoint) + Sync),
+) -> Result<(bool, TrialPoint)> {
+    if options
+        .cancel
+        .as_ref()
+        .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+    {
+        return Err(PanelError::Cancelled);
+    }
+    let e = note_experiment(built, case, lambda, options.phases, false)?;
+    let point = TrialPoint {
+        lambda,
+        suppressed: e.suppressed_fraction >= 1.0,
+        suppressed_fraction: e.suppressed_fraction,
+        open_loop_amplitude_w_over_h: e.open_loop_amplitude_w_over_h,
+        peak_voltage_v: e.peak_voltage_v.map_or(0.0, |s| s.max),
+        diverged: e.open_loop_diverged.is_some() || e.trials.iter().any(|t| t.diverged.is_some()),
+    };
+    progress(&point);
+    Ok((point.suppressed, point))
+}
+
+/// The search's answer from its scan (run whole, or assembled from blocks).
+pub fn lambda_max_from_scan(
+    built: &BuiltCase,
+    case: &Case,
+    options: &LambdaMaxOptions,
+    lambda_cr: f64,
+    result: ScanResult<TrialPoint>,
+) -> Result<LambdaMax> {
+    let resolution = result.range.resolution;
     let first = result
         .intervals
         .first()

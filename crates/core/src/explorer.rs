@@ -384,6 +384,11 @@ pub struct StudyControl<'a> {
 }
 
 impl StudyControl<'_> {
+    /// `PanelError::Cancelled` once the study's user has asked it to stop.
+    pub fn check_cancelled(&self) -> Result<()> {
+        self.check()
+    }
+
     fn check(&self) -> Result<()> {
         if self.cancel.load(Ordering::Relaxed) {
             Err(PanelError::Cancelled)
@@ -439,39 +444,482 @@ pub fn run_study(case: &Case, study: &Study, control: &StudyControl) -> Result<S
     run_study_on(&built, case, study, control)
 }
 
-/// [`run_study`] on a model already built from `case`.
+/// [`run_study`] on a model already built from `case`: its units in turn (see
+/// [`StudyPlan`]), reporting the result assembled so far after each.
 pub fn run_study_on(
     built: &BuiltCase,
     case: &Case,
     study: &Study,
     control: &StudyControl,
 ) -> Result<StudyResult> {
-    match study {
-        Study::Bifurcation(spec) => {
-            bifurcation(built, case, spec, control).map(StudyResult::Bifurcation)
+    let plan = StudyPlan::new(built, case, study)?;
+    let weights: Vec<usize> = (0..plan.unit_count()).map(|i| plan.weight(i)).collect();
+    let total: usize = weights.iter().sum();
+    let mut units: Vec<Option<UnitResult>> = vec![None; weights.len()];
+    let mut done = 0;
+    for (index, weight) in weights.iter().enumerate() {
+        control.check()?;
+        let unit = plan.run_unit(index, control, &|partial: &UnitResult, steps: usize| {
+            if matches!(study, Study::Loci(_)) {
+                return;
+            }
+            let mut so_far = units.clone();
+            so_far[index] = Some(partial.clone());
+            if let Ok(result) = plan.assemble(&so_far) {
+                control.progress(done + steps, total, Some(result));
+            }
+        })?;
+        units[index] = Some(unit);
+        done += weight;
+        // The loci are cheap and drawn whole; every other view grows on screen.
+        let partial = if matches!(study, Study::Loci(_)) {
+            None
+        } else {
+            Some(plan.assemble(&units)?)
+        };
+        control.progress(done, total, partial);
+    }
+    plan.assemble(&units)
+}
+
+/// One independent piece of a study: a sweep, a root-locus step, a map cell, a candidate...
+/// Units depend on nothing but the plan, so they run in any order, on any machine, and
+/// assemble into the same result (see `study` for sharded runs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "unit", rename_all = "snake_case")]
+pub enum UnitResult {
+    /// One bifurcation sweep (its jumps are marked when both sweeps are in).
+    Sweep(Branch),
+    /// One controller's suppressible intervals (the bifurcation view's lambda_max scan).
+    Intervals(SuppressibleIntervals),
+    /// Each loop's roots at one lambda of the loci: upper half-plane, by frequency, [re, im].
+    LociRoots {
+        lambda: f64,
+        loops: Vec<Vec<[f64; 2]>>,
+    },
+    VmaxPoint {
+        curve: usize,
+        point: VmaxPoint,
+    },
+    MapCell {
+        row: usize,
+        column: usize,
+        cell: MapCell,
+    },
+    Placement(PlacementCandidate),
+    LambdaMax {
+        controller: ControllerKind,
+        bracket: std::result::Result<[f64; 2], String>,
+    },
+}
+
+/// A study made ready to run unit by unit: its grid, its order and what every unit shares,
+/// computed once from the built model.
+pub struct StudyPlan<'a> {
+    built: &'a BuiltCase,
+    case: &'a Case,
+    study: &'a Study,
+    lambda_cr: Option<f64>,
+    kind: PlanKind,
+}
+
+enum PlanKind {
+    Bifurcation {
+        lambdas: Vec<f64>,
+        /// (controller, direction) of each sweep, then the controllers of the interval scans.
+        sweeps: Vec<(ControllerKind, Direction)>,
+        intervals: Vec<ControllerKind>,
+    },
+    Loci {
+        lambdas: Vec<f64>,
+    },
+    /// (curve, v_max index) of each unit, coarse to fine over V_max.
+    Vmax {
+        points: Vec<(usize, usize)>,
+    },
+    /// (row, column) of each unit, coarse to fine in both directions.
+    Map {
+        t0_cr: f64,
+        cells: Vec<(usize, usize)>,
+    },
+    Placement {
+        candidates: Vec<(String, Patch)>,
+    },
+    LambdaMax,
+}
+
+impl<'a> StudyPlan<'a> {
+    /// Checks the study's settings and lays out its units.
+    pub fn new(built: &'a BuiltCase, case: &'a Case, study: &'a Study) -> Result<StudyPlan<'a>> {
+        let lambda_cr =
+            crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?.map(|f| f.lambda_cr);
+        let kind = match study {
+            Study::Bifurcation(spec) => {
+                let lambdas = lambda_grid(spec.lambda_from, spec.lambda_to, spec.lambda_step)?;
+                if !(spec.duration_tau.is_finite() && spec.duration_tau > 0.0) {
+                    return Err(PanelError::field(
+                        "duration_tau",
+                        spec.duration_tau,
+                        "a finite number > 0",
+                    ));
+                }
+                let sweeps = spec
+                    .controllers
+                    .iter()
+                    .flat_map(|&c| [(c, Direction::Up), (c, Direction::Down)])
+                    .collect();
+                let intervals = if spec.intervals {
+                    spec.controllers
+                        .iter()
+                        .copied()
+                        .filter(|c| *c != ControllerKind::None)
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                PlanKind::Bifurcation {
+                    lambdas,
+                    sweeps,
+                    intervals,
+                }
+            }
+            Study::Loci(spec) => PlanKind::Loci {
+                lambdas: lambda_grid(spec.lambda_from, spec.lambda_to, spec.lambda_step)?,
+            },
+            Study::Vmax(spec) => {
+                check_values("v_max", &spec.v_max, 0.0, "voltages > 0")?;
+                let curves = spec.controllers.len();
+                PlanKind::Vmax {
+                    points: coarse_to_fine(spec.v_max.len())
+                        .into_iter()
+                        .flat_map(|i| (0..curves).map(move |k| (k, i)))
+                        .collect(),
+                }
+            }
+            Study::Map(spec) => {
+                check_values("v_max", &spec.v_max, 0.0, "voltages > 0")?;
+                check_values("t0_ratio", &spec.t0_ratio, -1.0, "ratios > -1")?;
+                if spec.controller == ControllerKind::None {
+                    return Err(PanelError::field(
+                        "controller",
+                        "none",
+                        "lqr or fl for a lambda_max map",
+                    ));
+                }
+                let Some(t0_cr) = built.model.critical_temperature()? else {
+                    return Err(PanelError::Model(
+                        "the panel does not buckle thermally: T0/T0_cr is undefined".into(),
+                    ));
+                };
+                let rows = coarse_to_fine(spec.t0_ratio.len());
+                let cols = coarse_to_fine(spec.v_max.len());
+                // Coarse to fine in both directions: the level of a cell is the later of its
+                // row's and its column's place in their orders.
+                let mut order: Vec<(usize, usize, usize)> = Vec::new();
+                for (ri, &r) in rows.iter().enumerate() {
+                    for (ci, &c) in cols.iter().enumerate() {
+                        order.push((ri.max(ci), r, c));
+                    }
+                }
+                order.sort();
+                PlanKind::Map {
+                    t0_cr,
+                    cells: order.into_iter().map(|(_, r, c)| (r, c)).collect(),
+                }
+            }
+            Study::Placement(spec) => {
+                let Some(patch) = case.pzt.patches.get(spec.patch).cloned() else {
+                    return Err(PanelError::field(
+                        "patch",
+                        spec.patch,
+                        format!("an index below {} (pzt.patches)", case.pzt.patches.len()),
+                    ));
+                };
+                let mut candidates = vec![("current".to_string(), patch.clone())];
+                candidates.extend(placement_moves(case, &patch));
+                PlanKind::Placement { candidates }
+            }
+            Study::LambdaMax { .. } => PlanKind::LambdaMax,
+        };
+        Ok(StudyPlan {
+            built,
+            case,
+            study,
+            lambda_cr,
+            kind,
+        })
+    }
+
+    /// How many independent units the study has.
+    pub fn unit_count(&self) -> usize {
+        match &self.kind {
+            PlanKind::Bifurcation {
+                sweeps, intervals, ..
+            } => sweeps.len() + intervals.len(),
+            PlanKind::Loci { lambdas } => lambdas.len(),
+            PlanKind::Vmax { points } => points.len(),
+            PlanKind::Map { cells, .. } => cells.len(),
+            PlanKind::Placement { candidates } => candidates.len(),
+            PlanKind::LambdaMax => 1,
         }
-        Study::Loci(spec) => loci(built, case, spec, control).map(StudyResult::Loci),
-        Study::Vmax(spec) => vmax(built, case, spec, control).map(StudyResult::Vmax),
-        Study::Map(spec) => map(built, case, spec, control).map(StudyResult::Map),
-        Study::Placement(spec) => placement(case, spec, control).map(StudyResult::Placement),
-        Study::LambdaMax { controller } => {
-            let mut c = case.clone();
-            c.control.controller = *controller;
-            let trials = std::sync::atomic::AtomicUsize::new(0);
-            let bracket = match quick_lambda_max(built, &c, Some(control.cancel.clone()), &|_| {
-                let done = trials.fetch_add(1, Ordering::Relaxed) + 1;
-                control.progress(done, 0, None);
-            }) {
-                Ok(r) => r
-                    .bracket
-                    .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into())),
-                Err(PanelError::Cancelled) => return Err(PanelError::Cancelled),
-                Err(e) => Err(e.to_string()),
-            };
-            Ok(StudyResult::LambdaMax {
-                controller: *controller,
-                bracket,
-            })
+    }
+
+    /// A unit's share of the progress bar: its simulations (a sweep has one per lambda).
+    pub fn weight(&self, index: usize) -> usize {
+        match &self.kind {
+            PlanKind::Bifurcation {
+                lambdas, sweeps, ..
+            } if index < sweeps.len() => lambdas.len(),
+            _ => 1,
+        }
+    }
+
+    /// Runs unit `index`. `partial` hears the unit's result so far and how many of its
+    /// weight are done (a sweep after each lambda).
+    pub fn run_unit(
+        &self,
+        index: usize,
+        control: &StudyControl,
+        partial: &dyn Fn(&UnitResult, usize),
+    ) -> Result<UnitResult> {
+        let (built, case) = (self.built, self.case);
+        let out_of_range = || {
+            PanelError::field(
+                "unit",
+                index,
+                format!("an index below {} (the study's units)", self.unit_count()),
+            )
+        };
+        match (&self.kind, self.study) {
+            (
+                PlanKind::Bifurcation {
+                    lambdas,
+                    sweeps,
+                    intervals,
+                },
+                Study::Bifurcation(spec),
+            ) => {
+                if let Some(&(controller, direction)) = sweeps.get(index) {
+                    let branch = sweep(
+                        built, case, spec, lambdas, controller, direction, control, partial,
+                    )?;
+                    Ok(UnitResult::Sweep(branch))
+                } else {
+                    let controller = *intervals
+                        .get(index - sweeps.len())
+                        .ok_or_else(out_of_range)?;
+                    suppressible_intervals(built, case, spec, self.lambda_cr, controller, control)
+                        .map(UnitResult::Intervals)
+                }
+            }
+            (PlanKind::Loci { lambdas }, Study::Loci(_)) => {
+                let lambda = *lambdas.get(index).ok_or_else(out_of_range)?;
+                loci_roots(built, case, lambda).map(|loops| UnitResult::LociRoots { lambda, loops })
+            }
+            (PlanKind::Vmax { points }, Study::Vmax(spec)) => {
+                let &(curve, i) = points.get(index).ok_or_else(out_of_range)?;
+                let v = spec.v_max[i];
+                let mut c = controller_case(case, spec.controllers[curve], case.aero.lambda);
+                c.set_v_max(v);
+                let (lambda_max, bracket, note) = lambda_max_point(built, &c, control)?;
+                Ok(UnitResult::VmaxPoint {
+                    curve,
+                    point: VmaxPoint {
+                        v_max_v: v,
+                        lambda_max,
+                        bracket,
+                        note,
+                    },
+                })
+            }
+            (PlanKind::Map { t0_cr, cells }, Study::Map(spec)) => {
+                let &(row, column) = cells.get(index).ok_or_else(out_of_range)?;
+                let mut c = controller_case(case, spec.controller, case.aero.lambda);
+                c.set_v_max(spec.v_max[column]);
+                c.thermal.t0 = spec.t0_ratio[row] * t0_cr;
+                let lambda_cr = crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?
+                    .map(|f| f.lambda_cr);
+                let (lambda_max, _, note) = lambda_max_point(built, &c, control)?;
+                Ok(UnitResult::MapCell {
+                    row,
+                    column,
+                    cell: MapCell {
+                        lambda_cr,
+                        lambda_max,
+                        note,
+                    },
+                })
+            }
+            (PlanKind::Placement { candidates }, Study::Placement(spec)) => {
+                let (label, candidate) = candidates.get(index).ok_or_else(out_of_range)?;
+                placement_candidate(case, spec, label, candidate, control)
+                    .map(UnitResult::Placement)
+            }
+            (PlanKind::LambdaMax, Study::LambdaMax { controller }) => {
+                if index != 0 {
+                    return Err(out_of_range());
+                }
+                let mut c = case.clone();
+                c.control.controller = *controller;
+                let trials = std::sync::atomic::AtomicUsize::new(0);
+                let bracket =
+                    match quick_lambda_max(built, &c, Some(control.cancel.clone()), &|_| {
+                        let done = trials.fetch_add(1, Ordering::Relaxed) + 1;
+                        control.progress(done, 0, None);
+                    }) {
+                        Ok(r) => r
+                            .bracket
+                            .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into())),
+                        Err(PanelError::Cancelled) => return Err(PanelError::Cancelled),
+                        Err(e) => Err(e.to_string()),
+                    };
+                Ok(UnitResult::LambdaMax {
+                    controller: *controller,
+                    bracket,
+                })
+            }
+            _ => Err(PanelError::Model(
+                "internal: a study plan run with another study".into(),
+            )),
+        }
+    }
+
+    /// The study's result from the units in hand (`None`: not run yet): the whole result when
+    /// every unit is in, else what the app shows so far.
+    pub fn assemble(&self, units: &[Option<UnitResult>]) -> Result<StudyResult> {
+        let (built, case) = (self.built, self.case);
+        let mismatch = |what: &str| {
+            PanelError::field(
+                "unit",
+                what.to_string(),
+                "a unit of this study, in its place",
+            )
+        };
+        if units.len() != self.unit_count() {
+            return Err(PanelError::field(
+                "units",
+                units.len(),
+                format!("{} (the study's units)", self.unit_count()),
+            ));
+        }
+        let present = units
+            .iter()
+            .enumerate()
+            .filter_map(|(i, u)| Some((i, u.as_ref()?)));
+        match (&self.kind, self.study) {
+            (PlanKind::Bifurcation { .. }, Study::Bifurcation(spec)) => {
+                let mut diagram = BifurcationDiagram {
+                    title: case_title(case),
+                    lambda_cr: self.lambda_cr,
+                    duration_tau: spec.duration_tau,
+                    branches: Vec::new(),
+                    intervals: Vec::new(),
+                };
+                for (_, unit) in present {
+                    match unit {
+                        UnitResult::Sweep(b) => diagram.branches.push(b.clone()),
+                        UnitResult::Intervals(i) => diagram.intervals.push(i.clone()),
+                        _ => return Err(mismatch("not a sweep or an interval scan")),
+                    }
+                }
+                // Jumps need both sweeps of a controller.
+                for k in 0..diagram.branches.len() {
+                    let (b, direction) = (&diagram.branches[k], diagram.branches[k].direction);
+                    let Some(other) = diagram
+                        .branches
+                        .iter()
+                        .find(|o| o.controller == b.controller && o.direction != direction)
+                    else {
+                        continue;
+                    };
+                    let jumps = mark_jumps(&b.points, &other.points, direction);
+                    diagram.branches[k].jumps = jumps;
+                }
+                Ok(StudyResult::Bifurcation(diagram))
+            }
+            (PlanKind::Loci { .. }, Study::Loci(_)) => {
+                assemble_loci(built, case, self.lambda_cr, present.map(|(_, u)| u))
+            }
+            (PlanKind::Vmax { .. }, Study::Vmax(spec)) => {
+                let mut curves = VmaxCurves {
+                    title: case_title(case),
+                    lambda_cr: self.lambda_cr,
+                    curves: spec
+                        .controllers
+                        .iter()
+                        .map(|&controller| VmaxCurve {
+                            controller,
+                            points: Vec::new(),
+                        })
+                        .collect(),
+                };
+                for (_, unit) in present {
+                    let UnitResult::VmaxPoint { curve, point } = unit else {
+                        return Err(mismatch("not a lambda_max point"));
+                    };
+                    let points = &mut curves
+                        .curves
+                        .get_mut(*curve)
+                        .ok_or_else(|| mismatch("a point of a curve the study lacks"))?
+                        .points;
+                    points.push(point.clone());
+                    points.sort_by(|a, b| a.v_max_v.total_cmp(&b.v_max_v));
+                }
+                Ok(StudyResult::Vmax(curves))
+            }
+            (PlanKind::Map { t0_cr, .. }, Study::Map(spec)) => {
+                let columns = spec.v_max.len();
+                let mut result = LambdaMaxMap {
+                    title: case_title(case),
+                    controller: spec.controller,
+                    v_max: spec.v_max.clone(),
+                    t0_ratio: spec.t0_ratio.clone(),
+                    t0_cr: Some(*t0_cr),
+                    cells: vec![None; columns * spec.t0_ratio.len()],
+                };
+                for (_, unit) in present {
+                    let UnitResult::MapCell { row, column, cell } = unit else {
+                        return Err(mismatch("not a map cell"));
+                    };
+                    let slot = result
+                        .cells
+                        .get_mut(row * columns + column)
+                        .filter(|_| *column < columns)
+                        .ok_or_else(|| mismatch("a cell outside the map"))?;
+                    *slot = Some(cell.clone());
+                }
+                Ok(StudyResult::Map(result))
+            }
+            (PlanKind::Placement { .. }, Study::Placement(spec)) => {
+                let mut result = Placement {
+                    title: case_title(case),
+                    patch: spec.patch,
+                    controller: spec.controller,
+                    candidates: Vec::new(),
+                };
+                for (_, unit) in present {
+                    let UnitResult::Placement(c) = unit else {
+                        return Err(mismatch("not a placement candidate"));
+                    };
+                    result.candidates.push(c.clone());
+                }
+                Ok(StudyResult::Placement(result))
+            }
+            (PlanKind::LambdaMax, Study::LambdaMax { controller }) => {
+                match units.first().and_then(|u| u.as_ref()) {
+                    Some(UnitResult::LambdaMax { bracket, .. }) => Ok(StudyResult::LambdaMax {
+                        controller: *controller,
+                        bracket: bracket.clone(),
+                    }),
+                    Some(_) => Err(mismatch("not a lambda_max readout")),
+                    None => Err(PanelError::Model(
+                        "the lambda_max readout is not in yet".into(),
+                    )),
+                }
+            }
+            _ => Err(PanelError::Model(
+                "internal: a study plan assembled with another study".into(),
+            )),
         }
     }
 }
@@ -565,150 +1013,23 @@ fn mark_jumps(points: &[BranchPoint], other: &[BranchPoint], direction: Directio
     jumps
 }
 
-/// Continuation: each lambda starts from the state the previous one ended in. Up from rest
-/// (nudged by the initial perturbation wherever the response has died out, so that an unstable
-/// rest state shows); down from the open-loop limit cycle at the top, the controller switched on.
-fn bifurcation(
+/// The loci from their steps (ascending lambda): each branch follows the roots by nearest
+/// distance from one lambda to the next.
+fn assemble_loci<'u>(
     built: &BuiltCase,
     case: &Case,
-    spec: &BifurcationSpec,
-    control: &StudyControl,
-) -> Result<BifurcationDiagram> {
-    let lambdas = lambda_grid(spec.lambda_from, spec.lambda_to, spec.lambda_step)?;
-    if !(spec.duration_tau.is_finite() && spec.duration_tau > 0.0) {
-        return Err(PanelError::field(
-            "duration_tau",
-            spec.duration_tau,
-            "a finite number > 0",
-        ));
-    }
-    let lambda_cr =
-        crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?.map(|f| f.lambda_cr);
-    let mut diagram = BifurcationDiagram {
-        title: case_title(case),
-        lambda_cr,
-        duration_tau: spec.duration_tau,
-        branches: Vec::new(),
-        intervals: Vec::new(),
+    lambda_cr: Option<f64>,
+    present: impl Iterator<Item = &'u UnitResult>,
+) -> Result<StudyResult> {
+    let mismatch = |what: &str| {
+        PanelError::field(
+            "unit",
+            what.to_string(),
+            "a unit of this study, in its place",
+        )
     };
-    let with_intervals: Vec<ControllerKind> = if spec.intervals {
-        spec.controllers
-            .iter()
-            .copied()
-            .filter(|c| *c != ControllerKind::None)
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let total = spec.controllers.len() * 2 * lambdas.len() + with_intervals.len();
-    let mut done = 0;
-    let nudge = case.simulation.initial_w_over_h;
-    let floor = (2.0 * nudge.abs()).max(1e-4);
-    for &controller in &spec.controllers {
-        for direction in [Direction::Up, Direction::Down] {
-            let ordered: Vec<f64> = match direction {
-                Direction::Up => lambdas.clone(),
-                Direction::Down => lambdas.iter().rev().copied().collect(),
-            };
-            // Up from rest; down from the open-loop limit cycle with the controller switched on.
-            let start = |lambda: f64| -> Result<crate::simulation::Simulation> {
-                match direction {
-                    Direction::Up => {
-                        simulation_for(built, &controller_case(case, controller, lambda))
-                    }
-                    Direction::Down => {
-                        let mut open = simulation_for(
-                            built,
-                            &controller_case(case, ControllerKind::None, lambda),
-                        )?;
-                        run_summary(&mut open, LMAX_SETTLE_TAU)?;
-                        open.set_controller(crate::control::controller_for(&controller_case(
-                            case, controller, lambda,
-                        )))?;
-                        Ok(open)
-                    }
-                }
-            };
-            let mut sim = start(ordered[0])?;
-            let mut points = Vec::with_capacity(ordered.len());
-            for &lambda in &ordered {
-                control.check()?;
-                sim.set_lambda(lambda)?;
-                if direction == Direction::Up && sim.w_over_h().abs() < nudge.abs() {
-                    sim.perturb(nudge);
-                }
-                let summary = run_summary(&mut sim, spec.duration_tau)?;
-                let diverged = summary.diverged.is_some();
-                // Kept in ascending lambda whichever way the sweep goes.
-                let point = branch_point(lambda, &summary, floor);
-                match direction {
-                    Direction::Up => points.push(point),
-                    Direction::Down => points.insert(0, point),
-                }
-                if diverged {
-                    // The state is gone: the sweep starts again as it began, at this lambda.
-                    sim = start(lambda)?;
-                }
-                done += 1;
-                let mut partial = diagram.clone();
-                partial.branches.push(Branch {
-                    controller,
-                    direction,
-                    points: points.clone(),
-                    jumps: Vec::new(),
-                });
-                control.progress(done, total, Some(StudyResult::Bifurcation(partial)));
-            }
-            diagram.branches.push(Branch {
-                controller,
-                direction,
-                points,
-                jumps: Vec::new(),
-            });
-        }
-        // Jumps need both sweeps of this controller.
-        let count = diagram.branches.len();
-        let (up, down) = (&diagram.branches[count - 2], &diagram.branches[count - 1]);
-        let up_jumps = mark_jumps(&up.points, &down.points, Direction::Up);
-        let down_jumps = mark_jumps(&down.points, &up.points, Direction::Down);
-        diagram.branches[count - 2].jumps = up_jumps;
-        diagram.branches[count - 1].jumps = down_jumps;
-    }
-    for controller in with_intervals {
-        let c = controller_case(case, controller, case.aero.lambda);
-        let options = LambdaMaxOptions {
-            resolution_of_lambda_cr: 0.05,
-            tolerance: 0.01,
-            lambda_to: spec.lambda_to.max(lambda_cr.unwrap_or(0.0)),
-            cancel: Some(control.cancel.clone()),
-            ..Default::default()
-        };
-        let entry = match crate::experiment::lambda_max(built, &c, &options, &|_| {}) {
-            Ok(r) => SuppressibleIntervals {
-                controller,
-                lambda_max: r.lambda_max,
-                intervals: r.intervals,
-            },
-            Err(PanelError::Cancelled) => return Err(PanelError::Cancelled),
-            // No flutter: nothing to suppress.
-            Err(_) => SuppressibleIntervals {
-                controller,
-                lambda_max: None,
-                intervals: Vec::new(),
-            },
-        };
-        diagram.intervals.push(entry);
-        done += 1;
-        control.progress(done, total, Some(StudyResult::Bifurcation(diagram.clone())));
-    }
-    Ok(diagram)
-}
 
-/// Roots tracked by nearest distance from one lambda to the next.
-fn loci(built: &BuiltCase, case: &Case, spec: &LociSpec, control: &StudyControl) -> Result<Loci> {
-    let lambdas = lambda_grid(spec.lambda_from, spec.lambda_to, spec.lambda_step)?;
     let modal = &built.modal;
-    let t0 = case.thermal.t0;
     let mut modes: Vec<ModeLabel> = modal
         .modes
         .iter()
@@ -721,41 +1042,29 @@ fn loci(built: &BuiltCase, case: &Case, spec: &LociSpec, control: &StudyControl)
         })
         .collect();
     modes.sort_by(|a, b| a.omega_over_omega0.total_cmp(&b.omega_over_omega0));
-    let has_actuator = modal.channels() > 0;
-    let omega_n = crate::control::fl_target_frequencies(modal, &case.control.omega_n);
-    let mut names = vec!["open loop"];
-    if has_actuator {
-        names.push("LQR");
-        names.push("FL (linearised)");
-    }
-    let total = lambdas.len();
-    let mut lqr = crate::control::Lqr::new(case.control.r);
+    let names = loci_names(modal);
+    // Branches follow the roots by nearest distance from one lambda to the next.
     let mut per_loop: Vec<Vec<Vec<nalgebra::Complex<f64>>>> = vec![Vec::new(); names.len()];
-    for (k, &lambda) in lambdas.iter().enumerate() {
-        control.check()?;
-        let mut matrices = vec![modal.state_matrix(lambda, t0)];
-        if has_actuator {
-            use crate::control::Controller;
-            lqr.design(modal, lambda, t0)?;
-            let (a, b) = crate::control::linear_design_model(modal, lambda, t0);
-            matrices.push(a - b * &lqr.gain);
-            matrices.push(crate::control::fl_linear_closed_loop(
-                modal,
-                lambda,
-                t0,
-                case.control.zeta,
-                &omega_n,
-            ));
+    let mut done_lambdas = Vec::new();
+    for unit in present {
+        let UnitResult::LociRoots { lambda, loops } = unit else {
+            return Err(mismatch("not a root-locus step"));
+        };
+        if loops.len() != names.len() {
+            return Err(mismatch("a root-locus step with another set of loops"));
         }
-        for (l, a) in matrices.iter().enumerate() {
-            let roots = upper_roots(a, modal.n)?;
+        done_lambdas.push(*lambda);
+        for (l, roots) in loops.iter().enumerate() {
+            let roots: Vec<nalgebra::Complex<f64>> = roots
+                .iter()
+                .map(|&[re, im]| nalgebra::Complex::new(re, im))
+                .collect();
             let ordered = match per_loop[l].last() {
                 None => roots,
                 Some(prev) => crate::flutter::match_branches(prev, roots),
             };
             per_loop[l].push(ordered);
         }
-        control.progress(k + 1, total, None);
     }
     let loops = names
         .iter()
@@ -767,13 +1076,164 @@ fn loci(built: &BuiltCase, case: &Case, spec: &LociSpec, control: &StudyControl)
                 .collect(),
         })
         .collect();
-    Ok(Loci {
+    Ok(StudyResult::Loci(Loci {
         title: case_title(case),
-        lambda_cr: crate::flutter::flutter_boundary(modal, t0)?.map(|f| f.lambda_cr),
-        lambdas,
+        lambda_cr,
+        lambdas: done_lambdas,
         modes,
         loops,
+    }))
+}
+
+/// One continuation sweep: each lambda starts from the state the previous one ended in. Up
+/// from rest (nudged by the initial perturbation wherever the response has died out, so that
+/// an unstable rest state shows); down from the open-loop limit cycle at the top, the
+/// controller switched on. Points in ascending lambda whichever way the sweep goes.
+#[allow(clippy::too_many_arguments)]
+fn sweep(
+    built: &BuiltCase,
+    case: &Case,
+    spec: &BifurcationSpec,
+    lambdas: &[f64],
+    controller: ControllerKind,
+    direction: Direction,
+    control: &StudyControl,
+    partial: &dyn Fn(&UnitResult, usize),
+) -> Result<Branch> {
+    let nudge = case.simulation.initial_w_over_h;
+    let floor = (2.0 * nudge.abs()).max(1e-4);
+    let ordered: Vec<f64> = match direction {
+        Direction::Up => lambdas.to_vec(),
+        Direction::Down => lambdas.iter().rev().copied().collect(),
+    };
+    let start = |lambda: f64| -> Result<crate::simulation::Simulation> {
+        match direction {
+            Direction::Up => simulation_for(built, &controller_case(case, controller, lambda)),
+            Direction::Down => {
+                let mut open =
+                    simulation_for(built, &controller_case(case, ControllerKind::None, lambda))?;
+                run_summary(&mut open, LMAX_SETTLE_TAU)?;
+                open.set_controller(crate::control::controller_for(&controller_case(
+                    case, controller, lambda,
+                )))?;
+                Ok(open)
+            }
+        }
+    };
+    let Some(&first) = ordered.first() else {
+        return Err(PanelError::field(
+            "lambda range",
+            "empty",
+            "at least one lambda",
+        ));
+    };
+    let mut sim = start(first)?;
+    let mut points = Vec::with_capacity(ordered.len());
+    for (k, &lambda) in ordered.iter().enumerate() {
+        control.check()?;
+        sim.set_lambda(lambda)?;
+        if direction == Direction::Up && sim.w_over_h().abs() < nudge.abs() {
+            sim.perturb(nudge);
+        }
+        let summary = run_summary(&mut sim, spec.duration_tau)?;
+        let point = branch_point(lambda, &summary, floor);
+        match direction {
+            Direction::Up => points.push(point),
+            Direction::Down => points.insert(0, point),
+        }
+        if summary.diverged.is_some() {
+            // The state is gone: the sweep starts again as it began, at this lambda.
+            sim = start(lambda)?;
+        }
+        partial(
+            &UnitResult::Sweep(Branch {
+                controller,
+                direction,
+                points: points.clone(),
+                jumps: Vec::new(),
+            }),
+            k + 1,
+        );
+    }
+    Ok(Branch {
+        controller,
+        direction,
+        points,
+        jumps: Vec::new(),
     })
+}
+
+/// The bifurcation view's suppressible intervals of one controller (its lambda_max scan).
+fn suppressible_intervals(
+    built: &BuiltCase,
+    case: &Case,
+    spec: &BifurcationSpec,
+    lambda_cr: Option<f64>,
+    controller: ControllerKind,
+    control: &StudyControl,
+) -> Result<SuppressibleIntervals> {
+    let c = controller_case(case, controller, case.aero.lambda);
+    let options = LambdaMaxOptions {
+        resolution_of_lambda_cr: 0.05,
+        tolerance: 0.01,
+        lambda_to: spec.lambda_to.max(lambda_cr.unwrap_or(0.0)),
+        cancel: Some(control.cancel.clone()),
+        ..Default::default()
+    };
+    match crate::experiment::lambda_max(built, &c, &options, &|_| {}) {
+        Ok(r) => Ok(SuppressibleIntervals {
+            controller,
+            lambda_max: r.lambda_max,
+            intervals: r.intervals,
+        }),
+        Err(PanelError::Cancelled) => Err(PanelError::Cancelled),
+        // No flutter: nothing to suppress.
+        Err(_) => Ok(SuppressibleIntervals {
+            controller,
+            lambda_max: None,
+            intervals: Vec::new(),
+        }),
+    }
+}
+
+/// The loops the loci show: the open loop, and LQR and linearised FL where there is an actuator.
+fn loci_names(modal: &crate::modal::ModalModel) -> Vec<&'static str> {
+    if modal.channels() > 0 {
+        vec!["open loop", "LQR", "FL (linearised)"]
+    } else {
+        vec!["open loop"]
+    }
+}
+
+/// Each loop's upper roots at one lambda, by frequency.
+fn loci_roots(built: &BuiltCase, case: &Case, lambda: f64) -> Result<Vec<Vec<[f64; 2]>>> {
+    let modal = &built.modal;
+    let t0 = case.thermal.t0;
+    let mut matrices = vec![modal.state_matrix(lambda, t0)];
+    if modal.channels() > 0 {
+        use crate::control::Controller;
+        let omega_n = crate::control::fl_target_frequencies(modal, &case.control.omega_n);
+        let mut lqr = crate::control::Lqr::new(case.control.r);
+        lqr.design(modal, lambda, t0)?;
+        let (a, b) = crate::control::linear_design_model(modal, lambda, t0);
+        matrices.push(a - b * &lqr.gain);
+        matrices.push(crate::control::fl_linear_closed_loop(
+            modal,
+            lambda,
+            t0,
+            case.control.zeta,
+            &omega_n,
+        ));
+    }
+    matrices
+        .iter()
+        .map(|a| {
+            Ok(upper_roots(a, modal.n)?
+                .into_iter()
+                .map(|r| [r.re, r.im])
+                .collect())
+        })
+        .collect()
 }
 
 /// The N roots of a 2N state matrix with the largest imaginary parts, by frequency.
@@ -819,51 +1279,6 @@ fn lambda_max_point(
     }
 }
 
-fn vmax(
-    built: &BuiltCase,
-    case: &Case,
-    spec: &VmaxSpec,
-    control: &StudyControl,
-) -> Result<VmaxCurves> {
-    check_values("v_max", &spec.v_max, 0.0, "voltages > 0")?;
-    let mut curves = VmaxCurves {
-        title: case_title(case),
-        lambda_cr: crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
-            .map(|f| f.lambda_cr),
-        curves: spec
-            .controllers
-            .iter()
-            .map(|&controller| VmaxCurve {
-                controller,
-                points: Vec::new(),
-            })
-            .collect(),
-    };
-    let total = spec.v_max.len() * spec.controllers.len();
-    let mut done = 0;
-    // Coarse to fine over V_max, so that the curve's shape shows early.
-    for i in coarse_to_fine(spec.v_max.len()) {
-        let v = spec.v_max[i];
-        for (k, &controller) in spec.controllers.iter().enumerate() {
-            control.check()?;
-            let mut c = controller_case(case, controller, case.aero.lambda);
-            c.set_v_max(v);
-            let (lambda_max, bracket, note) = lambda_max_point(built, &c, control)?;
-            let points = &mut curves.curves[k].points;
-            points.push(VmaxPoint {
-                v_max_v: v,
-                lambda_max,
-                bracket,
-                note,
-            });
-            points.sort_by(|a, b| a.v_max_v.total_cmp(&b.v_max_v));
-            done += 1;
-            control.progress(done, total, Some(StudyResult::Vmax(curves.clone())));
-        }
-    }
-    Ok(curves)
-}
-
 fn check_values(field: &str, values: &[f64], above: f64, allowed: &str) -> Result<()> {
     if values.is_empty() || values.iter().any(|v| !(v.is_finite() && *v > above)) {
         return Err(PanelError::field(
@@ -903,66 +1318,6 @@ pub fn coarse_to_fine(n: usize) -> Vec<usize> {
     order
 }
 
-fn map(
-    built: &BuiltCase,
-    case: &Case,
-    spec: &MapSpec,
-    control: &StudyControl,
-) -> Result<LambdaMaxMap> {
-    check_values("v_max", &spec.v_max, 0.0, "voltages > 0")?;
-    check_values("t0_ratio", &spec.t0_ratio, -1.0, "ratios > -1")?;
-    if spec.controller == ControllerKind::None {
-        return Err(PanelError::field(
-            "controller",
-            "none",
-            "lqr or fl for a lambda_max map",
-        ));
-    }
-    let t0_cr = built.model.critical_temperature()?;
-    let Some(t0_cr) = t0_cr else {
-        return Err(PanelError::Model(
-            "the panel does not buckle thermally: T0/T0_cr is undefined".into(),
-        ));
-    };
-    let columns = spec.v_max.len();
-    let mut result = LambdaMaxMap {
-        title: case_title(case),
-        controller: spec.controller,
-        v_max: spec.v_max.clone(),
-        t0_ratio: spec.t0_ratio.clone(),
-        t0_cr: Some(t0_cr),
-        cells: vec![None; columns * spec.t0_ratio.len()],
-    };
-    let total = result.cells.len();
-    let rows = coarse_to_fine(spec.t0_ratio.len());
-    let cols = coarse_to_fine(columns);
-    // Coarse to fine in both directions: the level of a cell is the later of its row's and its
-    // column's place in their orders.
-    let mut order: Vec<(usize, usize, usize)> = Vec::with_capacity(total);
-    for (ri, &r) in rows.iter().enumerate() {
-        for (ci, &c) in cols.iter().enumerate() {
-            order.push((ri.max(ci), r, c));
-        }
-    }
-    order.sort();
-    for (done, &(_, row, column)) in order.iter().enumerate() {
-        control.check()?;
-        let mut c = controller_case(case, spec.controller, case.aero.lambda);
-        c.set_v_max(spec.v_max[column]);
-        c.thermal.t0 = spec.t0_ratio[row] * t0_cr;
-        let lambda_cr =
-            crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?.map(|f| f.lambda_cr);
-        let (lambda_max, _, note) = lambda_max_point(built, &c, control)?;
-        result.cells[row * columns + column] = Some(MapCell {
-            lambda_cr,
-            lambda_max,
-            note,
-        });
-        control.progress(done + 1, total, Some(StudyResult::Map(result.clone())));
-    }
-    Ok(result)
-}
-
 /// The patch moved or resized by one element each way that stays on the plate.
 fn placement_moves(case: &Case, patch: &Patch) -> Vec<(String, Patch)> {
     let dx = case.plate.a / case.mesh.nx as f64;
@@ -999,59 +1354,40 @@ fn placement_moves(case: &Case, patch: &Patch) -> Vec<(String, Patch)> {
         .collect()
 }
 
-fn placement(case: &Case, spec: &PlacementSpec, control: &StudyControl) -> Result<Placement> {
-    let Some(patch) = case.pzt.patches.get(spec.patch).cloned() else {
-        return Err(PanelError::field(
-            "patch",
-            spec.patch,
-            format!("an index below {} (pzt.patches)", case.pzt.patches.len()),
-        ));
-    };
-    let mut all = vec![("current".to_string(), patch.clone())];
-    all.extend(placement_moves(case, &patch));
-    let mut result = Placement {
-        title: case_title(case),
-        patch: spec.patch,
-        controller: spec.controller,
-        candidates: Vec::new(),
-    };
-    let total = all.len();
-    for (done, (label, candidate)) in all.into_iter().enumerate() {
-        control.check()?;
-        let mut c = controller_case(case, spec.controller, case.aero.lambda);
-        c.pzt.patches[spec.patch] = candidate.clone();
-        let entry = match c.validate().and_then(|_| BuiltCase::build(&c)) {
-            Ok(built) => {
-                let t0_cr = built.model.critical_temperature()?;
-                let lambda_cr = crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?
-                    .map(|f| f.lambda_cr);
-                let (lambda_max, _, note) = lambda_max_point(&built, &c, control)?;
-                PlacementCandidate {
-                    label,
-                    patch: candidate,
-                    t0_cr,
-                    lambda_cr,
-                    lambda_max,
-                    note,
-                }
+/// T0_cr, lambda_cr and lambda_max with the patch replaced by `candidate`.
+fn placement_candidate(
+    case: &Case,
+    spec: &PlacementSpec,
+    label: &str,
+    candidate: &Patch,
+    control: &StudyControl,
+) -> Result<PlacementCandidate> {
+    let mut c = controller_case(case, spec.controller, case.aero.lambda);
+    c.pzt.patches[spec.patch] = candidate.clone();
+    Ok(match c.validate().and_then(|_| BuiltCase::build(&c)) {
+        Ok(built) => {
+            let t0_cr = built.model.critical_temperature()?;
+            let lambda_cr =
+                crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?.map(|f| f.lambda_cr);
+            let (lambda_max, _, note) = lambda_max_point(&built, &c, control)?;
+            PlacementCandidate {
+                label: label.to_string(),
+                patch: candidate.clone(),
+                t0_cr,
+                lambda_cr,
+                lambda_max,
+                note,
             }
-            Err(e) => PlacementCandidate {
-                label,
-                patch: candidate,
-                t0_cr: None,
-                lambda_cr: None,
-                lambda_max: None,
-                note: Some(e.to_string()),
-            },
-        };
-        result.candidates.push(entry);
-        control.progress(
-            done + 1,
-            total,
-            Some(StudyResult::Placement(result.clone())),
-        );
-    }
-    Ok(result)
+        }
+        Err(e) => PlacementCandidate {
+            label: label.to_string(),
+            patch: candidate.clone(),
+            t0_cr: None,
+            lambda_cr: None,
+            lambda_max: None,
+            note: Some(e.to_string()),
+        },
+    })
 }
 
 fn opt(v: Option<f64>) -> String {

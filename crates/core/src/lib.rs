@@ -57,6 +57,7 @@ pub mod pair_product;
 pub mod scan;
 pub mod sensing;
 pub mod simulation;
+pub mod study;
 
 pub use error::{PanelError, Result};
 

@@ -5,13 +5,13 @@
 
 #[cfg(not(target_arch = "wasm32"))]
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{PanelError, Result};
 
 /// One interval in which the test passes. `lower` and `upper` bracket each end: the first
 /// entry passes, the second fails (equal entries: the end of the scanned range).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Interval {
     pub lo: f64,
     pub hi: f64,
@@ -22,7 +22,7 @@ pub struct Interval {
 }
 
 /// The scanned range and its settings.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ScanRange {
     pub from: f64,
     pub to: f64,
@@ -91,14 +91,11 @@ impl ScanRange {
     }
 }
 
-/// The extra points one boundary's bisection evaluated, and its final bracket.
-type Refined<T> = (Vec<ScanPoint<T>>, [f64; 2]);
-
 /// Most grid points a scan may have.
 pub const MAX_SCAN_POINTS: usize = 20_000;
 
 /// One evaluated point of a scan.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanPoint<T> {
     pub lambda: f64,
     pub passes: bool,
@@ -111,6 +108,31 @@ pub struct ScanResult<T> {
     pub range: ScanRange,
     pub intervals: Vec<Interval>,
     pub points: Vec<ScanPoint<T>>,
+}
+
+/// One boundary of the grid (neighbours that disagree) bisected to the tolerance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefinedBoundary<T> {
+    /// The grid point left of the boundary and its outcome; the right one has the opposite.
+    pub left: f64,
+    pub left_passes: bool,
+    pub right: f64,
+    /// The bisection's trials, in the order it ran them.
+    pub trials: Vec<ScanPoint<T>>,
+    /// The final [left, right], narrower than the tolerance.
+    pub bracket: [f64; 2],
+}
+
+/// A contiguous block of a scan's grid, evaluated on its own: what one shard of a sharded
+/// scan runs. Blocks that together cover the grid once assemble (`assemble_scan`) into exactly
+/// the scan `scan` runs in one piece, whatever the split: each boundary is bisected by the
+/// block that holds its left point, which also evaluates the grid point after its last one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScanBlock<T> {
+    /// Grid indices `first..first + points.len()`.
+    pub first: usize,
+    pub points: Vec<ScanPoint<T>>,
+    pub boundaries: Vec<RefinedBoundary<T>>,
 }
 
 /// Scans `range` with `test` (lambda -> (passes, detail)), then bisects every boundary.
@@ -127,14 +149,7 @@ where
 {
     range.validate()?;
     let grid = range.grid();
-    let evaluate = |lambda: f64| -> Result<ScanPoint<T>> {
-        let (passes, detail) = test(lambda)?;
-        Ok(ScanPoint {
-            lambda,
-            passes,
-            detail,
-        })
-    };
+    let evaluate = evaluator(&test);
     let mut points: Vec<ScanPoint<T>> = Vec::with_capacity(grid.len());
     let chunk = if stop_after_first_failure {
         2 * worker_count()
@@ -148,14 +163,111 @@ where
             break;
         }
     }
-    // Boundaries between neighbours of the grid that disagree, each bisected on its own.
+    let boundaries = refine_boundaries(&range, &points, &evaluate)?;
+    Ok(assemble(range, points, boundaries))
+}
+
+/// Grid points `block` of `range` (indices into `range.grid()`) with the boundaries that start
+/// in it bisected: one shard's part of the full scan (`scan` without stopping early).
+pub fn scan_block<T, F>(
+    range: ScanRange,
+    block: std::ops::Range<usize>,
+    test: F,
+) -> Result<ScanBlock<T>>
+where
+    T: Send,
+    F: Fn(f64) -> Result<(bool, T)> + Sync,
+{
+    range.validate()?;
+    let grid = range.grid();
+    if block.start > block.end || block.end > grid.len() {
+        return Err(PanelError::field(
+            "scan block",
+            format!("{}..{}", block.start, block.end),
+            format!("grid indices within 0..{}", grid.len()),
+        ));
+    }
+    let evaluate = evaluator(&test);
+    // The point after the block decides whether the block's last point ends a boundary.
+    let with_next = if block.is_empty() {
+        block.clone()
+    } else {
+        block.start..(block.end + 1).min(grid.len())
+    };
+    let mut points: Vec<ScanPoint<T>> = par_map(&grid[with_next.clone()], &|l: &f64| evaluate(*l))?;
+    let boundaries = refine_boundaries(&range, &points, &evaluate)?;
+    if with_next.end > block.end {
+        points.pop();
+    }
+    Ok(ScanBlock {
+        first: block.start,
+        points,
+        boundaries,
+    })
+}
+
+/// The scan from its blocks (any order): the same result `scan` gives in one piece. The
+/// blocks must cover the grid exactly once.
+pub fn assemble_scan<T>(range: ScanRange, mut blocks: Vec<ScanBlock<T>>) -> Result<ScanResult<T>> {
+    let grid_len = range.grid().len();
+    // An empty block (a shard that owns no grid point) holds nothing to place.
+    blocks.retain(|b| !b.points.is_empty());
+    blocks.sort_by_key(|b| b.first);
+    let mut next = 0;
+    for b in &blocks {
+        if b.first != next {
+            return Err(PanelError::field(
+                "scan blocks",
+                format!("a block starting at grid point {}", b.first),
+                format!("blocks that cover grid points 0..{grid_len} once, in turn (expected one starting at {next})"),
+            ));
+        }
+        next += b.points.len();
+    }
+    if next != grid_len {
+        return Err(PanelError::field(
+            "scan blocks",
+            format!("blocks covering grid points 0..{next}"),
+            format!("blocks that cover all {grid_len} grid points"),
+        ));
+    }
+    let mut points = Vec::with_capacity(grid_len);
+    let mut boundaries = Vec::new();
+    for b in blocks {
+        points.extend(b.points);
+        boundaries.extend(b.boundaries);
+    }
+    Ok(assemble(range, points, boundaries))
+}
+
+fn evaluator<'a, T, F>(test: &'a F) -> impl Fn(f64) -> Result<ScanPoint<T>> + Sync + 'a
+where
+    F: Fn(f64) -> Result<(bool, T)> + Sync,
+{
+    move |lambda: f64| {
+        let (passes, detail) = test(lambda)?;
+        Ok(ScanPoint {
+            lambda,
+            passes,
+            detail,
+        })
+    }
+}
+
+/// Every boundary between neighbours of `points` (grid points in order) that disagree,
+/// each bisected on its own.
+fn refine_boundaries<T: Send>(
+    range: &ScanRange,
+    points: &[ScanPoint<T>],
+    evaluate: &(dyn Fn(f64) -> Result<ScanPoint<T>> + Sync),
+) -> Result<Vec<RefinedBoundary<T>>> {
     let boundaries: Vec<(f64, bool, f64)> = points
         .windows(2)
         .filter(|w| w[0].passes != w[1].passes)
         .map(|w| (w[0].lambda, w[0].passes, w[1].lambda))
         .collect();
-    let refined: Result<Vec<Refined<T>>> = par_map(&boundaries, &|&(a, a_passes, b)| {
-        let mut extra = Vec::new();
+    par_map(&boundaries, &|&(a, a_passes, b)| {
+        let mut trials = Vec::new();
         // [left, right] with the left end's outcome a_passes and the right end's the opposite.
         let (mut left, mut right) = (a, b);
         while right - left > range.tolerance * left.max(1e-12) {
@@ -166,26 +278,43 @@ where
             } else {
                 right = mid;
             }
-            extra.push(p);
+            trials.push(p);
         }
-        Ok((extra, [left, right]))
-    });
-    let refined = refined?;
-    let brackets: Vec<[f64; 2]> = refined.iter().map(|(_, b)| *b).collect();
-    for (extra, _) in refined {
-        points.extend(extra);
-    }
-    points.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+        Ok(RefinedBoundary {
+            left: a,
+            left_passes: a_passes,
+            right: b,
+            trials,
+            bracket: [left, right],
+        })
+    })
+}
+
+/// The result from the grid points (in order) and the refined boundaries (in grid order).
+fn assemble<T>(
+    range: ScanRange,
+    mut points: Vec<ScanPoint<T>>,
+    boundaries: Vec<RefinedBoundary<T>>,
+) -> ScanResult<T> {
     let first = points
         .first()
         .map_or((0.0, false), |p| (p.lambda, p.passes));
     let last = points.last().map_or((0.0, false), |p| (p.lambda, p.passes));
-    let intervals = intervals_from((first.0, first.1, last.0, last.1), &boundaries, &brackets);
-    Ok(ScanResult {
+    let ends: Vec<(f64, bool, f64)> = boundaries
+        .iter()
+        .map(|b| (b.left, b.left_passes, b.right))
+        .collect();
+    let brackets: Vec<[f64; 2]> = boundaries.iter().map(|b| b.bracket).collect();
+    for b in boundaries {
+        points.extend(b.trials);
+    }
+    points.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+    let intervals = intervals_from((first.0, first.1, last.0, last.1), &ends, &brackets);
+    ScanResult {
         range,
         intervals,
         points,
-    })
+    }
 }
 
 /// Assembles the intervals from the outcome at the two ends and the refined boundaries.
@@ -301,6 +430,44 @@ mod tests {
         .unwrap();
         assert!((r.intervals[0].hi - 10.2).abs() < 0.02);
         assert!(calls.into_inner() < 100);
+    }
+
+    /// Any split of the grid into blocks assembles into the one-piece scan, point for point,
+    /// including splits that cut a boundary and empty blocks; gaps and overlaps are errors.
+    #[test]
+    fn blocks_in_any_split_assemble_into_the_one_piece_scan() {
+        let test = |x: f64| Ok(((1.0..=3.3).contains(&x) || (5.55..=7.2).contains(&x), x * x));
+        let r = range(0.0, 10.0, 0.5);
+        let whole = scan(r, false, test).unwrap();
+        let n = r.grid().len();
+        for cuts in [
+            vec![],
+            vec![7],
+            vec![3, 11, 14],
+            vec![1, 2, 15, 20],
+            vec![0, 0, 21],
+        ] {
+            let mut edges = vec![0];
+            edges.extend(cuts.iter().copied());
+            edges.push(n);
+            let blocks: Vec<ScanBlock<f64>> = edges
+                .windows(2)
+                .rev()
+                .map(|w| scan_block(r, w[0]..w[1], test).unwrap())
+                .collect();
+            let assembled = assemble_scan(r, blocks).unwrap();
+            assert_eq!(assembled.intervals, whole.intervals, "cuts {cuts:?}");
+            assert_eq!(assembled.points, whole.points, "cuts {cuts:?}");
+        }
+        let gap = vec![
+            scan_block(r, 0..5, test).unwrap(),
+            scan_block(r, 6..n, test).unwrap(),
+        ];
+        let e = assemble_scan(r, gap).unwrap_err();
+        assert!(e.to_string().contains("expected one starting at 5"), "{e}");
+        let short = vec![scan_block(r, 0..5, test).unwrap()];
+        assert!(assemble_scan(r, short).is_err());
+        assert!(scan_block(r, 3..n + 1, test).is_err());
     }
 
     #[test]

@@ -105,6 +105,13 @@ impl JobRunner {
         }
     }
 
+    /// A job id no job has: for a result that comes from elsewhere (`Jobs::insert_finished`).
+    pub fn reserve_id(&mut self) -> JobId {
+        let id = self.next_id;
+        self.next_id += 1;
+        id
+    }
+
     pub fn set_web(&mut self, web: WebJobs) {
         self.backend = Backend::Web(web);
     }
@@ -254,6 +261,8 @@ pub struct JobState {
     pub running: bool,
     pub started: web_time::Instant,
     pub seconds: Option<f64>,
+    /// The file the result was read from (File > Open study), when it was not run here.
+    pub opened_from: Option<String>,
 }
 
 impl JobState {
@@ -289,6 +298,31 @@ impl Jobs {
                 running: true,
                 started: web_time::Instant::now(),
                 seconds: None,
+                opened_from: None,
+            },
+        );
+    }
+
+    /// Shows `result`, computed elsewhere (`panel-flutter study run` or `study merge`, read
+    /// from `file`), in its study's slot as a finished job, cancelling what ran there.
+    pub fn insert_finished(&mut self, study: Study, result: StudyResult, file: &str) {
+        let slot = Slot::of(&study);
+        self.cancel(slot);
+        let id = self.runner.reserve_id();
+        self.slots.insert(
+            slot,
+            JobState {
+                id,
+                study,
+                done: 1,
+                total: 1,
+                reports: 0,
+                result: Some(result),
+                error: None,
+                running: false,
+                started: web_time::Instant::now(),
+                seconds: Some(0.0),
+                opened_from: Some(file.to_string()),
             },
         );
     }

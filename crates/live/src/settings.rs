@@ -23,6 +23,8 @@ pub struct AppSettings {
     /// Length of the plotted history, tau.
     pub window_tau: f64,
     pub case_path: String,
+    /// The study file File > Open study reads (`panel-flutter study run` or `study merge`).
+    pub study_path: String,
     /// The tab shown: "live" or an explorer view (`explorer::Tab::stem`).
     pub tab: String,
 }
@@ -45,6 +47,7 @@ impl Default for AppSettings {
             camera: OrbitCamera::default(),
             window_tau: 2.0,
             case_path: "panel.toml".into(),
+            study_path: "study.json".into(),
             tab: "live".into(),
         }
     }

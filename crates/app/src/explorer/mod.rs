@@ -122,6 +122,71 @@ impl PanelApp {
         case
     }
 
+    /// Shows a study computed elsewhere (`study run`, `study merge`) in its tab, on its case:
+    /// the case and its control settings become the app's, so that the result is current.
+    pub fn show_study_file(&mut self, file: panel_flutter_core::study::StudyFile, name: &str) {
+        use panel_flutter_core::study::{StudyJob, StudyOutcome};
+        let (StudyJob::View { study }, StudyOutcome::View(result)) = (&file.spec.job, file.outcome)
+        else {
+            self.notice(
+                format!(
+                    "{name}: a {} study, which the explorer does not draw (it shows bifurcation, loci, vmax, map and placement)",
+                    file.spec.view_name()
+                ),
+                true,
+            );
+            return;
+        };
+        let tab = match study {
+            Study::Bifurcation(s) => {
+                self.explorer.bifurcation = s.clone();
+                Tab::Bifurcation
+            }
+            Study::Loci(s) => {
+                self.explorer.loci = s.clone();
+                Tab::Loci
+            }
+            Study::Vmax(s) => {
+                self.explorer.vmax = s.clone();
+                Tab::Vmax
+            }
+            Study::Map(s) => {
+                self.explorer.map = s.clone();
+                Tab::Map
+            }
+            Study::Placement(s) => {
+                self.explorer.placement = s.clone();
+                Tab::Placement
+            }
+            Study::LambdaMax { .. } => {
+                self.notice(format!("{name}: a lambda_max readout, not a view"), true);
+                return;
+            }
+        };
+        let mut case = file.spec.case.clone();
+        case.control.controller = ControllerKind::None;
+        let controller = &mut self.settings.controller;
+        controller.r = case.control.r;
+        controller.zeta = case.control.zeta;
+        controller.v_max = case.v_max();
+        controller.omega_n_scale = 1.0;
+        if let Some(slot) = tab.slot() {
+            self.explorer.job_cases.insert(slot, study_key(&case));
+        }
+        self.settings.case = case;
+        self.jobs.insert_finished(study.clone(), result, name);
+        self.explorer.tab = tab;
+        self.notice(
+            format!(
+                "opened {name} ({} study {})",
+                file.spec.view_name(),
+                file.spec_hash
+            ),
+            false,
+        );
+        self.rebuild();
+    }
+
     /// Starts a tab's study on the current case.
     pub fn start_study(&mut self, tab: Tab) {
         let (Some(study), Some(slot)) = (self.explorer.study(tab), tab.slot()) else {
@@ -351,10 +416,11 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
             let seconds = j
                 .seconds
                 .unwrap_or_else(|| j.started.elapsed().as_secs_f64());
-            ui.label(match (&j.error, j.running) {
-                (_, true) => format!("running {seconds:.0} s"),
-                (Some(e), false) => format!("{e} after {seconds:.1} s"),
-                (None, false) => format!("done in {seconds:.1} s"),
+            ui.label(match (&j.error, j.running, &j.opened_from) {
+                (_, false, Some(file)) => format!("opened from {file}"),
+                (_, true, _) => format!("running {seconds:.0} s"),
+                (Some(e), false, None) => format!("{e} after {seconds:.1} s"),
+                (None, false, None) => format!("done in {seconds:.1} s"),
             });
             let current = study_key(&app.study_case());
             if app.explorer.job_cases.get(&slot) != Some(&current) {
