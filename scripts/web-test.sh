@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The browser build, tested in headless Chromium: builds web/pkg (scripts/build-web.sh), serves
-# web/ on localhost, opens a share link and checks that
+# The browser build, tested in headless Chromium: builds the site (scripts/build-site.sh, the
+# app alone), serves it on localhost under the sub-path /panel-flutter/ (where a static host
+# such as GitHub Pages puts it), opens a share link and checks that
 #   1. the state from the link reached the app (the page title and the body's data-* hook),
 #      and the link's bad parameter raised a notice;
 #   2. the canvas is drawn: a screenshot is not blank (many colours, the plot and panel areas
@@ -11,10 +12,12 @@
 #      search's 1 % bisection tolerance with the same search run natively (the command line's
 #      scan on the app's grid: 5 % of lambda_cr);
 #   5. an explorer view opened by a link (?view=loci) runs its study in a Web Worker, reports
-#      progress and finds the same first unstable open-loop lambda as the command line.
+#      progress and finds the same first unstable open-loop lambda as the command line;
+#   6. ?lesson=2 opens the built-in lesson's second step: the page title names it, the state
+#      hook holds its lambda, and the canvas is drawn.
 # The browser runs on wall-clock time, driven over the DevTools protocol (scripts/web-drive.py).
-# Installs what it needs when missing: the wasm32 target, wasm-bindgen-cli, chromium and
-# binaryen (scripts/install-system-deps.sh --web). Fails (exit 1) when a check fails.
+# Installs what it needs when missing: chromium and binaryen (scripts/install-system-deps.sh
+# --web); the site script adds the wasm32 target and wasm-bindgen-cli. Fails (exit 1) when a check fails.
 # Writes the screenshot to target/web-test/chromium.png.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,25 +28,22 @@ rm -rf "$out"
 mkdir -p "$out"
 
 bash scripts/install-system-deps.sh --web
-rustup target list --installed | grep -q wasm32-unknown-unknown || rustup target add wasm32-unknown-unknown
-if ! wasm-bindgen --version 2>/dev/null | grep -q "0.2.130"; then
-  cargo install wasm-bindgen-cli --version 0.2.130
-fi
-bash scripts/build-web.sh
+bash scripts/build-site.sh "$out/site/panel-flutter" --no-guide
 
 port=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-python3 -m http.server --bind 127.0.0.1 -d web "$port" >"$out/server.log" 2>&1 &
+python3 -m http.server --bind 127.0.0.1 -d "$out/site" "$port" >"$out/server.log" 2>&1 &
 server=$!
 cleanup() {
   kill "$server" 2>/dev/null || true
 }
 trap cleanup EXIT
 for _ in $(seq 50); do
-  python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$port/index.html')" 2>/dev/null && break
+  python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$port/panel-flutter/index.html')" 2>/dev/null && break
   sleep 0.1
 done
 
-url="http://127.0.0.1:$port/index.html?lambda=500&controller=lqr&zeta=abc"
+site="http://127.0.0.1:$port/panel-flutter"
+url="$site/index.html?lambda=500&controller=lqr&zeta=abc"
 # Wall-clock runs driven over the DevTools protocol (scripts/web-drive.py); virtual time is not
 # used because it ran out before the wasm had compiled on a slow machine.
 # 1-3. The share link: the page logs its first live frame, then the state is read back from the
@@ -51,8 +51,12 @@ url="http://127.0.0.1:$port/index.html?lambda=500&controller=lqr&zeta=abc"
 python3 scripts/web-drive.py "$url" --timeout 400 --log "$out/chromium-start.log" --state "$out/state.json" \
   --until "panel-flutter first frame" --until "panel-flutter lambda_max lqr" --screenshot "$out/chromium.png" || true
 # 5. An explorer view opened by the link: its job runs in a Web Worker and reports back.
-python3 scripts/web-drive.py "http://127.0.0.1:$port/index.html?view=loci" --timeout 400 \
+python3 scripts/web-drive.py "$site/index.html?view=loci" --timeout 400 \
   --log "$out/chromium-view.log" --until "panel-flutter view loci" || true
+# 6. The lesson, from the sub-path's bare address (`?lesson=2`, no index.html).
+python3 scripts/web-drive.py "$site/?lesson=2" --timeout 400 --log "$out/chromium-lesson.log" \
+  --state "$out/state-lesson.json" --until "panel-flutter first frame" \
+  --screenshot "$out/chromium-lesson.png" || true
 
 # The same readout natively: the first interval of the scan on the app's grid.
 [ -x target/release/panel-flutter ] || cargo build --release
@@ -124,21 +128,37 @@ def png_pixels(path):
     return width, height, bpp, rows
 
 
+def check_drawn(name):
+    try:
+        width, height, bpp, rows = png_pixels(f"{out}/{name}")
+        colours, counts = set(), {}
+        for row in rows[::4]:
+            for x in range(0, width * bpp, 4 * bpp):
+                px = row[x : x + 3]
+                colours.add(px)
+                counts[px] = counts.get(px, 0) + 1
+        sampled = sum(counts.values())
+        flat = max(counts.values()) / sampled
+        print(f"{name} {width} x {height}: {len(colours)} colours in {sampled} samples, the commonest {100 * flat:.1f} %")
+        if len(colours) < 200 or flat > 0.9:
+            failures.append(f"{name} is blank or nearly so: the canvas was not drawn")
+    except (OSError, ValueError, TypeError) as e:
+        failures.append(f"no usable screenshot {name}: {e}")
+
+
+check_drawn("chromium.png")
+
+# 6. The lesson's step 2 from ?lesson=2 under the sub-path.
 try:
-    width, height, bpp, rows = png_pixels(f"{out}/chromium.png")
-    colours, counts = set(), {}
-    for row in rows[::4]:
-        for x in range(0, width * bpp, 4 * bpp):
-            px = row[x : x + 3]
-            colours.add(px)
-            counts[px] = counts.get(px, 0) + 1
-    sampled = sum(counts.values())
-    flat = max(counts.values()) / sampled
-    print(f"screenshot {width} x {height}: {len(colours)} colours in {sampled} samples, the commonest {100 * flat:.1f} %")
-    if len(colours) < 200 or flat > 0.9:
-        failures.append("the screenshot is blank or nearly so: the canvas was not drawn")
-except (OSError, ValueError, TypeError) as e:
-    failures.append(f"no usable screenshot: {e}")
+    lesson = json.load(open(f"{out}/state-lesson.json", encoding="utf-8"))
+except (OSError, ValueError):
+    lesson = {}
+print(f"lesson: title {lesson.get('title', '')!r}; hook: {lesson.get('data', {})}")
+if lesson.get("title") != "panel-flutter - lesson 2 - Flutter onset":
+    failures.append(f"?lesson=2: the page title is {lesson.get('title')!r}, not the lesson's step 2")
+if lesson.get("data", {}).get("lambda") != "300":
+    failures.append(f"?lesson=2: the app's state {lesson.get('data')} is not step 2's lambda = 300")
+check_drawn("chromium-lesson.png")
 
 log = open(f"{out}/chromium-start.log", encoding="utf-8", errors="replace").read()
 m = re.search(r"panel-flutter first frame at (\d+) ms", log)

@@ -792,3 +792,91 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     assert_eq!(app.settings.controller.r, case.control.r);
     harness.get_by_label_contains("opened from");
 }
+
+/// The built-in lesson as a presenter drives it: opened at step 2, stepped with the keys a
+/// clicker sends (Page Down, the right arrow, Page Up), each step's state applied and its text
+/// on the screen, the title naming the step; a lessons file loads the same way.
+#[test]
+fn a_lesson_steps_with_the_keys_a_clicker_sends() {
+    use eframe::egui;
+    use panel_flutter_live::lesson::Lesson;
+    let mut harness = egui_kittest::Harness::builder()
+        .with_size(egui::vec2(1280.0, 800.0))
+        .with_theme(egui::Theme::Light)
+        .wgpu()
+        .build_eframe(|cc| PanelApp::with_settings(cc, settings()));
+    let lesson = Lesson::builtin();
+    harness
+        .state_mut()
+        .open_lesson(lesson.clone(), 2)
+        .expect("step 2 exists");
+    harness.run_steps(3);
+    let lambda_of = |link: &str| -> f64 {
+        link.split('&')
+            .find_map(|p| p.strip_prefix("lambda="))
+            .and_then(|v| v.parse().ok())
+            .expect("the step's link sets lambda")
+    };
+    let at = |harness: &egui_kittest::Harness<'_, PanelApp>, k: usize| {
+        let app = harness.state();
+        let step = &lesson.steps[k - 1];
+        assert_eq!(app.lesson().map(|r| r.index + 1), Some(k));
+        assert_eq!(
+            app.lesson_title().as_deref(),
+            Some(format!("panel-flutter - lesson {k} - {}", step.title).as_str())
+        );
+        assert_eq!(
+            app.settings.case.aero.lambda,
+            lambda_of(&step.link),
+            "step {k}"
+        );
+        harness.get_by_label_contains(&format!("Lesson {k}/{}", lesson.steps.len()));
+        harness.get_by_label(&step.text);
+    };
+    at(&harness, 2);
+    harness.key_press(egui::Key::PageDown);
+    harness.run_steps(2);
+    at(&harness, 3);
+    harness.key_press(egui::Key::ArrowRight);
+    harness.run_steps(2);
+    at(&harness, 4);
+    assert!((harness.state().settings.t0_ratio - 0.8).abs() < 1e-12);
+    harness.key_press(egui::Key::PageUp);
+    harness.run_steps(2);
+    at(&harness, 3);
+    assert_eq!(harness.state().settings.t0_ratio, 0.0);
+    // The step with a voltage limit sets it and the controller; the next one restores them.
+    harness.state_mut().open_lesson(lesson.clone(), 6).unwrap();
+    harness.run_steps(2);
+    assert_eq!(harness.state().settings.controller.v_max, 50.0);
+    assert_eq!(
+        harness.state().settings.controller.kind,
+        ControllerKind::Lqr
+    );
+    harness.get_by_label("Next >").click();
+    harness.run_steps(2);
+    at(&harness, 7);
+    assert_eq!(harness.state().settings.controller.kind, ControllerKind::Fl);
+    assert_eq!(
+        harness.state().settings.controller.v_max,
+        Case::paper().v_max()
+    );
+    // At the last step, Next is off and the keys stay there.
+    let last = lesson.steps.len();
+    harness
+        .state_mut()
+        .open_lesson(lesson.clone(), last)
+        .unwrap();
+    harness.run_steps(2);
+    harness.key_press(egui::Key::ArrowRight);
+    harness.run_steps(2);
+    at(&harness, last);
+    assert_eq!(
+        harness.state().explorer().tab,
+        panel_flutter_app::explorer::Tab::Loci
+    );
+    harness.get_by_label("Close lesson").click();
+    harness.run_steps(2);
+    assert!(harness.state().lesson().is_none());
+    assert!(harness.state_mut().open_lesson(lesson, last + 1).is_err());
+}

@@ -33,6 +33,14 @@ pub(super) struct AppArgs {
     /// Without a GPU: draw lines and shapes without egui's anti-aliasing (faster, jagged).
     #[arg(long)]
     pub(super) plain_lines: bool,
+    /// Open the lesson at step K (1-based; the built-in lesson unless --lessons): each step is
+    /// a state with a few sentences; the arrow keys and Page Up/Down step through.
+    #[arg(long, value_name = "K")]
+    pub(super) lesson: Option<usize>,
+    /// A lessons file (TOML: a title and [[step]] tables with title, link and text) instead
+    /// of the built-in lesson; starts at step 1 unless --lesson says otherwise.
+    #[arg(long, value_name = "FILE.toml")]
+    pub(super) lessons: Option<PathBuf>,
 }
 
 pub(super) fn run_app(args: AppArgs) -> Result<()> {
@@ -46,7 +54,28 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         bench_during,
         presentation,
         plain_lines,
+        lesson,
+        lessons,
     } = args;
+    let lesson = match (lesson, lessons) {
+        (None, None) => None,
+        (step, file) => {
+            let lesson = match &file {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path)
+                        .with_context(|| format!("cannot read lessons file {}", path.display()))?;
+                    panel_flutter_live::lesson::Lesson::from_toml(&text)
+                        .with_context(|| format!("--lessons {}", path.display()))?
+                }
+                None => panel_flutter_live::lesson::Lesson::builtin(),
+            };
+            let step = step.unwrap_or(1);
+            lesson
+                .step(step)
+                .map_err(|e| anyhow::anyhow!("--lesson = {step}: {e}"))?;
+            Some((lesson, step))
+        }
+    };
     if json && bench_frames.is_none() {
         bail!("--json applies to --bench-frames only");
     }
@@ -92,6 +121,7 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
             AppStart {
                 presentation,
                 plain_lines,
+                lesson,
             },
         );
     };
@@ -104,6 +134,7 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         AppStart {
             presentation,
             plain_lines,
+            lesson,
         },
     )?;
     let measured = result
@@ -136,6 +167,8 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
 pub(super) struct AppStart {
     presentation: bool,
     plain_lines: bool,
+    /// A lesson and the step (1-based) to open it at.
+    lesson: Option<(panel_flutter_live::lesson::Lesson, usize)>,
 }
 
 /// Plot window of `app --bench-frames` unless --plot-window-tau says otherwise.
@@ -196,6 +229,11 @@ pub(super) fn start_app(
             }
             if start.presentation {
                 app.set_presentation(true);
+            }
+            if let Some((lesson, step)) = start.lesson {
+                if let Err(e) = app.open_lesson(lesson, step) {
+                    app.push_notice(e, true);
+                }
             }
             Ok(Box::new(app))
         }),

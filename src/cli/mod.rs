@@ -208,6 +208,8 @@ pub fn run() -> Result<()> {
         bench_during: None,
         presentation: false,
         plain_lines: false,
+        lesson: None,
+        lessons: None,
     }));
     match command {
         Command::App(args) => app::run_app(args),

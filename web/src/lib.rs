@@ -117,7 +117,10 @@ mod entry {
         fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
             self.inner.ui(ui, frame);
             // The title first: the test reads it back once the first frame is reported.
-            let title = share::title(&self.inner.settings);
+            let title = self
+                .inner
+                .lesson_title()
+                .unwrap_or_else(|| share::title(&self.inner.settings));
             if title != self.title {
                 if let Some(document) = web_sys::window().and_then(|w| w.document()) {
                     document.set_title(&title);
@@ -392,6 +395,20 @@ mod entry {
                         let mut app = PanelApp::with_settings(cc, settings);
                         app.set_web_files(web_files());
                         app.set_web_jobs(web_jobs());
+                        let mut notices = notices;
+                        // `?lesson=K`: the built-in lesson from step K (its state replaces the
+                        // rest of the link).
+                        match share::lesson_step(&query) {
+                            Some(Ok(k)) => {
+                                if let Err(e) = app
+                                    .open_lesson(panel_flutter_live::lesson::Lesson::builtin(), k)
+                                {
+                                    notices.push(e);
+                                }
+                            }
+                            Some(Err(e)) => notices.push(e),
+                            None => {}
+                        }
                         let link_notices = notices.len();
                         for n in notices {
                             app.push_notice(n, true);

@@ -6,6 +6,7 @@ pub mod controls;
 pub mod explorer;
 pub mod files;
 pub mod frame_bench;
+pub mod lesson_panel;
 pub mod observer_panel;
 pub mod plots;
 pub mod presentation;
@@ -114,6 +115,10 @@ pub struct PanelApp {
     presentation_zoom_pending: bool,
     zoom_before_presentation: Option<f32>,
     adapter: String,
+    /// The lesson being stepped through, if any.
+    lesson: Option<panel_flutter_live::lesson::LessonRun>,
+    /// The window title last sent (a lesson's step), so that it is sent on change only.
+    window_title: Option<String>,
 }
 
 impl PanelApp {
@@ -221,6 +226,8 @@ impl PanelApp {
             presentation_zoom_pending: false,
             zoom_before_presentation: None,
             adapter,
+            lesson: None,
+            window_title: None,
         }
     }
 
@@ -624,6 +631,9 @@ impl eframe::App for PanelApp {
         }
         egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
         egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
+        if self.lesson.is_some() {
+            egui::Panel::bottom("lesson").show(ui, |ui| self.lesson_ui(ui));
+        }
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(340.0)
@@ -667,6 +677,7 @@ impl PanelApp {
         if ctx.memory(|m| m.focused().is_some()) {
             return;
         }
+        self.lesson_keys(ctx);
         let (shot, pause, kick, reset, present, escape) = ctx.input(|i| {
             (
                 i.key_pressed(egui::Key::F12),

@@ -4,6 +4,7 @@
 //! share links ([`share`]). No UI crate: the app draws what this crate computes.
 
 pub mod jobs;
+pub mod lesson;
 pub mod settings;
 pub mod share;
 pub mod tab;

@@ -103,7 +103,8 @@ pub fn decode(query: &str, base: &AppSettings) -> (AppSettings, Vec<String>) {
     for (key, value) in &pairs {
         let v = value.as_str();
         match key.as_str() {
-            "preset" => {}
+            // Handled by `lesson_step`: the lesson's step sets the rest.
+            "preset" | "lesson" => {}
             "lambda" => {
                 if let Some(x) = number(key, v, LAMBDA, &mut notices) {
                     s.case.aero.lambda = x;
@@ -215,6 +216,24 @@ fn percent_decode(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
+/// The built-in lesson's step a link opens (`lesson=K`, K from 1), or why the parameter is
+/// ignored; None when the link names no lesson.
+pub fn lesson_step(query: &str) -> Option<Result<usize, String>> {
+    let query = query.strip_prefix('?').unwrap_or(query);
+    let value = query
+        .split('&')
+        .filter_map(|p| p.split_once('='))
+        .find(|(k, _)| percent_decode(k) == "lesson")
+        .map(|(_, v)| percent_decode(v))?;
+    let steps = crate::lesson::Lesson::builtin().steps.len();
+    Some(match value.parse::<usize>() {
+        Ok(k) if (1..=steps).contains(&k) => Ok(k),
+        _ => Err(format!(
+            "link parameter `lesson={value}` ignored: expected a step from 1 to {steps}"
+        )),
+    })
+}
+
 /// The page title of a state, in words: `panel-flutter - lambda 500 - LQR`.
 pub fn title(settings: &AppSettings) -> String {
     let controller = match settings.controller.kind {
@@ -260,6 +279,16 @@ mod tests {
             title(&back),
             "panel-flutter - lambda 512 - feedback linearisation"
         );
+    }
+
+    #[test]
+    fn a_link_names_a_lesson_step() {
+        assert_eq!(lesson_step("?lambda=3&lesson=2"), Some(Ok(2)));
+        assert_eq!(lesson_step("lambda=3"), None);
+        let e = lesson_step("lesson=99").unwrap().unwrap_err();
+        assert!(e.contains("lesson=99") && e.contains("from 1 to"), "{e}");
+        let (_, notices) = decode("lesson=2&lambda=300", &AppSettings::default());
+        assert!(notices.is_empty(), "{notices:?}");
     }
 
     #[test]
