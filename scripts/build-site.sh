@@ -10,12 +10,21 @@
 # wasm-opt shrinks the module when present (scripts/install-system-deps.sh --web); the guide
 # needs mdbook (cargo install mdbook).
 set -euo pipefail
-cd "$(dirname "$0")/.."
 if [ $# -lt 1 ] || [ "${1#-}" != "$1" ]; then
   echo "usage: $0 DIR [--no-guide]" >&2
   exit 2
 fi
-dir=$1
+# DIR as the caller means it, before the script moves to the repository.
+case $1 in
+  /*) dir=$1 ;;
+  *) dir=$(pwd)/$1 ;;
+esac
+cd "$(dirname "$0")/.."
+# DIR is replaced whole: only an earlier site (it has the marker) or a new folder.
+if [ -e "$dir" ] && ! [ -f "$dir/.nojekyll" ]; then
+  echo "$0: $dir exists and is not a site this script built (no .nojekyll): choose another DIR or remove it" >&2
+  exit 2
+fi
 guide=yes
 case ${2:-} in
   "") ;;
@@ -35,9 +44,10 @@ bash scripts/build-web.sh
 mkdir -p "$(dirname "$dir")"
 staging=$(mktemp -d "$(dirname "$dir")/.site.XXXXXX")
 trap 'rm -rf "$staging"' EXIT
+# mktemp makes it private; a static server may run as another user.
+chmod 755 "$staging"
 cp web/index.html web/study-worker.js "$staging/"
-mkdir "$staging/pkg"
-cp web/pkg/panel_flutter_web.js web/pkg/panel_flutter_web_bg.wasm "$staging/pkg/"
+cp -r web/pkg "$staging/pkg"
 if [ $guide = yes ]; then
   mdbook build docs --dest-dir "$(cd "$staging" && pwd)/guide"
 fi

@@ -10,16 +10,17 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 out=$root/target/slurm-test
-rm -rf "$out"
-mkdir -p "$out"
 start_s=$(date +%s)
 if [ "$(id -u)" -eq 0 ]; then as_root=(); else as_root=(sudo); fi
+# The daemons of an earlier run (as root) left files of theirs in it.
+"${as_root[@]}" rm -rf "$out"
+mkdir -p "$out"
 
 if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
   "${as_root[@]}" apt-get update -q
   DEBIAN_FRONTEND=noninteractive "${as_root[@]}" apt-get install -y -q --no-install-recommends slurm-wlm munge
 fi
-[ -x target/release/panel-flutter ] || cargo build --release
+cargo build --release
 bin=$root/target/release/panel-flutter
 
 host=$(hostname -s)
@@ -97,7 +98,8 @@ for _ in $(seq 600); do
   case $state in
     COMPLETED) break ;;
     FAILED | CANCELLED | TIMEOUT | NODE_FAIL | OUT_OF_MEMORY)
-      echo "slurm-test: merge job $merge_job $state" >&2
+      # CANCELLED: an array task failed and the merge's dependency can never be met.
+      echo "slurm-test: merge job $merge_job $state; the tasks' logs:" >&2
       cat "$out"/run/pf-*.log >&2 || true
       exit 1
       ;;

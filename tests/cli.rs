@@ -1389,6 +1389,24 @@ fn study_shards_merge_into_the_unsharded_run() {
         &["other-2.json", "map-0.json", "different specs"],
     );
     merge_fails(&["map.json"], &["map.json", "not a study part"]);
+    let (ok, _, err) = panel(&[
+        "study",
+        "merge",
+        &path("map-0.json"),
+        &path("map-1.json"),
+        &path("map-2.json"),
+        "--out",
+        &path("map-1.json"),
+    ]);
+    assert!(!ok && err.contains("one of the parts"), "{err}");
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&read("map-1.json")).unwrap()["complete"],
+        true
+    );
+    assert_fails_naming(
+        &argv(&with(&["--shard", "0/5", "--out", &path("x.json")])),
+        &["--shard", "at most 4 shards"],
+    );
     assert_fails_naming(
         &argv(&with(&["--shard", "3/3", "--out", &path("x.json")])),
         &["--shard", "shard 3 does not exist in 3"],
@@ -1472,16 +1490,11 @@ fn study_shards_merge_into_the_unsharded_run() {
     ]);
     assert_eq!(read("scan-merged.json"), read("scan.json"));
     let merged: serde_json::Value = serde_json::from_str(&read("scan-merged.json")).unwrap();
-    let direct = json(&[
-        "lambda-max",
-        "--controller",
-        "lqr",
-        "--resolution",
-        "150",
-        "--lambda-to",
-        "900",
-        "--json",
-    ]);
+    // The same flags after `--view lambda-max`, given to `lambda-max` itself.
+    let mut direct_args = vec!["lambda-max"];
+    direct_args.extend_from_slice(&scan[2..]);
+    direct_args.push("--json");
+    let direct = json(&direct_args);
     let mut outcome = merged["outcome"].clone();
     outcome.as_object_mut().unwrap().remove("kind");
     assert_eq!(

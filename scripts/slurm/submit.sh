@@ -7,7 +7,9 @@
 # time limit) go in SBATCH_* environment variables, e.g. SBATCH_PARTITION=short.
 # PANEL_FLUTTER names the binary (default: panel-flutter on PATH, else target/release/).
 # Prints the two job ids; the result is OUT_DIR/study.json (draw it with
-# `panel-flutter render --from OUT_DIR/study.json --out map.png`).
+# `panel-flutter render --from OUT_DIR/study.json --out map.png`). A failed shard cancels the
+# merge: resubmit it (sbatch --array=K scripts/slurm/study-array.sbatch OUT_DIR N BINARY; it
+# resumes its part), then the merge (sbatch scripts/slurm/study-merge.sbatch OUT_DIR N BINARY).
 set -euo pipefail
 if [ $# -lt 3 ]; then
   echo "usage: $0 N OUT_DIR STUDY_FLAGS... (e.g. $0 8 runs/map --view map)" >&2
@@ -34,6 +36,7 @@ out_dir=$(cd "$out_dir" && pwd)
 printf '%s\n' "$@" >"$out_dir/study-args"
 array=$(sbatch --parsable --chdir="$out_dir" --array="0-$((shards - 1))" \
   "$here/study-array.sbatch" "$out_dir" "$shards" "$bin")
-merge=$(sbatch --parsable --chdir="$out_dir" --dependency="afterok:${array%%;*}" \
+# --kill-on-invalid-dep: a failed shard cancels the merge instead of leaving it pending.
+merge=$(sbatch --parsable --chdir="$out_dir" --dependency="afterok:${array%%;*}" --kill-on-invalid-dep=yes \
   "$here/study-merge.sbatch" "$out_dir" "$shards" "$bin")
 echo "array job ${array%%;*} ($shards shards), merge job ${merge%%;*}: $out_dir/study.json"

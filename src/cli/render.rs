@@ -2,6 +2,26 @@
 
 use super::*;
 
+/// What an explorer view computes: the flags `render --view` and `study run` share.
+#[derive(Args, Clone)]
+pub(super) struct StudyFlags {
+    /// lambda grid of bifurcation and loci, START:STOP:STEP (default 0:1500:25 and 0:1200:5).
+    #[arg(long, value_name = "START:STOP:STEP")]
+    pub(super) lambda: Option<String>,
+    /// Simulated time per lambda of the bifurcation view, tau.
+    #[arg(long, default_value_t = 150.0)]
+    pub(super) duration_tau: f64,
+    /// Leave the suppressible intervals out of the bifurcation view (faster).
+    #[arg(long)]
+    pub(super) no_intervals: bool,
+    /// Voltage limits of vmax and map, comma-separated (V).
+    #[arg(long, value_name = "V,V,...")]
+    pub(super) v_max: Option<String>,
+    /// T0 / T0_cr rows of map, comma-separated.
+    #[arg(long, value_name = "R,R,...")]
+    pub(super) t0_ratio: Option<String>,
+}
+
 /// The arguments of `render`.
 #[derive(Args)]
 pub(super) struct RenderArgs {
@@ -9,9 +29,10 @@ pub(super) struct RenderArgs {
     case: CaseArgs,
     #[arg(long)]
     out: PathBuf,
-    /// panel, bifurcation, loci, vmax, map, modes or placement.
-    #[arg(long, value_enum, default_value_t = RenderView::Panel)]
-    view: RenderView,
+    /// panel (the default), bifurcation, loci, vmax, map, modes or placement; with --from, the
+    /// file's view.
+    #[arg(long, value_enum)]
+    view: Option<RenderView>,
     /// The view's numbers as CSV (explorer views).
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -19,21 +40,8 @@ pub(super) struct RenderArgs {
     /// --view defaults to the file's.
     #[arg(long, value_name = "F.json")]
     from: Option<PathBuf>,
-    /// lambda grid of bifurcation and loci, START:STOP:STEP (default 0:1500:25 and 0:1200:5).
-    #[arg(long, value_name = "START:STOP:STEP")]
-    lambda: Option<String>,
-    /// Simulated time per lambda of the bifurcation view, tau.
-    #[arg(long, default_value_t = 150.0)]
-    duration_tau: f64,
-    /// Leave the suppressible intervals out of the bifurcation view (faster).
-    #[arg(long)]
-    no_intervals: bool,
-    /// Voltage limits of vmax and map, comma-separated (V).
-    #[arg(long, value_name = "V,V,...")]
-    v_max: Option<String>,
-    /// T0 / T0_cr rows of map, comma-separated.
-    #[arg(long, value_name = "R,R,...")]
-    t0_ratio: Option<String>,
+    #[command(flatten)]
+    study: StudyFlags,
     /// Loops of the loci view: any of open, lqr, fl, comma-separated.
     #[arg(long, default_value = "open,lqr")]
     loops: String,
@@ -75,11 +83,14 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         view: render_view,
         csv,
         from,
-        lambda,
-        duration_tau,
-        no_intervals,
-        v_max,
-        t0_ratio,
+        study:
+            StudyFlags {
+                lambda,
+                duration_tau,
+                no_intervals,
+                v_max,
+                t0_ratio,
+            },
         loops,
         complex_plane,
         width,
@@ -137,6 +148,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
                 .iter()
                 .find(|(_, given)| *given)
                 .map(|(flag, _)| *flag)
+                .or((duration_tau != 150.0).then_some("--duration-tau"))
                 .or(controller.is_some().then_some("--controller"))
                 .or(case
                     .changes_the_case()
@@ -144,7 +156,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
             let (file, view) = study_file_view(&path, render_view, changed)?;
             (Some(file), view)
         }
-        None => (None, render_view),
+        None => (None, render_view.unwrap_or(RenderView::Panel)),
     };
     if render_view != RenderView::Panel {
         if time_tau != 0.0 {
@@ -274,7 +286,7 @@ pub(super) fn parse_grid(flag: &str, text: &str) -> Result<(f64, f64, f64)> {
 /// what was computed, which is an error.
 fn study_file_view(
     path: &Path,
-    view: RenderView,
+    view: Option<RenderView>,
     changed: Option<&str>,
 ) -> Result<(panel_flutter_core::study::StudyFile, RenderView)> {
     let file = super::study::read_study_file(path)?;
@@ -296,7 +308,7 @@ fn study_file_view(
             path.display()
         ),
     };
-    if view != RenderView::Panel && view != drawn {
+    if let Some(view) = view.filter(|v| *v != drawn) {
         bail!(
             "--view {}: {} holds a {found} study (give --view {found}, or leave --view out)",
             view.name(),

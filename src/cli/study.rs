@@ -1,7 +1,7 @@
 //! `study run` and `study merge`: a study as independent shards for a batch engine, and the
 //! parts put back together (see `panel_flutter_core::study`).
 
-use super::render::{explorer_study, view_controller, RenderView, ViewOptions};
+use super::render::{explorer_study, view_controller, RenderView, StudyFlags, ViewOptions};
 use super::*;
 use panel_flutter_core::explorer::{StudyControl, StudyProgress};
 use panel_flutter_core::study::{
@@ -56,21 +56,8 @@ pub(super) struct StudyRunArgs {
     /// Replace --out when it holds another study (otherwise an error: nothing is overwritten).
     #[arg(long)]
     force: bool,
-    /// lambda grid of bifurcation and loci, START:STOP:STEP (default 0:1500:25 and 0:1200:5).
-    #[arg(long, value_name = "START:STOP:STEP")]
-    lambda: Option<String>,
-    /// Simulated time per lambda of the bifurcation view, tau.
-    #[arg(long, default_value_t = 150.0)]
-    duration_tau: f64,
-    /// Leave the suppressible intervals out of the bifurcation view.
-    #[arg(long)]
-    no_intervals: bool,
-    /// Voltage limits of vmax and map, comma-separated (V).
-    #[arg(long, value_name = "V,V,...")]
-    v_max: Option<String>,
-    /// T0 / T0_cr rows of map, comma-separated.
-    #[arg(long, value_name = "R,R,...")]
-    t0_ratio: Option<String>,
+    #[command(flatten)]
+    study: StudyFlags,
     /// none, lqr or fl (as `render --view`; lambda-max and convergence: default the case's,
     /// else lqr).
     #[arg(long)]
@@ -151,10 +138,10 @@ impl StudyRunArgs {
     /// The spec from the flags; a flag the chosen study does not use is an error.
     fn spec(&self) -> Result<StudySpec> {
         let view_flags = [
-            ("--lambda", self.lambda.is_some()),
-            ("--no-intervals", self.no_intervals),
-            ("--v-max", self.v_max.is_some()),
-            ("--t0-ratio", self.t0_ratio.is_some()),
+            ("--lambda", self.study.lambda.is_some()),
+            ("--no-intervals", self.study.no_intervals),
+            ("--v-max", self.study.v_max.is_some()),
+            ("--t0-ratio", self.study.t0_ratio.is_some()),
         ];
         let scan_flags = [
             ("--lambda-to", self.lambda_to.is_some()),
@@ -187,11 +174,11 @@ impl StudyRunArgs {
                 .case
                 .resolve_with_controller(self.controller.as_deref())?;
             let options = ViewOptions {
-                lambda: self.lambda.clone(),
-                duration_tau: self.duration_tau,
-                intervals: !self.no_intervals,
-                v_max: self.v_max.clone(),
-                t0_ratio: self.t0_ratio.clone(),
+                lambda: self.study.lambda.clone(),
+                duration_tau: self.study.duration_tau,
+                intervals: !self.study.no_intervals,
+                v_max: self.study.v_max.clone(),
+                t0_ratio: self.study.t0_ratio.clone(),
                 loops: "open,lqr".into(),
                 complex_plane: false,
                 controller: self.controller.clone(),
@@ -208,7 +195,7 @@ impl StudyRunArgs {
                 &view_flags,
                 "lambda-max or convergence (it is one of the explorer views)",
             )?;
-            if self.duration_tau != 150.0 {
+            if self.study.duration_tau != 150.0 {
                 bail!("--duration-tau: a setting of --view bifurcation only");
             }
             let mut case = self
@@ -476,6 +463,17 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
 }
 
 fn merge(args: StudyMergeArgs) -> Result<()> {
+    let same_file = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    };
+    if let Some(part) = args.parts.iter().find(|p| same_file(p, &args.out)) {
+        bail!(
+            "--out {}: that is one of the parts ({}); the merged study goes to a file of its own",
+            args.out.display(),
+            part.display()
+        );
+    }
     let parts: Vec<(String, StudyPart)> = args
         .parts
         .iter()

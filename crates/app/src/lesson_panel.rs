@@ -39,7 +39,17 @@ impl PanelApp {
 
     fn apply_lesson_step(&mut self) {
         let Some(run) = &self.lesson else { return };
-        let (settings, notices) = run.settings(&self.settings);
+        // Every step from the same base, so that a step shows the same state however it was
+        // reached: the defaults, with the user's own playback, view style and files.
+        let base = AppSettings {
+            playback: self.settings.playback,
+            view: self.settings.view,
+            window_tau: self.settings.window_tau,
+            case_path: self.settings.case_path.clone(),
+            study_path: self.settings.study_path.clone(),
+            ..AppSettings::default()
+        };
+        let (settings, notices) = run.settings(&base);
         for n in notices {
             self.notice(n, true);
         }
@@ -60,7 +70,14 @@ impl PanelApp {
         self.settings.tab = new.tab.clone();
         self.explorer.tab = explorer::Tab::from_stem(&new.tab).unwrap_or(explorer::Tab::Live);
         self.apply_controller_settings(new.controller.clone());
-        if model_of(&new.case) != model_of(&self.settings.case) {
+        // The Model controls edit the case before they rebuild, so the running model is asked
+        // too: another case, or a model built from something else, is rebuilt.
+        let mut as_running = new.case.clone();
+        as_running.thermal.t0 = self.settings.case.thermal.t0;
+        let stale = self
+            .model()
+            .is_some_and(|m| !m.built.is_model_of(&as_running));
+        if stale || model_of(&new.case) != model_of(&self.settings.case) {
             self.settings.case = new.case;
             self.settings.t0_ratio = new.t0_ratio;
             // T0 follows once the new model reports its T0_cr.

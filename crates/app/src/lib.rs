@@ -119,6 +119,9 @@ pub struct PanelApp {
     lesson: Option<panel_flutter_live::lesson::LessonRun>,
     /// The window title last sent (a lesson's step), so that it is sent on change only.
     window_title: Option<String>,
+    /// An absolute T0 (C) to turn into the slider's T0/T0_cr once the model being built
+    /// reports T0_cr (a study file's case).
+    pending_t0: Option<f64>,
 }
 
 impl PanelApp {
@@ -228,6 +231,7 @@ impl PanelApp {
             adapter,
             lesson: None,
             window_title: None,
+            pending_t0: None,
         }
     }
 
@@ -373,6 +377,12 @@ impl PanelApp {
                         ),
                         false,
                     );
+                    // A study file's case brings an absolute T0: the slider's ratio from it.
+                    if let (Some(t0), Some(t_cr)) = (self.pending_t0.take(), t_cr) {
+                        if t_cr > 0.0 {
+                            self.settings.t0_ratio = t0 / t_cr;
+                        }
+                    }
                     self.model = Some(info);
                     self.send_t0();
                 }

@@ -551,8 +551,15 @@ enum PlanKind {
 impl<'a> StudyPlan<'a> {
     /// Checks the study's settings and lays out its units.
     pub fn new(built: &'a BuiltCase, case: &'a Case, study: &'a Study) -> Result<StudyPlan<'a>> {
-        let lambda_cr =
-            crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?.map(|f| f.lambda_cr);
+        // Only the views that draw lambda_cr need it: the others work on a base case that is
+        // unstable at rest (T0 beyond buckling), where the boundary is undefined.
+        let lambda_cr = match study {
+            Study::Bifurcation(_) | Study::Loci(_) | Study::Vmax(_) => {
+                crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+                    .map(|f| f.lambda_cr)
+            }
+            _ => None,
+        };
         let kind = match study {
             Study::Bifurcation(spec) => {
                 let lambdas = lambda_grid(spec.lambda_from, spec.lambda_to, spec.lambda_step)?;
@@ -784,6 +791,51 @@ impl<'a> StudyPlan<'a> {
         }
     }
 
+    /// Whether `unit` is a result for unit `index` of this plan (a sweep may be partial).
+    fn fits(&self, index: usize, unit: &UnitResult) -> bool {
+        match (&self.kind, self.study, unit) {
+            (
+                PlanKind::Bifurcation {
+                    lambdas, sweeps, ..
+                },
+                _,
+                UnitResult::Sweep(b),
+            ) => {
+                sweeps.get(index) == Some(&(b.controller, b.direction))
+                    && b.points.len() <= lambdas.len()
+            }
+            (
+                PlanKind::Bifurcation {
+                    sweeps, intervals, ..
+                },
+                _,
+                UnitResult::Intervals(i),
+            ) => {
+                index >= sweeps.len() && intervals.get(index - sweeps.len()) == Some(&i.controller)
+            }
+            (PlanKind::Loci { lambdas }, _, UnitResult::LociRoots { lambda, loops }) => {
+                lambdas.get(index) == Some(lambda)
+                    && loops.len() == loci_names(&self.built.modal).len()
+                    && loops.iter().all(|l| l.len() == self.built.modal.n)
+            }
+            (
+                PlanKind::Vmax { points },
+                Study::Vmax(spec),
+                UnitResult::VmaxPoint { curve, point },
+            ) => points
+                .get(index)
+                .is_some_and(|&(c, i)| c == *curve && spec.v_max.get(i) == Some(&point.v_max_v)),
+            (PlanKind::Map { cells, .. }, _, UnitResult::MapCell { row, column, .. }) => {
+                cells.get(index) == Some(&(*row, *column))
+            }
+            (PlanKind::Placement { candidates }, _, UnitResult::Placement(c)) => candidates
+                .get(index)
+                .is_some_and(|(label, patch)| *label == c.label && *patch == c.patch),
+            (PlanKind::LambdaMax, _, UnitResult::LambdaMax { .. }) => index == 0,
+            _ => false,
+        }
+    }
+
     /// The study's result from the units in hand (`None`: not run yet): the whole result when
     /// every unit is in, else what the app shows so far.
     pub fn assemble(&self, units: &[Option<UnitResult>]) -> Result<StudyResult> {
@@ -800,6 +852,17 @@ impl<'a> StudyPlan<'a> {
                 "units",
                 units.len(),
                 format!("{} (the study's units)", self.unit_count()),
+            ));
+        }
+        if let Some(i) = units
+            .iter()
+            .enumerate()
+            .position(|(i, u)| u.as_ref().is_some_and(|u| !self.fits(i, u)))
+        {
+            return Err(PanelError::field(
+                "unit",
+                i,
+                "a result for the unit the study has in that place (another study's, or edited?)",
             ));
         }
         let present = units

@@ -132,6 +132,10 @@ pub struct ScanBlock<T> {
     /// Grid indices `first..first + points.len()`.
     pub first: usize,
     pub points: Vec<ScanPoint<T>>,
+    /// The outcome at the grid point after the block (None at the end of the grid), which the
+    /// next block's first point must repeat: blocks computed differently do not assemble.
+    #[serde(default)]
+    pub next_passes: Option<bool>,
     pub boundaries: Vec<RefinedBoundary<T>>,
 }
 
@@ -196,12 +200,15 @@ where
     };
     let mut points: Vec<ScanPoint<T>> = par_map(&grid[with_next.clone()], &|l: &f64| evaluate(*l))?;
     let boundaries = refine_boundaries(&range, &points, &evaluate)?;
-    if with_next.end > block.end {
-        points.pop();
-    }
+    let next_passes = if with_next.end > block.end {
+        points.pop().map(|p| p.passes)
+    } else {
+        None
+    };
     Ok(ScanBlock {
         first: block.start,
         points,
+        next_passes,
         boundaries,
     })
 }
@@ -209,12 +216,13 @@ where
 /// The scan from its blocks (any order): the same result `scan` gives in one piece. The
 /// blocks must cover the grid exactly once.
 pub fn assemble_scan<T>(range: ScanRange, mut blocks: Vec<ScanBlock<T>>) -> Result<ScanResult<T>> {
-    let grid_len = range.grid().len();
+    let grid = range.grid();
+    let grid_len = grid.len();
     // An empty block (a shard that owns no grid point) holds nothing to place.
     blocks.retain(|b| !b.points.is_empty());
     blocks.sort_by_key(|b| b.first);
     let mut next = 0;
-    for b in &blocks {
+    for (k, b) in blocks.iter().enumerate() {
         if b.first != next {
             return Err(PanelError::field(
                 "scan blocks",
@@ -222,7 +230,28 @@ pub fn assemble_scan<T>(range: ScanRange, mut blocks: Vec<ScanBlock<T>>) -> Resu
                 format!("blocks that cover grid points 0..{grid_len} once, in turn (expected one starting at {next})"),
             ));
         }
+        for (i, p) in b.points.iter().enumerate() {
+            if grid.get(b.first + i) != Some(&p.lambda) {
+                return Err(PanelError::field(
+                    "scan blocks",
+                    format!("lambda {} at grid point {}", p.lambda, b.first + i),
+                    "the grid of this scan (the blocks come from another scan or another build)",
+                ));
+            }
+        }
         next += b.points.len();
+        // The block's look-ahead must be what the next block found there.
+        let after = blocks
+            .get(k + 1)
+            .and_then(|n| n.points.first())
+            .map(|p| p.passes);
+        if after.is_some() && b.next_passes != after {
+            return Err(PanelError::field(
+                "scan blocks",
+                format!("grid point {next} seen as {:?} and as {:?}", b.next_passes, after),
+                "the same outcome in both blocks (the blocks come from different builds or machines)",
+            ));
+        }
     }
     if next != grid_len {
         return Err(PanelError::field(
@@ -353,13 +382,14 @@ fn intervals_from(
     intervals
 }
 
+/// Threads a scan evaluates its points on (1 on the web).
 #[cfg(not(target_arch = "wasm32"))]
-fn worker_count() -> usize {
+pub fn worker_count() -> usize {
     rayon::current_num_threads().max(1)
 }
 
 #[cfg(target_arch = "wasm32")]
-fn worker_count() -> usize {
+pub fn worker_count() -> usize {
     1
 }
 
@@ -467,6 +497,14 @@ mod tests {
         assert!(e.to_string().contains("expected one starting at 5"), "{e}");
         let short = vec![scan_block(r, 0..5, test).unwrap()];
         assert!(assemble_scan(r, short).is_err());
+        // A block whose look-ahead disagrees with the next block (another build) is refused.
+        let mut odd = vec![
+            scan_block(r, 0..3, test).unwrap(),
+            scan_block(r, 3..n, test).unwrap(),
+        ];
+        odd[0].next_passes = odd[0].next_passes.map(|p| !p);
+        let e = assemble_scan(r, odd).unwrap_err();
+        assert!(e.to_string().contains("grid point 3"), "{e}");
         assert!(scan_block(r, 3..n + 1, test).is_err());
     }
 

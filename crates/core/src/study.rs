@@ -33,7 +33,12 @@ pub const STUDY_FORMAT: &str = "panel-flutter study";
 /// Bumped when the files change shape; parts of another version do not merge.
 pub const FORMAT_VERSION: u32 = 1;
 
-/// Grid points a lambda_max shard runs between two checkpoints. Each block also evaluates the
+/// This program's version, as parts record it.
+pub fn program_version() -> String {
+    format!("panel-flutter {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// Grid points a lambda_max shard runs between two checkpoints (at least two per thread). Each block also evaluates the
 /// point after its last (to see a boundary there), so larger blocks waste less.
 const LAMBDA_MAX_CHECKPOINT_POINTS: usize = 16;
 
@@ -175,6 +180,9 @@ pub enum PartUnits {
 pub struct StudyPart {
     pub format: String,
     pub version: u32,
+    /// The program that computed it (`CARGO_PKG_VERSION`): parts of different versions do not
+    /// merge, since their numbers need not agree.
+    pub program: String,
     pub spec_hash: String,
     pub shard: Shard,
     /// The study's units in all (of every shard).
@@ -234,11 +242,27 @@ pub fn shard_units(
         }
         StudyJob::Convergence { counts, .. } => counts.len(),
     };
+    check_shard_count(shard, total)?;
     let owned = match &spec.job {
         StudyJob::LambdaMax { .. } => shard.block(total).collect(),
         _ => shard.strided(total),
     };
     Ok((total, owned))
+}
+
+/// More shards than units would leave some with nothing to do.
+fn check_shard_count(shard: Shard, total: usize) -> Result<()> {
+    if shard.count > total.max(1) {
+        return Err(PanelError::field(
+            "--shard",
+            format!("{}/{}", shard.index, shard.count),
+            format!(
+                "at most {} shards: the study has {total} units",
+                total.max(1)
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Checks a spec before it runs anywhere: the case, the job's settings.
@@ -349,7 +373,10 @@ pub fn run_shard(
     };
     let (units_total, units_owned) = match (&built, &spec.job) {
         (Some(b), _) => shard_units(b, spec, shard)?,
-        (None, StudyJob::Convergence { counts, .. }) => (counts.len(), shard.strided(counts.len())),
+        (None, StudyJob::Convergence { counts, .. }) => {
+            check_shard_count(shard, counts.len())?;
+            (counts.len(), shard.strided(counts.len()))
+        }
         (None, _) => {
             return Err(PanelError::Study(
                 "internal: no model built for the study".into(),
@@ -364,6 +391,7 @@ pub fn run_shard(
     let mut part = StudyPart {
         format: PART_FORMAT.into(),
         version: FORMAT_VERSION,
+        program: program_version(),
         spec_hash: hash,
         shard,
         units_total,
@@ -407,7 +435,8 @@ pub fn run_shard(
             }
             while next < owned.end {
                 control.check_cancelled()?;
-                let end = (next + LAMBDA_MAX_CHECKPOINT_POINTS).min(owned.end);
+                let points = LAMBDA_MAX_CHECKPOINT_POINTS.max(2 * crate::scan::worker_count());
+                let end = (next + points).min(owned.end);
                 let block = lambda_max_block(built, case, &options, next..end, &|_| {})?;
                 if let PartUnits::LambdaMax { blocks } = &mut part.results {
                     blocks.push(block);
@@ -484,6 +513,12 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
                 p.spec_hash
             )));
         }
+        if p.program != first.program {
+            return Err(PanelError::Study(format!(
+                "{name} was computed by {} but {first_name} by {}: parts of different programs do not merge",
+                p.program, first.program
+            )));
+        }
         if p.shard.count != first.shard.count {
             return Err(PanelError::Study(format!(
                 "{name} is shard {}/{} but {first_name} is shard {}/{}: the parts come from different splits",
@@ -498,6 +533,7 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
         }
     }
     let count = first.shard.count;
+    check_shard_count(first.shard, first.units_total)?;
     let mut seen: Vec<Option<&str>> = vec![None; count];
     for (name, p) in parts {
         let slot = seen.get_mut(p.shard.index).ok_or_else(|| {

@@ -165,14 +165,16 @@ impl PanelApp {
         };
         let mut case = file.spec.case.clone();
         case.control.controller = ControllerKind::None;
-        let controller = &mut self.settings.controller;
-        controller.r = case.control.r;
-        controller.zeta = case.control.zeta;
-        controller.v_max = case.v_max();
-        controller.omega_n_scale = 1.0;
+        let mut controls = self.settings.controller.clone();
+        controls.r = case.control.r;
+        controls.zeta = case.control.zeta;
+        controls.v_max = case.v_max();
+        controls.omega_n_scale = 1.0;
+        self.apply_controller_settings(controls);
         if let Some(slot) = tab.slot() {
             self.explorer.job_cases.insert(slot, study_key(&case));
         }
+        self.pending_t0 = Some(case.thermal.t0);
         self.settings.case = case;
         self.jobs.insert_finished(study.clone(), result, name);
         self.explorer.tab = tab;
