@@ -434,19 +434,30 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
         (StudyJob::LambdaMax { scan }, Some(built)) => {
             let options = scan.options();
             let (_, range) = experiment::lambda_max_range(built, case, &options)?;
-            // The top of the grid: one trial, no neighbour after it to compare with.
-            let last = range.grid().len().saturating_sub(1);
+            // The middle of this shard's block: a trial there, its neighbour after it, and the
+            // bisection between them when they differ. A trial that is decided early (far
+            // above lambda_max) is cheaper than one near it, so the middle is a fair sample.
+            let (_, owned) = st::shard_units(built, spec, shard)?;
+            let grid_len = range.grid().len();
+            let mid = owned.get(owned.len() / 2).copied().unwrap_or(0);
             let t = std::time::Instant::now();
-            let trial =
-                experiment::lambda_max_block(built, case, &options, last..last + 1, &|_| {})?;
-            let trial_s = t.elapsed().as_secs_f64();
+            let block = experiment::lambda_max_block(built, case, &options, mid..mid + 1, &|_| {})?;
+            let seconds = t.elapsed().as_secs_f64();
+            let trials = 1
+                + usize::from(mid + 1 < grid_len)
+                + block
+                    .boundaries
+                    .iter()
+                    .map(|b| b.trials.len())
+                    .sum::<usize>();
+            let trial_s = seconds / trials as f64;
             let bisection = (range.resolution / (range.tolerance * range.from))
                 .log2()
                 .ceil()
                 .max(0.0);
             println!(
-                "calibration: one trial (lambda {:.1}) took {trial_s:.2} s; estimate {:.0} s per shard ({} grid points x {trial_s:.2} s), plus about {bisection:.0} trials for each boundary of the suppressible intervals in the shard",
-                trial.points.first().map_or(range.to, |p| p.lambda),
+                "calibration: {trials} trial(s) at lambda {:.1} took {seconds:.2} s ({trial_s:.3} s each); estimate {:.1} s per shard ({} grid points x {trial_s:.3} s), plus about {bisection:.0} trials for each boundary of the suppressible intervals in the shard",
+                block.points.first().map_or(range.to, |p| p.lambda),
                 build_s + (per_shard + 1) as f64 * trial_s,
                 per_shard + 1
             );
