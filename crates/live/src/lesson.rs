@@ -177,6 +177,18 @@ impl Lesson {
                     vec![],
                 ),
                 step(
+                    "Where feedback linearisation works",
+                    "preset=paper&lambda=480&t0=0&controller=fl&view=live",
+                    "FL does suppress flutter, but only just above lambda_cr (its lambda_max is \
+                     LAMBDA_MAX_FL) and in a narrow window around lambda = 480, where the limit \
+                     cycle dies out with little voltage. Its cancellation of the nonlinear terms \
+                     needs more voltage than the actuator has almost everywhere else.",
+                    vec![Claim::LambdaMax {
+                        controller: ControllerKind::Fl,
+                        value: LAMBDA_MAX_FL,
+                    }],
+                ),
+                step(
                     "lambda_max against the voltage",
                     "preset=paper&lambda=900&t0=0&controller=none&view=vmax",
                     "How far each controller pushes lambda_max as the voltage limit grows, \
@@ -216,6 +228,7 @@ impl Lesson {
                 ("LAMBDA_CR_HOT", LAMBDA_CR_HOT),
                 ("LAMBDA_MAX_50", LAMBDA_MAX_50),
                 ("LAMBDA_MAX_250", LAMBDA_MAX_250),
+                ("LAMBDA_MAX_FL", LAMBDA_MAX_FL),
                 ("LAMBDA_CR_32", LAMBDA_CR_32),
             ] {
                 step.text = step.text.replace(name, &format!("{value:.0}"));
@@ -235,6 +248,8 @@ const LAMBDA_CR_HOT: f64 = 136.1;
 const LAMBDA_MAX_50: f64 = 590.7;
 /// LQR at the default V_max, 250 V.
 const LAMBDA_MAX_250: f64 = 1239.9;
+/// FL at the default V_max (its suppressible window near 480, 468-494, is not its lambda_max).
+const LAMBDA_MAX_FL: f64 = 245.6;
 /// The lowest 32 modes.
 const LAMBDA_CR_32: f64 = 303.5;
 /// How far a claim may be from the program's number: the readout's bisection tolerance (1 %)
@@ -368,7 +383,7 @@ mod tests {
                 checked += 1;
             }
         }
-        assert_eq!(checked, 6);
+        assert_eq!(checked, 7);
     }
 
     #[test]
