@@ -98,13 +98,23 @@ pub(super) fn run_study_command(command: StudyCommand) -> Result<()> {
     }
 }
 
-/// Reads a whole study's file (`study run` unsharded, `study merge`).
-pub(super) fn read_study_file(path: &Path) -> Result<StudyFile> {
+/// Reads a study's JSON file and its `format` (the value, still to be typed).
+fn read_study_json(path: &Path, what: &str) -> Result<(Option<String>, serde_json::Value)> {
     let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read study file {}", path.display()))?;
+        .with_context(|| format!("cannot read {what} {}", path.display()))?;
     let value: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    match value.get("format").and_then(|f| f.as_str()) {
+    let format = value
+        .get("format")
+        .and_then(|f| f.as_str())
+        .map(String::from);
+    Ok((format, value))
+}
+
+/// Reads a whole study's file (`study run` unsharded, `study merge`).
+pub(super) fn read_study_file(path: &Path) -> Result<StudyFile> {
+    let (format, value) = read_study_json(path, "study file")?;
+    match format.as_deref() {
         Some(STUDY_FORMAT) => {}
         Some(PART_FORMAT) => bail!(
             "{}: one shard's part; merge the parts first (panel-flutter study merge PARTS... --out F.json)",
@@ -120,11 +130,8 @@ pub(super) fn read_study_file(path: &Path) -> Result<StudyFile> {
 }
 
 fn read_part(path: &Path) -> Result<StudyPart> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read part {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    if value.get("format").and_then(|f| f.as_str()) != Some(PART_FORMAT) {
+    let (format, value) = read_study_json(path, "part")?;
+    if format.as_deref() != Some(PART_FORMAT) {
         bail!(
             "{}: not a study part (no \"format\": {PART_FORMAT:?}); parts come from study run --shard K/N",
             path.display()

@@ -840,13 +840,6 @@ impl<'a> StudyPlan<'a> {
     /// every unit is in, else what the app shows so far.
     pub fn assemble(&self, units: &[Option<UnitResult>]) -> Result<StudyResult> {
         let (built, case) = (self.built, self.case);
-        let mismatch = |what: &str| {
-            PanelError::field(
-                "unit",
-                what.to_string(),
-                "a unit of this study, in its place",
-            )
-        };
         if units.len() != self.unit_count() {
             return Err(PanelError::field(
                 "units",
@@ -1076,6 +1069,11 @@ fn mark_jumps(points: &[BranchPoint], other: &[BranchPoint], direction: Directio
     jumps
 }
 
+/// A unit that is not what the study has in its place.
+fn mismatch(what: &str) -> PanelError {
+    PanelError::field("unit", what, "a unit of this study, in its place")
+}
+
 /// The loci from their steps (ascending lambda): each branch follows the roots by nearest
 /// distance from one lambda to the next.
 fn assemble_loci<'u>(
@@ -1084,14 +1082,6 @@ fn assemble_loci<'u>(
     lambda_cr: Option<f64>,
     present: impl Iterator<Item = &'u UnitResult>,
 ) -> Result<StudyResult> {
-    let mismatch = |what: &str| {
-        PanelError::field(
-            "unit",
-            what.to_string(),
-            "a unit of this study, in its place",
-        )
-    };
-
     let modal = &built.modal;
     let mut modes: Vec<ModeLabel> = modal
         .modes
