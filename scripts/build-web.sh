@@ -12,14 +12,17 @@ module=target/wasm32-unknown-unknown/web/panel_flutter_web.wasm
 if command -v wasm-opt >/dev/null; then
   # Before wasm-bindgen, not after: Debian's binaryen 108 breaks the externref table that
   # wasm-bindgen adds ("WebAssembly.Table.set(): Argument 1 is invalid for table").
-  wasm-opt -Oz --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext \
-    --enable-mutable-globals --enable-reference-types --enable-multivalue \
+  # --converge repeats the passes until the module stops shrinking: 0.2 % smaller gzipped, about a
+  # minute more.
+  wasm-opt -Oz --converge --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext \
+    --enable-mutable-globals --enable-reference-types --enable-multivalue --enable-simd \
     --strip-debug --strip-producers -o "$module.opt" "$module"
   module="$module.opt"
 else
   echo "note: wasm-opt not found (Debian package binaryen): the module is not shrunk further"
 fi
-wasm-bindgen --target web --no-typescript --out-name panel_flutter_web --out-dir web/pkg "$module"
+wasm-bindgen --target web --no-typescript --remove-name-section --remove-producers-section \
+  --out-name panel_flutter_web --out-dir web/pkg "$module"
 wasm=web/pkg/panel_flutter_web_bg.wasm
 raw=$(stat -c %s "$wasm")
 gz=$(gzip -9 -c "$wasm" | wc -c)

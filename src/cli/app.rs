@@ -148,7 +148,7 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         println!(
-            "{} frames at {} x {} on {}{}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms, simulation lag 95th percentile {:.0} ms",
+            "{} frames at {} x {} on {}{}: median {:.1} ms, 95th percentile {:.1} ms, UI CPU median {:.2} ms, process CPU {} per frame, simulation lag 95th percentile {:.0} ms",
             r.frames,
             r.width,
             r.height,
@@ -157,6 +157,8 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
             r.median_frame_ms,
             r.p95_frame_ms,
             r.median_ui_cpu_ms,
+            r.process_cpu_ms_per_frame
+                .map_or("-".to_string(), |ms| format!("{ms:.1} ms")),
             r.p95_lag_ms
         );
     }

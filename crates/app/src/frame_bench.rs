@@ -18,6 +18,10 @@ pub struct FrameBenchResult {
     pub median_ui_cpu_ms: f64,
     /// How far the simulation was behind its playback speed, wall-clock ms (95th percentile).
     pub p95_lag_ms: f64,
+    /// CPU time of the whole process per measured frame, all threads (the UI, the simulation
+    /// and a software rasteriser's threads), ms; None where the platform does not say. Less
+    /// noisy than the frame time on a shared machine, and what a software rasteriser costs.
+    pub process_cpu_ms_per_frame: Option<f64>,
     /// The explorer job that ran through the measured frames (`--bench-during`), if any.
     pub during: Option<String>,
     pub frames: usize,
@@ -35,6 +39,8 @@ pub struct FrameBench {
     frame_ms: Vec<f64>,
     cpu_ms: Vec<f64>,
     lag_ms: Vec<f64>,
+    /// The process's CPU time when the measured frames began, s.
+    cpu_at_start_s: Option<f64>,
     pub adapter: String,
     pub during: Option<String>,
     pub result: Arc<Mutex<Option<FrameBenchResult>>>,
@@ -58,6 +64,7 @@ impl FrameBench {
             frame_ms: Vec::with_capacity(frames),
             cpu_ms: Vec::with_capacity(frames),
             lag_ms: Vec::with_capacity(frames),
+            cpu_at_start_s: None,
             adapter: String::new(),
             during: None,
             result,
@@ -82,6 +89,10 @@ impl FrameBench {
         if self.warm_up_left > 0 {
             self.warm_up_left -= 1;
             self.last = Some(now);
+            if self.warm_up_left == 0 {
+                // The first measured interval starts here.
+                self.cpu_at_start_s = process_cpu_s();
+            }
             return false;
         }
         if let Some(last) = self.last {
@@ -114,6 +125,11 @@ impl FrameBench {
             p95_frame_ms: quantile(&frames, 0.95),
             median_ui_cpu_ms: quantile(&cpu, 0.5),
             p95_lag_ms: quantile(&lag, 0.95),
+            process_cpu_ms_per_frame: self
+                .cpu_at_start_s
+                .zip(process_cpu_s())
+                .filter(|_| !frames.is_empty())
+                .map(|(start, end)| (end - start) * 1e3 / frames.len() as f64),
             during: self.during.clone(),
             frames: frames.len(),
             adapter: self.adapter.clone(),
@@ -124,6 +140,23 @@ impl FrameBench {
             *slot = Some(result);
         }
     }
+}
+
+/// User and system CPU time of this process so far, all threads, s.
+#[cfg(all(unix, not(target_arch = "wasm32")))]
+fn process_cpu_s() -> Option<f64> {
+    // SAFETY: getrusage writes the struct it is handed and nothing else.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } != 0 {
+        return None;
+    }
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + 1e-6 * t.tv_usec as f64;
+    Some(seconds(usage.ru_utime) + seconds(usage.ru_stime))
+}
+
+#[cfg(not(all(unix, not(target_arch = "wasm32"))))]
+fn process_cpu_s() -> Option<f64> {
+    None
 }
 
 #[cfg(test)]

@@ -126,22 +126,22 @@ pub struct PanelApp {
 
 impl PanelApp {
     /// The settings saved by the last session, or the defaults.
+    /// (Stored as JSON, not eframe's RON: the browser build leaves RON out.) Settings that do
+    /// not parse, an older program's among them, give the defaults.
     pub fn stored_settings(cc: &eframe::CreationContext<'_>) -> AppSettings {
         cc.storage
-            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .and_then(|s| s.get_string(eframe::APP_KEY))
+            .and_then(|json| serde_json::from_str(&json).ok())
             .unwrap_or_default()
     }
 
     pub fn new(cc: &eframe::CreationContext<'_>) -> PanelApp {
-        let settings: AppSettings = cc
-            .storage
-            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
-            .unwrap_or_default();
-        Self::with_settings(cc, settings)
+        Self::with_settings(cc, Self::stored_settings(cc))
     }
 
     /// Starts with explicit settings (tests, and the command line's case options).
     pub fn with_settings(cc: &eframe::CreationContext<'_>, settings: AppSettings) -> PanelApp {
+        panel_flutter_render::fonts::install(&cc.egui_ctx);
         cc.egui_ctx.set_theme(egui::Theme::Light);
         style_for_projector(&cc.egui_ctx);
         let explorer = explorer::ExplorerState::opened_on(&settings.tab);
@@ -670,7 +670,9 @@ impl eframe::App for PanelApp {
         if self.benchmarking {
             return;
         }
-        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+        if let Ok(json) = serde_json::to_string(&self.settings) {
+            storage.set_string(eframe::APP_KEY, json);
+        }
     }
 
     fn on_exit(&mut self) {
@@ -775,5 +777,71 @@ impl PanelApp {
 
     pub(crate) fn sampler(&self) -> Option<&Arc<SurfaceSampler>> {
         self.sampler.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod font_tests {
+    use eframe::egui::{self, FontFamily, FontId};
+    use std::path::Path;
+
+    /// Every character in the text of the front-end crates (string literals, lesson texts,
+    /// not comments), what egui itself draws (the ellipsis of truncated text, the minus sign
+    /// of negative drag values) and printable ASCII. (egui's macOS shortcut symbols are in
+    /// none of its default fonts without the emoji fonts, which egui leaves out by default.)
+    fn characters_the_app_shows() -> Vec<char> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut text = String::from("\u{2026}\u{2212}");
+        text.extend((' '..='~').collect::<Vec<char>>());
+        let mut files = vec![root.join("assets/lessons-example.toml")];
+        for dir in [
+            "crates/app/src",
+            "crates/live/src",
+            "crates/render/src",
+            "web/src",
+        ] {
+            let mut stack = vec![root.join(dir)];
+            while let Some(d) = stack.pop() {
+                for entry in std::fs::read_dir(&d).unwrap() {
+                    let path = entry.unwrap().path();
+                    if path.is_dir() {
+                        stack.push(path);
+                    } else if path.extension().is_some_and(|e| e == "rs") {
+                        files.push(path);
+                    }
+                }
+            }
+        }
+        for file in files {
+            let source = std::fs::read_to_string(&file).unwrap();
+            for line in source.lines() {
+                let code = line.trim_start();
+                if !code.starts_with("//") {
+                    text.push_str(code);
+                }
+            }
+        }
+        let mut chars: Vec<char> = text.chars().filter(|c| !c.is_control()).collect();
+        chars.sort_unstable();
+        chars.dedup();
+        chars
+    }
+
+    #[test]
+    fn the_subset_fonts_cover_the_apps_text() {
+        let ctx = egui::Context::default();
+        panel_flutter_render::fonts::install(&ctx);
+        let _ = ctx.run_ui(egui::RawInput::default(), |_| {});
+        let chars = characters_the_app_shows();
+        assert!(chars.len() > 95, "{} characters", chars.len());
+        for family in [FontFamily::Proportional, FontFamily::Monospace] {
+            let font = FontId::new(14.0, family.clone());
+            let missing: String =
+                ctx.fonts_mut(|f| chars.iter().filter(|&&c| !f.has_glyph(&font, c)).collect());
+            assert!(
+                missing.is_empty(),
+                "{family:?} lacks {missing:?}: add its range to scripts/subset-fonts.sh"
+            );
+        }
     }
 }

@@ -2,6 +2,7 @@
 //! egui paint callback) and offscreen for `panel-flutter render` and the tests. The scene is
 //! computed on the CPU by `panel-flutter-scene`; this module only uploads and draws it.
 
+pub mod fonts;
 pub mod ui;
 
 use eframe::egui_wgpu::wgpu;

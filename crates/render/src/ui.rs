@@ -22,6 +22,7 @@ pub fn ui_image(
     }
     let (device, queue) = (&headless.device, &headless.queue);
     let ctx = egui::Context::default();
+    super::fonts::install(&ctx);
     ctx.set_visuals(egui::Visuals::light());
     let size_points = egui::vec2(width as f32, height as f32) / pixels_per_point;
     let input = || {
