@@ -15,6 +15,7 @@ use panel_flutter_core::analysis::BuiltCase;
 use panel_flutter_core::case::{Case, ControllerKind};
 use panel_flutter_core::experiment::{run, simulation_for, RunOptions};
 use panel_flutter_live::worker::{Command, ControllerSettings, Message, WorkerCore, WorkerThread};
+use panel_flutter_live::LivePlot;
 
 fn snapshot_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -845,6 +846,23 @@ fn a_lesson_steps_with_the_keys_a_clicker_sends() {
     harness.run_steps(2);
     at(&harness, 3);
     assert_eq!(harness.state().settings.t0_ratio, 0.0);
+    // In presentation mode the step's text stays on the screen and each step presents the
+    // plot it points at (the orbit of the limit cycle, then the heated panel's trace).
+    harness.state_mut().set_presentation(true);
+    harness.run_steps(3);
+    at(&harness, 3);
+    assert_eq!(harness.state().presented_plot(), lesson.steps[2].plot);
+    assert_eq!(lesson.steps[2].plot, Some(LivePlot::Phase));
+    harness.key_press(egui::Key::ArrowRight);
+    harness.run_steps(2);
+    at(&harness, 4);
+    assert_eq!(harness.state().presented_plot(), lesson.steps[3].plot);
+    assert_ne!(lesson.steps[3].plot, lesson.steps[2].plot);
+    harness.key_press(egui::Key::ArrowLeft);
+    harness.run_steps(2);
+    harness.state_mut().set_presentation(false);
+    harness.run_steps(2);
+    at(&harness, 3);
     // The step with a voltage limit sets it and the controller; the next one restores them.
     harness.state_mut().open_lesson(lesson.clone(), 6).unwrap();
     harness.run_steps(2);

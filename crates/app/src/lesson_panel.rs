@@ -50,10 +50,14 @@ impl PanelApp {
             ..AppSettings::default()
         };
         let (settings, notices) = run.settings(&base);
+        let plot = run.step().plot;
         for n in notices {
             self.notice(n, true);
         }
         self.apply_settings(settings);
+        if let (Some(presented), Some(plot)) = (self.presentation.as_mut(), plot) {
+            presented.plot = plot;
+        }
     }
 
     /// Takes a whole new state (a lesson step, a link): the model is rebuilt only when the

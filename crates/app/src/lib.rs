@@ -757,6 +757,7 @@ impl PanelApp {
             &self.history,
             &self.settings,
             self.latest.as_ref().map_or(0, |s| s.eta.len()),
+            self.lesson.as_ref().and_then(|run| run.step().plot),
         );
     }
 

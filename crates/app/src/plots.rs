@@ -7,10 +7,10 @@ use std::collections::VecDeque;
 
 use eframe::egui;
 use egui_plot::{HLine, Legend, Line, Plot};
-use serde::{Deserialize, Serialize};
 
 use super::worker::{HistoryPoint, MAX_PLOTTED_MODES};
 use super::AppSettings;
+pub use panel_flutter_live::LivePlot;
 
 /// Keeps the extremes of each of `buckets` equal slices, in order.
 pub fn decimate(points: &[[f64; 2]], buckets: usize) -> Vec<[f64; 2]> {
@@ -54,33 +54,6 @@ pub fn mode_colour(i: usize) -> egui::Color32 {
     MODE_COLOURS[i % MODE_COLOURS.len()]
 }
 
-/// One of the live plots.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum LivePlot {
-    Deflection,
-    Voltage,
-    Modes,
-    Phase,
-}
-
-impl LivePlot {
-    pub const ALL: [LivePlot; 4] = [
-        LivePlot::Deflection,
-        LivePlot::Voltage,
-        LivePlot::Modes,
-        LivePlot::Phase,
-    ];
-
-    pub fn label(self) -> &'static str {
-        match self {
-            LivePlot::Deflection => "w/h against tau",
-            LivePlot::Voltage => "voltage against tau",
-            LivePlot::Modes => "modal amplitudes",
-            LivePlot::Phase => "phase portrait",
-        }
-    }
-}
-
 /// The plotted stretch of the history: the last `window_tau`.
 pub fn window(history: &VecDeque<HistoryPoint>, window_tau: f64) -> Vec<&HistoryPoint> {
     let now = history.back().map_or(0.0, |p| p.tau);
@@ -89,12 +62,13 @@ pub fn window(history: &VecDeque<HistoryPoint>, window_tau: f64) -> Vec<&History
     a.iter().chain(b.iter()).skip(start).collect()
 }
 
-/// The four live plots, two by two.
+/// The four live plots, two by two; `framed`: the one a lesson step points at.
 pub fn plots_ui(
     ui: &mut egui::Ui,
     history: &VecDeque<HistoryPoint>,
     settings: &AppSettings,
     modes: usize,
+    framed: Option<LivePlot>,
 ) {
     let window = window(history, settings.window_tau);
     let avail = ui.available_size();
@@ -105,11 +79,22 @@ pub fn plots_ui(
     for row in LivePlot::ALL.chunks(2) {
         ui.horizontal(|ui| {
             for &which in row {
-                plot_ui(ui, which, &window, settings, modes, size, 2.0);
+                let response = plot_ui(ui, which, &window, settings, modes, size, 2.0);
+                if framed == Some(which) {
+                    ui.painter().rect_stroke(
+                        response.rect.expand(2.0),
+                        4.0,
+                        egui::Stroke::new(2.0, LESSON_ACCENT),
+                        egui::StrokeKind::Outside,
+                    );
+                }
             }
         });
     }
 }
+
+/// The frame around the plot a lesson step points at.
+pub const LESSON_ACCENT: egui::Color32 = egui::Color32::from_rgb(230, 160, 20);
 
 /// One live plot of `size`; `line_width` in points.
 pub fn plot_ui(
@@ -120,7 +105,7 @@ pub fn plot_ui(
     modes: usize,
     size: egui::Vec2,
     line_width: f32,
-) {
+) -> egui::Response {
     // A min-max pair every two pixel columns: a line's look is kept, and its triangles, which
     // a software rasteriser pays for one by one, are halved.
     let buckets = ((0.5 * size.x) as usize).max(50);
@@ -164,7 +149,8 @@ pub fn plot_ui(
                                 .width(0.75 * line_width),
                         );
                     }
-                });
+                })
+                .response
         }
         LivePlot::Voltage => {
             fixed("v_plot", "tau", "voltage (V)")
@@ -179,7 +165,8 @@ pub fn plot_ui(
                             .color(egui::Color32::from_rgb(214, 120, 20))
                             .width(line_width),
                     );
-                });
+                })
+                .response
         }
         LivePlot::Modes => {
             fixed("eta_plot", "tau", "modal eta_i")
@@ -192,7 +179,8 @@ pub fn plot_ui(
                                 .width(0.5 * line_width),
                         );
                     }
-                });
+                })
+                .response
         }
         LivePlot::Phase => {
             let phase: Vec<[f64; 2]> = window
@@ -201,13 +189,15 @@ pub fn plot_ui(
                 .collect();
             let step = phase.len().div_ceil(4 * buckets).max(1);
             let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
-            fixed("phase_plot", "w/h", "d(w/h)/dtau").show(ui, |p| {
-                p.line(
-                    Line::new("phase portrait", phase)
-                        .color(egui::Color32::from_rgb(148, 103, 189))
-                        .width(0.5 * line_width),
-                );
-            });
+            fixed("phase_plot", "w/h", "d(w/h)/dtau")
+                .show(ui, |p| {
+                    p.line(
+                        Line::new("phase portrait", phase)
+                            .color(egui::Color32::from_rgb(148, 103, 189))
+                            .width(0.5 * line_width),
+                    );
+                })
+                .response
         }
     }
 }

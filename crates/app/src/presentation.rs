@@ -1,6 +1,7 @@
 //! Presentation mode (F11 or the View button; Escape or F11 leaves): for a lecture-hall
 //! projector, the 3-D view fills most of the window with one chosen plot under it, the key
-//! readouts are overlaid in large type, and the controls stay hidden until the pointer moves.
+//! readouts stand in large type in a strip above the view (never over the panel), a running
+//! lesson's text stays under it, and the controls stay hidden until the pointer moves.
 
 use eframe::egui;
 
@@ -26,12 +27,18 @@ impl PanelApp {
         self.presentation.is_some()
     }
 
+    /// The plot under the view in presentation mode (None outside it).
+    pub fn presented_plot(&self) -> Option<LivePlot> {
+        self.presentation.as_ref().map(|p| p.plot)
+    }
+
     /// Enters or leaves presentation mode.
     pub fn set_presentation(&mut self, on: bool) {
         match (on, self.presentation.take()) {
             (true, None) => {
+                let lesson_plot = self.lesson.as_ref().and_then(|run| run.step().plot);
                 self.presentation = Some(Presentation {
-                    plot: LivePlot::Deflection,
+                    plot: lesson_plot.unwrap_or(LivePlot::Deflection),
                     last_activity: 0.0,
                 });
                 self.frame_camera = true;
@@ -81,16 +88,16 @@ impl PanelApp {
             // Hide the controls again when the pointer rests.
             ctx.request_repaint_after(std::time::Duration::from_secs_f64(CONTROLS_LINGER_S));
         }
+        if self.lesson.is_some() {
+            egui::Panel::bottom("lesson").show(ui, |ui| self.lesson_ui(ui));
+        }
         egui::CentralPanel::default().show(ui, |ui| {
+            self.readouts_strip(ui);
             let avail = ui.available_size();
-            let view_h = (avail.y * 0.68).max(200.0);
-            let rect = ui
-                .vertical(|ui| {
-                    super::view3d::panel_view_ui(ui, self, egui::vec2(avail.x, view_h));
-                })
-                .response
-                .rect;
-            self.overlay_readouts(ui, rect);
+            let view_h = (avail.y * 0.66).max(160.0);
+            ui.vertical(|ui| {
+                super::view3d::panel_view_ui(ui, self, egui::vec2(avail.x, view_h));
+            });
             let plot = self
                 .presentation
                 .as_ref()
@@ -138,8 +145,9 @@ impl PanelApp {
         });
     }
 
-    /// lambda, controller, amplitude, peak voltage and the regime, large, over the 3-D view.
-    fn overlay_readouts(&self, ui: &egui::Ui, rect: egui::Rect) {
+    /// lambda, controller, amplitude, peak voltage and the regime, large, in a strip of their
+    /// own above the 3-D view.
+    fn readouts_strip(&self, ui: &mut egui::Ui) {
         let lambda = self.settings.case.aero.lambda;
         let kind = self.settings.controller.kind;
         let controller = match kind {
@@ -152,32 +160,21 @@ impl PanelApp {
         let peak_v = window.iter().map(|p| p.voltage_v.abs()).fold(0.0, f64::max);
         let lcr = self.model.as_ref().and_then(|m| m.lambda_cr);
         let regime = super::regime_text(lambda, lcr, self.lambda_max_of(kind), kind);
-        let painter = ui.painter_at(rect);
-        let big = egui::FontId::proportional(30.0);
-        let medium = egui::FontId::proportional(22.0);
         let ink = egui::Color32::from_rgb(20, 30, 60);
-        let origin = rect.left_top() + egui::vec2(16.0, 40.0);
-        painter.text(
-            origin,
-            egui::Align2::LEFT_TOP,
-            format!("lambda {lambda:.0}   {controller}"),
-            big,
-            ink,
-        );
-        painter.text(
-            origin + egui::vec2(0.0, 40.0),
-            egui::Align2::LEFT_TOP,
-            format!("|w/h| {amplitude:.2}   peak {peak_v:.0} V"),
-            medium.clone(),
-            ink,
-        );
+        ui.horizontal_wrapped(|ui| {
+            ui.label(
+                egui::RichText::new(format!("lambda {lambda:.0}   {controller}"))
+                    .size(30.0)
+                    .color(ink),
+            );
+            ui.add_space(24.0);
+            ui.label(
+                egui::RichText::new(format!("|w/h| {amplitude:.2}   peak {peak_v:.0} V"))
+                    .size(22.0)
+                    .color(ink),
+            );
+        });
         let colour = super::regime_colour(&regime);
-        painter.text(
-            origin + egui::vec2(0.0, 72.0),
-            egui::Align2::LEFT_TOP,
-            regime,
-            medium,
-            colour,
-        );
+        ui.label(egui::RichText::new(regime).size(22.0).color(colour));
     }
 }

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use panel_flutter_core::case::ControllerKind;
 
-use crate::AppSettings;
+use crate::{AppSettings, LivePlot};
 
 /// A sequence of steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,6 +32,10 @@ pub struct LessonStep {
     pub link: String,
     /// What to look at and why: two or three sentences, shown on the screen.
     pub text: String,
+    /// The plot to look at: framed in the live view, the one under the view in presentation
+    /// mode (`plot = "deflection" | "voltage" | "modes" | "phase"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plot: Option<LivePlot>,
     /// The numbers the text states, each checked by the tests against the analysis.
     #[serde(default)]
     pub claims: Vec<Claim>,
@@ -106,9 +110,10 @@ impl Lesson {
             title: title.into(),
             link: link.into(),
             text: text.into(),
+            plot: None,
             claims,
         };
-        Lesson {
+        let mut lesson = Lesson {
             title: "Panel flutter and its suppression".into(),
             steps: vec![
                 step(
@@ -216,8 +221,17 @@ impl Lesson {
                     ],
                 ),
             ],
+        };
+        // Where each live step's text points: the trace, the orbit, the actuator's effort (the
+        // last two steps are explorer views).
+        use LivePlot::{Deflection, Phase, Voltage};
+        let plots = [
+            Deflection, Deflection, Phase, Deflection, Voltage, Voltage, Voltage, Deflection,
+        ];
+        for (step, plot) in lesson.steps.iter_mut().zip(plots) {
+            step.plot = Some(plot);
         }
-        .with_numbers()
+        lesson.with_numbers()
     }
 
     /// The built-in texts name their numbers by placeholder; the claims hold them once.
@@ -307,8 +321,17 @@ mod tests {
                 lesson: lesson.clone(),
                 index: k,
             };
-            let (_, notices) = run.settings(&AppSettings::default());
+            let (settings, notices) = run.settings(&AppSettings::default());
             assert!(notices.is_empty(), "step {}: {notices:?}", k + 1);
+            // A step in the live view points at one of its plots; an explorer view has none.
+            assert_eq!(
+                step.plot.is_some(),
+                settings.tab == "live",
+                "step {}: plot {:?} in view {}",
+                k + 1,
+                step.plot,
+                settings.tab
+            );
             assert!(
                 !step.text.contains("LAMBDA_"),
                 "step {}: {}",
@@ -398,6 +421,7 @@ text = "Nothing happens."
 title = "Flutter"
 link = "lambda=600&controller=none"
 text = "It flutters."
+plot = "phase"
 "#;
         let lesson = Lesson::from_toml(text).unwrap();
         let mut run = LessonRun { lesson, index: 0 };
@@ -409,6 +433,10 @@ text = "It flutters."
         assert!(!run.advance(5));
         assert_eq!(run.index, 1);
         assert_eq!(run.title(), "panel-flutter - lesson 2 - Flutter");
+        assert_eq!(run.step().plot, Some(LivePlot::Phase));
+        assert_eq!(run.lesson.steps[0].plot, None);
+        let e = Lesson::from_toml(&text.replace("\"phase\"", "\"pressure\"")).unwrap_err();
+        assert!(e.to_string().contains("pressure"), "{e}");
         assert!(run.lesson.step(3).unwrap_err().contains("expected 1 to 2"));
         let example = Lesson::from_toml(include_str!("../../../assets/lessons-example.toml"))
             .expect("the example lessons file loads");

@@ -1,4 +1,7 @@
-//! The app's tabs by name: the live view and the explorer's views (share links carry them).
+//! The app's tabs by name: the live view and the explorer's views (share links carry them),
+//! and the live view's plots by name (lessons name the one to look at).
+
+use serde::{Deserialize, Serialize};
 
 use crate::jobs::Slot;
 
@@ -63,6 +66,34 @@ impl Tab {
             Tab::Map => "map",
             Tab::Modes => "modes",
             Tab::Placement => "placement",
+        }
+    }
+}
+
+/// One of the live plots (by the names a lessons file uses: `plot = "voltage"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LivePlot {
+    Deflection,
+    Voltage,
+    Modes,
+    Phase,
+}
+
+impl LivePlot {
+    pub const ALL: [LivePlot; 4] = [
+        LivePlot::Deflection,
+        LivePlot::Voltage,
+        LivePlot::Modes,
+        LivePlot::Phase,
+    ];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            LivePlot::Deflection => "w/h against tau",
+            LivePlot::Voltage => "voltage against tau",
+            LivePlot::Modes => "modal amplitudes",
+            LivePlot::Phase => "phase portrait",
         }
     }
 }
