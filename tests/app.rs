@@ -761,6 +761,7 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
                 lambda_from: 0.0,
                 lambda_to: 400.0,
                 lambda_step: 50.0,
+                ca: None,
             }),
         },
     };

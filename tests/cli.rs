@@ -122,6 +122,42 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
         text.starts_with("lambda,branch,re_over_omega0,im_over_omega0,frequency_hz,damping_ratio")
     );
     assert_eq!(text.lines().count(), 1 + 5 * 6, "5 lambdas x 6 branches");
+    // Without aerodynamic damping: analyze's boundaries with c_a = 0 are those of the case
+    // with --set aero.ca=0, and the loci view's --ca 0 draws the loci of that case.
+    let undamped = json(&["analyze", "--json", "--set", "aero.ca=0"]);
+    for (key, again) in [
+        ("lambda_cr_without_damping", "lambda_cr"),
+        ("lambda_cr_converged_without_damping", "lambda_cr_converged"),
+    ] {
+        let (a, b) = (v[key].as_f64().unwrap(), undamped[again].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-9 * b, "{key} {a} against {b}");
+    }
+    let loci = |args: &[&str], name: &str| {
+        let (png, csv) = (
+            scratch(&format!("{name}.png")),
+            scratch(&format!("{name}.csv")),
+        );
+        let mut all = vec!["render", "--view", "loci", "--lambda", "200:300:50"];
+        all.extend_from_slice(args);
+        all.extend([
+            "--out",
+            png.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ]);
+        let (ok, _, err) = panel(&all);
+        assert!(ok, "{err}");
+        std::fs::read_to_string(&csv).unwrap()
+    };
+    let by_flag = loci(&["--ca", "0"], "loci-ca-flag");
+    assert_eq!(by_flag, loci(&["--set", "aero.ca=0"], "loci-ca-set"));
+    assert_ne!(by_flag, loci(&[], "loci-ca-case"));
+    assert!(
+        by_flag.lines().next().unwrap().ends_with("c_a 0"),
+        "{by_flag}"
+    );
+    let (ok, _, err) = panel(&["render", "--view", "map", "--ca", "0", "--out", "x.png"]);
+    assert!(!ok && err.contains("--ca"), "{err}");
 }
 
 #[test]

@@ -293,6 +293,11 @@ pub(super) fn print_report(r: &AnalysisReport) {
         r.basis_truncation_error
             .map_or("-".into(), |e| format!("{:+.1} %", 100.0 * e))
     );
+    println!(
+        "  without aerodynamic damping (c_a = 0): lambda_cr {} (chosen basis), {} (converged)",
+        opt(r.lambda_cr_without_damping, 2),
+        opt(r.lambda_cr_converged_without_damping, 2)
+    );
     println!("  V_max         {:>12.1} V", r.v_max_v);
     println!(
         "  natural frequencies (Hz): {}",

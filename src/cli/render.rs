@@ -20,6 +20,10 @@ pub(super) struct StudyFlags {
     /// T0 / T0_cr rows of map, comma-separated.
     #[arg(long, value_name = "R,R,...")]
     pub(super) t0_ratio: Option<String>,
+    /// The aerodynamic damping coefficient c_a of the loci view, in place of the case's
+    /// aero.ca (0: no aerodynamic damping; the model is not rebuilt).
+    #[arg(long, value_name = "C_A")]
+    pub(super) ca: Option<f64>,
 }
 
 /// The arguments of `render`.
@@ -90,6 +94,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
                 no_intervals,
                 v_max,
                 t0_ratio,
+                ca,
             },
         loops,
         complex_plane,
@@ -139,12 +144,13 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         ("--no-intervals", no_intervals),
         ("--v-max", v_max.is_some()),
         ("--t0-ratio", t0_ratio.is_some()),
+        ("--ca", ca.is_some()),
         ("--complex-plane", complex_plane),
     ];
     let (from, render_view) = match from {
         Some(path) => {
             // --complex-plane is how the loci are drawn, not what was computed.
-            let changed = explorer_flags[..4]
+            let changed = explorer_flags[..5]
                 .iter()
                 .find(|(_, given)| *given)
                 .map(|(flag, _)| *flag)
@@ -171,6 +177,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
             intervals: !no_intervals,
             v_max,
             t0_ratio,
+            ca,
             loops,
             complex_plane,
             controller,
@@ -251,6 +258,7 @@ pub(super) struct ViewOptions {
     pub(super) intervals: bool,
     pub(super) v_max: Option<String>,
     pub(super) t0_ratio: Option<String>,
+    pub(super) ca: Option<f64>,
     pub(super) loops: String,
     pub(super) complex_plane: bool,
     pub(super) controller: Option<String>,
@@ -436,6 +444,9 @@ pub(super) fn explorer_study(
         .as_deref()
         .map(|t| parse_list("--v-max", t))
         .transpose()?;
+    if options.ca.is_some() && view != RenderView::Loci {
+        bail!("--ca: a setting of --view loci only (the case's damping is --set aero.ca=...)");
+    }
     Ok(match view {
         RenderView::Bifurcation => {
             let (from, to, step) = grid((0.0, 1500.0, 25.0))?;
@@ -457,6 +468,7 @@ pub(super) fn explorer_study(
                 lambda_from: from,
                 lambda_to: to,
                 lambda_step: step,
+                ca: options.ca,
             })
         }
         RenderView::Vmax => Study::Vmax(ex::VmaxSpec {

@@ -149,6 +149,7 @@ impl StudyRunArgs {
             ("--no-intervals", self.study.no_intervals),
             ("--v-max", self.study.v_max.is_some()),
             ("--t0-ratio", self.study.t0_ratio.is_some()),
+            ("--ca", self.study.ca.is_some()),
         ];
         let scan_flags = [
             ("--lambda-to", self.lambda_to.is_some()),
@@ -186,6 +187,7 @@ impl StudyRunArgs {
                 intervals: !self.study.no_intervals,
                 v_max: self.study.v_max.clone(),
                 t0_ratio: self.study.t0_ratio.clone(),
+                ca: self.study.ca,
                 loops: "open,lqr".into(),
                 complex_plane: false,
                 controller: self.controller.clone(),

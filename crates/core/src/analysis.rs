@@ -31,6 +31,12 @@ pub struct AnalysisReport {
     pub converged_basis: ConvergedBasis,
     /// (lambda_cr - lambda_cr_converged) / lambda_cr_converged.
     pub basis_truncation_error: Option<f64>,
+    /// The two boundaries again without aerodynamic damping (c_a = 0), in the same bases: how
+    /// much of lambda_cr the damping decides. With the patch's mass far from uniform the
+    /// damping (proportional to area) is not proportional to the mass, and even a small c_a
+    /// moves the converged boundary (the guide's "Aerodynamic damping").
+    pub lambda_cr_without_damping: Option<f64>,
+    pub lambda_cr_converged_without_damping: Option<f64>,
     pub lambda: f64,
     pub t0_c: f64,
     pub ca: f64,
@@ -51,16 +57,29 @@ pub const TRUNCATION_WARNING: f64 = 0.05;
 
 /// lambda_cr of the lowest `CONVERGED_BASIS_MODES` modes (linear model only) and that basis.
 pub fn converged_lambda_cr(model: &PanelModel) -> Result<(Option<f64>, ConvergedBasis)> {
+    let (linear, basis) = converged_linear_model(model)?;
+    let lambda_cr = flutter_boundary(&linear, model.case.thermal.t0)?.map(|f| f.lambda_cr);
+    Ok((lambda_cr, basis))
+}
+
+/// The linear modal model of the lowest `CONVERGED_BASIS_MODES` modes, and that basis.
+fn converged_linear_model(model: &PanelModel) -> Result<(ModalModel, ConvergedBasis)> {
     let modes = crate::basis::CONVERGED_BASIS_MODES.min(model.bending_map.free_count);
     let linear = crate::basis::reduce_linear(model, modes, crate::case::ModeSelection::Lowest)?;
-    let lambda_cr = flutter_boundary(&linear, model.case.thermal.t0)?.map(|f| f.lambda_cr);
     Ok((
-        lambda_cr,
+        linear,
         ConvergedBasis {
             selection: "lowest".into(),
             modes,
         },
     ))
+}
+
+/// lambda_cr of `modal` with its aerodynamic damping coefficient set to `ca`.
+pub fn lambda_cr_with_damping(modal: &ModalModel, t0: f64, ca: f64) -> Result<Option<f64>> {
+    let mut damped = modal.clone();
+    damped.ca = ca;
+    Ok(flutter_boundary(&damped, t0)?.map(|f| f.lambda_cr))
 }
 
 /// The warning for a basis whose lambda_cr is off the converged one by more than
@@ -159,20 +178,43 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
             crate::flutter::SCAN_LIMIT
         ));
     }
-    let (lambda_cr_converged, converged_basis) = match converged_lambda_cr(model) {
-        Ok(v) => v,
+    let without_damping = |modal: &ModalModel, notes: &mut Vec<String>| match lambda_cr_with_damping(
+        modal, t0, 0.0,
+    ) {
+        Ok(v) => Ok(v),
         Err(PanelError::Model(msg)) => {
-            notes.push(format!("converged lambda_cr: {msg}"));
-            (
-                None,
-                ConvergedBasis {
-                    selection: "lowest".into(),
-                    modes: 0,
-                },
-            )
+            notes.push(format!("lambda_cr without aerodynamic damping: {msg}"));
+            Ok(None)
         }
-        Err(e) => return Err(e),
+        Err(e) => Err(e),
     };
+    let lambda_cr_without_damping = without_damping(&built.modal, &mut notes)?;
+    let (lambda_cr_converged, converged_basis, lambda_cr_converged_without_damping) =
+        match converged_linear_model(model) {
+            Ok((linear, basis)) => {
+                let converged = match flutter_boundary(&linear, t0) {
+                    Ok(p) => p.map(|f| f.lambda_cr),
+                    Err(PanelError::Model(msg)) => {
+                        notes.push(format!("converged lambda_cr: {msg}"));
+                        None
+                    }
+                    Err(e) => return Err(e),
+                };
+                (converged, basis, without_damping(&linear, &mut notes)?)
+            }
+            Err(PanelError::Model(msg)) => {
+                notes.push(format!("converged lambda_cr: {msg}"));
+                (
+                    None,
+                    ConvergedBasis {
+                        selection: "lowest".into(),
+                        modes: 0,
+                    },
+                    None,
+                )
+            }
+            Err(e) => return Err(e),
+        };
     let basis_truncation_error = match (flutter, lambda_cr_converged) {
         (Some(f), Some(c)) => {
             notes.extend(truncation_warning(f.lambda_cr, c, &converged_basis));
@@ -198,6 +240,8 @@ pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {
         lambda_cr_converged,
         converged_basis,
         basis_truncation_error,
+        lambda_cr_without_damping,
+        lambda_cr_converged_without_damping,
         lambda: case.aero.lambda,
         t0_c: t0,
         ca: case.aero.ca,

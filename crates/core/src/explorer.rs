@@ -21,6 +21,7 @@ use crate::error::{PanelError, Result};
 use crate::experiment::{
     run_summary, simulation_for, LambdaMax, LambdaMaxOptions, TrialPoint, LMAX_SETTLE_TAU,
 };
+use crate::modal::ModalModel;
 
 /// A branch jump: neighbouring points of one sweep whose amplitudes differ by more than this
 /// (w/h). A grid step that resolves the square-root growth above lambda_cr stays below it.
@@ -77,6 +78,11 @@ pub struct LociSpec {
     pub lambda_from: f64,
     pub lambda_to: f64,
     pub lambda_step: f64,
+    /// The aerodynamic damping coefficient c_a of the loci (the damping matrix is
+    /// sqrt(lambda c_a) G), in place of the case's `aero.ca`; None: the case's. The model is
+    /// not rebuilt: only the damping changes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ca: Option<f64>,
 }
 
 impl Default for LociSpec {
@@ -85,6 +91,21 @@ impl Default for LociSpec {
             lambda_from: 0.0,
             lambda_to: 1200.0,
             lambda_step: 5.0,
+            ca: None,
+        }
+    }
+}
+
+impl LociSpec {
+    /// The modal model the loci are computed on: the built one, with this spec's c_a.
+    fn modal<'m>(&self, modal: &'m ModalModel) -> std::borrow::Cow<'m, ModalModel> {
+        match self.ca {
+            Some(ca) if ca != modal.ca => {
+                let mut damped = modal.clone();
+                damped.ca = ca;
+                std::borrow::Cow::Owned(damped)
+            }
+            _ => std::borrow::Cow::Borrowed(modal),
         }
     }
 }
@@ -553,9 +574,18 @@ impl<'a> StudyPlan<'a> {
     pub fn new(built: &'a BuiltCase, case: &'a Case, study: &'a Study) -> Result<StudyPlan<'a>> {
         // Only the views that draw lambda_cr need it: the others work on a base case that is
         // unstable at rest (T0 beyond buckling), where the boundary is undefined.
+        if let Study::Loci(LociSpec { ca: Some(ca), .. }) = study {
+            if !(ca.is_finite() && *ca >= 0.0) {
+                return Err(PanelError::field("ca", ca, "a finite number >= 0"));
+            }
+        }
         let lambda_cr = match study {
-            Study::Bifurcation(_) | Study::Loci(_) | Study::Vmax(_) => {
+            Study::Bifurcation(_) | Study::Vmax(_) => {
                 crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+                    .map(|f| f.lambda_cr)
+            }
+            Study::Loci(spec) => {
+                crate::flutter::flutter_boundary(&spec.modal(&built.modal), case.thermal.t0)?
                     .map(|f| f.lambda_cr)
             }
             _ => None,
@@ -719,9 +749,10 @@ impl<'a> StudyPlan<'a> {
                         .map(UnitResult::Intervals)
                 }
             }
-            (PlanKind::Loci { lambdas }, Study::Loci(_)) => {
+            (PlanKind::Loci { lambdas }, Study::Loci(spec)) => {
                 let lambda = *lambdas.get(index).ok_or_else(out_of_range)?;
-                loci_roots(built, case, lambda).map(|loops| UnitResult::LociRoots { lambda, loops })
+                loci_roots(&spec.modal(&built.modal), case, lambda)
+                    .map(|loops| UnitResult::LociRoots { lambda, loops })
             }
             (PlanKind::Vmax { points }, Study::Vmax(spec)) => {
                 let &(curve, i) = points.get(index).ok_or_else(out_of_range)?;
@@ -893,8 +924,9 @@ impl<'a> StudyPlan<'a> {
                 }
                 Ok(StudyResult::Bifurcation(diagram))
             }
-            (PlanKind::Loci { .. }, Study::Loci(_)) => {
-                assemble_loci(built, case, self.lambda_cr, present.map(|(_, u)| u))
+            (PlanKind::Loci { .. }, Study::Loci(spec)) => {
+                let ca = spec.ca.unwrap_or(built.modal.ca);
+                assemble_loci(built, case, ca, self.lambda_cr, present.map(|(_, u)| u))
             }
             (PlanKind::Vmax { .. }, Study::Vmax(spec)) => {
                 let mut curves = VmaxCurves {
@@ -1079,6 +1111,7 @@ fn mismatch(what: &str) -> PanelError {
 fn assemble_loci<'u>(
     built: &BuiltCase,
     case: &Case,
+    ca: f64,
     lambda_cr: Option<f64>,
     present: impl Iterator<Item = &'u UnitResult>,
 ) -> Result<StudyResult> {
@@ -1130,7 +1163,7 @@ fn assemble_loci<'u>(
         })
         .collect();
     Ok(StudyResult::Loci(Loci {
-        title: case_title(case),
+        title: format!("{}, c_a {ca}", case_title(case)),
         lambda_cr,
         lambdas: done_lambdas,
         modes,
@@ -1250,7 +1283,7 @@ fn suppressible_intervals(
 }
 
 /// The loops the loci show: the open loop, and LQR and linearised FL where there is an actuator.
-fn loci_names(modal: &crate::modal::ModalModel) -> Vec<&'static str> {
+fn loci_names(modal: &ModalModel) -> Vec<&'static str> {
     if modal.channels() > 0 {
         vec!["open loop", "LQR", "FL (linearised)"]
     } else {
@@ -1259,8 +1292,7 @@ fn loci_names(modal: &crate::modal::ModalModel) -> Vec<&'static str> {
 }
 
 /// Each loop's upper roots at one lambda, by frequency.
-fn loci_roots(built: &BuiltCase, case: &Case, lambda: f64) -> Result<Vec<Vec<[f64; 2]>>> {
-    let modal = &built.modal;
+fn loci_roots(modal: &ModalModel, case: &Case, lambda: f64) -> Result<Vec<Vec<[f64; 2]>>> {
     let t0 = case.thermal.t0;
     let mut matrices = vec![modal.state_matrix(lambda, t0)];
     if modal.channels() > 0 {

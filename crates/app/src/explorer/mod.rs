@@ -446,6 +446,7 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
 
 /// Each view's settings (the study's grid), applied at the next Run.
 fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
+    let case_ca = app.settings.case.aero.ca;
     let e = &mut app.explorer;
     ui.horizontal_wrapped(|ui| match tab {
         Tab::Bifurcation => {
@@ -466,6 +467,26 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
                 [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
                 0.5..=200.0,
             );
+            // The damping's share of the boundary: with the patch's mass far from uniform even
+            // a small c_a moves it (the guide's "Aerodynamic damping").
+            let mut own_ca = s.ca.is_some();
+            if ui
+                .checkbox(&mut own_ca, "c_a")
+                .on_hover_text(
+                    "the aerodynamic damping coefficient of the loci (off: the case's aero.ca)",
+                )
+                .changed()
+            {
+                s.ca = own_ca.then_some(case_ca);
+            }
+            match &mut s.ca {
+                Some(ca) => {
+                    ui.add(egui::DragValue::new(ca).range(0.0..=1.0).speed(0.001));
+                }
+                None => {
+                    ui.weak(format!("{case_ca} (the case's)"));
+                }
+            }
             let o = &mut e.loci_options;
             ui.separator();
             ui.checkbox(&mut o.loops[0], "open loop");

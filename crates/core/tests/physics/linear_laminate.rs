@@ -55,3 +55,81 @@ fn linear_frequencies_drop_to_zero_at_the_buckling_temperature() {
         Err(PanelError::Model(_))
     ));
 }
+
+/// The aerodynamic damping sqrt(lambda c_a) G is proportional to area, G the area-weighted
+/// modal overlap. On a plate of uniform mass per area (the bare laminate) the mass-normalised
+/// modes make G = I / (rho h) times a constant: the damping is proportional, every mode is
+/// damped alike, and lambda_cr moves continuously with c_a (the classical result: a damped
+/// coalescence flutters once Im(k)^2 > c^2 Re(k), which tends to the coalescence as c -> 0).
+/// The patch (7.6 kg/m^2 of PZT on 1.55 kg/m^2 of laminate) breaks that: G has off-diagonal
+/// terms and a small c_a destabilises a near-coalescence well below the undamped boundary,
+/// so c_a -> 0 does not give the c_a = 0 boundary (README and the guide, "Aerodynamic
+/// damping"). Lowest 32 modes: 446.4 undamped, 300.4 at c_a = 1e-4.
+#[test]
+fn aerodynamic_damping_is_proportional_only_on_a_uniform_plate() {
+    use panel_flutter_core::analysis::lambda_cr_with_damping;
+    use panel_flutter_core::basis::reduce_linear;
+    use panel_flutter_core::case::ModeSelection;
+    use panel_flutter_core::model::PanelModel;
+    let basis = |pzt: bool| {
+        let mut case = Case::paper();
+        case.pzt.enabled = pzt;
+        let model = PanelModel::build(&case).unwrap();
+        reduce_linear(&model, 32, ModeSelection::Lowest).unwrap()
+    };
+    let off_diagonal = |g: &DMatrix<f64>| {
+        let scale = g.diagonal().max();
+        let mut worst: f64 = 0.0;
+        for i in 0..g.nrows() {
+            for j in 0..g.ncols() {
+                if i != j {
+                    worst = worst.max(g[(i, j)].abs() / scale);
+                }
+            }
+        }
+        worst
+    };
+    let bare = basis(false);
+    let diagonal = bare.g.diagonal();
+    let spread = (diagonal.max() - diagonal.min()) / diagonal.max();
+    assert!(
+        spread < 1e-9,
+        "bare laminate: G's diagonal spreads by {spread:e}"
+    );
+    assert!(
+        off_diagonal(&bare.g) < 1e-9,
+        "bare laminate: G is not diagonal"
+    );
+    let patched = basis(true);
+    assert!(
+        off_diagonal(&patched.g) > 0.05,
+        "with the patch G should couple the modes: {:e}",
+        off_diagonal(&patched.g)
+    );
+    // The consequence for the boundary: continuous in c_a on the bare plate, not with the
+    // patch (within 0.1 % against at least 25 % apart).
+    let boundary = |modal, ca| lambda_cr_with_damping(modal, 0.0, ca).unwrap().unwrap();
+    let (undamped, slightly) = (boundary(&bare, 0.0), boundary(&bare, 1e-4));
+    assert!(
+        ((slightly - undamped) / undamped).abs() < 1e-3,
+        "bare: {undamped} undamped, {slightly} at c_a = 1e-4"
+    );
+    let (undamped, slightly) = (boundary(&patched, 0.0), boundary(&patched, 1e-4));
+    assert!(
+        slightly < 0.75 * undamped,
+        "patched: {undamped} undamped, {slightly} at c_a = 1e-4"
+    );
+    // The damping-free boundary of analyze is the one of a model built with c_a = 0.
+    let mut case = Case::paper();
+    case.aero.ca = 0.0;
+    let rebuilt = flutter_boundary(&BuiltCase::build(&case).unwrap().modal, 0.0)
+        .unwrap()
+        .unwrap()
+        .lambda_cr;
+    let report = analyze(&BuiltCase::build(&Case::paper()).unwrap()).unwrap();
+    let from_report = report.lambda_cr_without_damping.unwrap();
+    assert!(
+        (from_report - rebuilt).abs() < 1e-9 * rebuilt,
+        "{from_report} against {rebuilt}"
+    );
+}
