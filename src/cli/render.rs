@@ -22,7 +22,7 @@ pub(super) struct StudyFlags {
     pub(super) t0_ratio: Option<String>,
     /// The aerodynamic damping coefficient c_a of the loci view, in place of the case's
     /// aero.ca (0: no aerodynamic damping; the model is not rebuilt).
-    #[arg(long, value_name = "C_A")]
+    #[arg(long, value_name = "C_A", allow_negative_numbers = true)]
     pub(super) ca: Option<f64>,
 }
 
