@@ -77,9 +77,7 @@ fn converged_linear_model(model: &PanelModel) -> Result<(ModalModel, ConvergedBa
 
 /// lambda_cr of `modal` with its aerodynamic damping coefficient set to `ca`.
 pub fn lambda_cr_with_damping(modal: &ModalModel, t0: f64, ca: f64) -> Result<Option<f64>> {
-    let mut damped = modal.clone();
-    damped.ca = ca;
-    Ok(flutter_boundary(&damped, t0)?.map(|f| f.lambda_cr))
+    Ok(flutter_boundary(&modal.with_aero_damping(ca), t0)?.map(|f| f.lambda_cr))
 }
 
 /// The warning for a basis whose lambda_cr is off the converged one by more than

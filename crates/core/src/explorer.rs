@@ -100,11 +100,7 @@ impl LociSpec {
     /// The modal model the loci are computed on: the built one, with this spec's c_a.
     fn modal<'m>(&self, modal: &'m ModalModel) -> std::borrow::Cow<'m, ModalModel> {
         match self.ca {
-            Some(ca) if ca != modal.ca => {
-                let mut damped = modal.clone();
-                damped.ca = ca;
-                std::borrow::Cow::Owned(damped)
-            }
+            Some(ca) if ca != modal.ca => std::borrow::Cow::Owned(modal.with_aero_damping(ca)),
             _ => std::borrow::Cow::Borrowed(modal),
         }
     }

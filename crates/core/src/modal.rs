@@ -289,6 +289,12 @@ impl ModalModel {
         &self.g * (lambda.max(0.0) * self.ca).sqrt()
     }
 
+    /// The same model with the aerodynamic damping coefficient `ca` (nothing else depends on
+    /// it, so no rebuild is needed).
+    pub fn with_aero_damping(&self, ca: f64) -> ModalModel {
+        ModalModel { ca, ..self.clone() }
+    }
+
     /// The first-order system matrix of the linear model, state [eta, eta'].
     pub fn state_matrix(&self, lambda: f64, t0: f64) -> DMatrix<f64> {
         first_order_matrix(&self.stiffness(lambda, t0), &self.damping(lambda))
