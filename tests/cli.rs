@@ -1539,3 +1539,124 @@ fn study_shards_merge_into_the_unsharded_run() {
     );
     assert!(direct["lambda_max"].as_f64().is_some(), "{direct}");
 }
+
+/// `control.design_basis` by flag, `--set` or case file: the same run each way; `model` gives
+/// the gain in the design basis beside the plant's matrices; a design basis the plant cannot
+/// hold is named.
+#[test]
+fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
+    let plant = [
+        "--set",
+        "modes.selection=\"coalescence\"",
+        "--set",
+        "modes.count=8",
+        "--controller",
+        "lqr",
+    ];
+    let (_, toml, _) = panel(&[
+        "case",
+        "--set",
+        "modes.selection=\"coalescence\"",
+        "--set",
+        "modes.count=8",
+        "--set",
+        "control.design_basis.selection=\"streamwise\"",
+        "--set",
+        "control.design_basis.count=3",
+    ]);
+    let path = scratch("design-basis.toml");
+    std::fs::write(&path, &toml).unwrap();
+    let mut runs = Vec::new();
+    for extra in [
+        vec!["--design-basis", "streamwise:3"],
+        vec![
+            "--set",
+            "control.design_basis.selection=\"streamwise\"",
+            "--set",
+            "control.design_basis.count=3",
+        ],
+        vec!["--case", path.to_str().unwrap(), "--controller", "lqr"],
+    ] {
+        let mut args: Vec<&str> = if extra[0] == "--case" {
+            Vec::new()
+        } else {
+            plant.to_vec()
+        };
+        args.extend_from_slice(&extra);
+        let mut v = simulate(&args);
+        assert_eq!(v["plant_modes"], 8, "{extra:?}");
+        assert_eq!(v["design_modes"], 3, "{extra:?}");
+        let f = v["out_of_design_energy_fraction"].as_f64().unwrap();
+        assert!(f > 0.0 && f < 1.0, "{extra:?}: {f}");
+        v["warnings"] = serde_json::Value::Null;
+        v["process_peak_rss_kib"] = serde_json::Value::Null;
+        runs.push(v);
+    }
+    assert_eq!(runs[0], runs[1]);
+    assert_eq!(runs[0], runs[2]);
+    // `plant` is the default: the same run as without the flag, nothing outside the basis.
+    let mut with_plant = plant.to_vec();
+    with_plant.extend(["--design-basis", "plant"]);
+    let mut v = simulate(&with_plant);
+    let mut without = simulate(&plant);
+    v["process_peak_rss_kib"] = serde_json::Value::Null;
+    without["process_peak_rss_kib"] = serde_json::Value::Null;
+    assert_eq!(v, without);
+    assert_eq!(v["design_modes"], 8);
+    assert_eq!(v["out_of_design_energy_fraction"].as_f64(), Some(0.0));
+
+    let mut model_args = vec!["model", "--json", "--design-basis", "streamwise:3"];
+    model_args.extend_from_slice(&plant[..4]);
+    let m = json(&model_args);
+    assert_eq!(
+        (m["plant_modes"].clone(), m["design_modes"].clone()),
+        (8.into(), 3.into())
+    );
+    assert_eq!(m["stiffness"].as_array().unwrap().len(), 8);
+    let gain = m["lqr"]["gain"].as_array().unwrap();
+    assert_eq!(gain[0].as_array().unwrap().len(), 6, "m x 2 design_modes");
+    let projection = m["design_basis"]["projection"].as_array().unwrap();
+    assert_eq!(projection.len(), 3);
+    assert_eq!(projection[0].as_array().unwrap().len(), 8);
+    assert_eq!(m["design_basis"]["selection"], "streamwise");
+    assert!(json(&["model", "--json"])["design_basis"].is_null());
+
+    let mut too_many = plant.to_vec();
+    too_many.extend(["--design-basis", "9"]);
+    let mut args = vec!["simulate"];
+    args.extend_from_slice(&too_many);
+    assert_fails_naming(
+        &args,
+        &["control.design_basis.count", "9", "modes.count = 8"],
+    );
+    assert_fails_naming(
+        &[
+            "simulate",
+            "--controller",
+            "lqr",
+            "--design-basis",
+            "lowest:3",
+        ],
+        &["control.design_basis", "lowest:3", "6 streamwise"],
+    );
+    assert_fails_naming(
+        &["simulate", "--design-basis", "upwind:3"],
+        &[
+            "--design-basis",
+            "upwind:3",
+            "streamwise, lowest or coalescence",
+        ],
+    );
+    assert_fails_naming(
+        &[
+            "simulate",
+            "--controller",
+            "fl",
+            "--design-basis",
+            "streamwise:3",
+            "--set",
+            "control.omega_n=[1.0,2.0,3.0,4.0,5.0,6.0]",
+        ],
+        &["control.omega_n", "6 values", "design basis's 3 modes"],
+    );
+}

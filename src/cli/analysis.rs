@@ -392,6 +392,7 @@ pub(super) fn run_model(args: ModelArgs) -> Result<()> {
     };
     let report = panel_flutter_core::control::ModelReport::new(
         &built.modal,
+        built.design.as_ref(),
         case.aero.lambda,
         case.thermal.t0,
         case.control.r,
@@ -413,7 +414,7 @@ pub(super) fn run_model(args: ModelArgs) -> Result<()> {
             |i, j| report.lqr.gain[i][j],
         );
         let observer = panel_flutter_core::observer::ObserverReport::new(
-            &built.modal,
+            built.design_modal(),
             case.aero.lambda,
             case.thermal.t0,
             case.control.process_noise,

@@ -53,6 +53,11 @@ pub(super) struct CaseArgs {
     /// the sensors, at control.sample_rate_hz).
     #[arg(long)]
     observer: Option<String>,
+    /// The basis the controller and its observer are designed on, apart from the plant's
+    /// `modes`: SELECTION:COUNT (e.g. streamwise:6), SELECTION, COUNT, or plant (the
+    /// default: the plant's own); the same as control.design_basis.
+    #[arg(long = "design-basis", value_name = "SELECTION:COUNT")]
+    design_basis: Option<String>,
 }
 
 impl CaseArgs {
@@ -78,6 +83,9 @@ impl CaseArgs {
         if let Some(o) = &self.observer {
             case.control.observer = parse_observer(o)?;
         }
+        if let Some(spec) = &self.design_basis {
+            case.control.design_basis = panel_flutter_core::case::DesignBasis::parse_spec(spec)?;
+        }
         Ok(case)
     }
 
@@ -88,6 +96,7 @@ impl CaseArgs {
             || !self.set.is_empty()
             || !self.sensors.is_empty()
             || self.observer.is_some()
+            || self.design_basis.is_some()
     }
 
     /// The resolved and checked case (flags applied).
@@ -199,6 +208,7 @@ pub fn run() -> Result<()> {
             set: Vec::new(),
             sensors: Vec::new(),
             observer: None,
+            design_basis: None,
         },
         fresh: false,
         playback: None,

@@ -129,6 +129,12 @@ pub(super) fn print_summary(s: &experiment::RunSummary) {
             s.observer
         );
     }
+    if s.design_modes != s.plant_modes {
+        println!(
+            "  design basis            {} of the plant's {} modes  (energy outside it {:.3e} of the run's)",
+            s.design_modes, s.plant_modes, s.out_of_design_energy_fraction
+        );
+    }
     if let Some(e) = &s.stopped_early {
         println!("  stopped early: {e}");
     }
@@ -364,6 +370,16 @@ pub(super) fn note_model_assumptions(case: &Case) {
         eprintln!(
             "note: the controller is designed on a perturbed model (control.design_error: lambda x{}, T0 x{}, bending stiffness x{}, actuator gain x{}); the plant is the true one",
             e.lambda, e.t0, e.stiffness, e.actuator_gain
+        );
+    }
+    if case.control.design_basis.differs_from(&case.modes) {
+        let (selection, count) = case.design_basis_resolved();
+        eprintln!(
+            "note: the controller{} designed on {count} {} modes (control.design_basis); the plant runs in {} {} modes",
+            if case.control.observer != ObserverKind::None { " and its observer are" } else { " is" },
+            selection.name(),
+            case.modes.count,
+            case.modes.selection.name()
         );
     }
     if case.control.observer != ObserverKind::None {

@@ -206,6 +206,27 @@ impl PanelApp {
                 "coalescence",
             );
         });
+        let plant_count = case.modes.count;
+        let design = &mut case.control.design_basis;
+        design.count = design.count.min(plant_count);
+        ui.add(
+            egui::Slider::new(&mut design.count, 0..=plant_count)
+                .text("design modes (0: the plant's)"),
+        )
+        .on_hover_text(
+            "control.design_basis: the controller and its observer are designed on this many modes; the plant keeps all of its own (spillover into the rest)",
+        );
+        ui.horizontal(|ui| {
+            ui.label("design basis");
+            for selection in [
+                DesignSelection::Plant,
+                DesignSelection::Streamwise,
+                DesignSelection::Lowest,
+                DesignSelection::Coalescence,
+            ] {
+                ui.radio_value(&mut design.selection, selection, selection.name());
+            }
+        });
         ui.checkbox(&mut case.pzt.enabled, "PZT patch bonded");
         if ui
             .add_enabled(self.building.is_none(), egui::Button::new("Rebuild model"))

@@ -82,7 +82,7 @@ impl PanelApp {
         super::worker::design_case(
             &self.settings.case,
             &self.settings.controller,
-            self.model().map(|m| &m.built.modal),
+            self.model().map(|m| m.built.design_modal()),
         )
     }
 

@@ -24,7 +24,7 @@ use std::sync::{Arc, Mutex};
 use eframe::egui;
 
 use panel_flutter_core::atomic_file;
-use panel_flutter_core::case::{ControllerKind, ModeSelection};
+use panel_flutter_core::case::{ControllerKind, DesignSelection, ModeSelection};
 use panel_flutter_scene::{OrbitCamera, SurfaceSampler};
 use worker::{Command, ControllerSettings, HistoryPoint, Message, ModelInfo, Snapshot};
 

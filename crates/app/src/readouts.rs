@@ -50,6 +50,21 @@ impl PanelApp {
             ui.label(format!("amplitude |w/h| = {amp:.3}"));
             ui.label(format!("peak V = {peak_v:.0} V"));
             ui.label(format!("saturated = {:.0} %", 100.0 * sat_frac));
+            if let Some(s) = self.latest.as_ref().filter(|s| s.design_modes != s.plant_modes) {
+                ui.separator();
+                let share = s
+                    .out_of_design_energy_fraction
+                    .map_or("-".into(), |f| format!("{:.1} %", 100.0 * f));
+                ui.label(format!(
+                    "designed on {} of {} modes, energy outside {share}",
+                    s.design_modes, s.plant_modes
+                ))
+                .on_hover_text(format!(
+                    "control.design_basis: the controller (and its observer) know only {} of the plant's modes; the share of the modal energy outside them over the last {} tau (spillover)",
+                    s.design_modes,
+                    worker::DESIGN_ENERGY_WINDOW_TAU
+                ));
+            }
         });
         if let (Some(l), Some((c, basis))) = (lcr, &converged) {
             if let Some(w) = panel_flutter_core::analysis::truncation_warning(l, *c, basis) {

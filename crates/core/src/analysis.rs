@@ -4,6 +4,7 @@ use serde::Serialize;
 
 use crate::basis::reduce;
 use crate::case::Case;
+use crate::design_model::DesignModel;
 use crate::error::{PanelError, Result};
 use crate::flutter::{flutter_boundary, FlutterPoint};
 use crate::modal::{ModalModel, ModeInfo};
@@ -120,18 +121,28 @@ pub struct BuiltCase {
     /// `model_spec()` equals this.
     pub spec: crate::case::ModelSpec,
     pub model: PanelModel,
+    /// The plant: the reduced model in the case's `modes` basis.
     pub modal: ModalModel,
+    /// The controller's design model when `control.design_basis` is not the plant's basis.
+    pub design: Option<DesignModel>,
 }
 
 impl BuiltCase {
     pub fn build(case: &Case) -> Result<BuiltCase> {
         let model = PanelModel::build(case)?;
         let modal = reduce(&model)?;
+        let design = DesignModel::build(&model, &modal)?;
         Ok(BuiltCase {
             spec: case.model_spec(),
             model,
             modal,
+            design,
         })
+    }
+
+    /// The model the controller is designed on: the design basis's, or the plant's.
+    pub fn design_modal(&self) -> &ModalModel {
+        self.design.as_ref().map_or(&self.modal, |d| &d.modal)
     }
 
     /// The model `case` would build is this one.

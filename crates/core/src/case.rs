@@ -422,6 +422,113 @@ pub struct Control {
     /// larger trusts the sensors more (faster, noisier estimates).
     #[serde(default = "default_process_noise")]
     pub process_noise: f64,
+    /// The basis the controller and its observer are designed on (default: the plant's own,
+    /// the case's `modes`).
+    #[serde(default)]
+    pub design_basis: DesignBasis,
+}
+
+/// The controller's design basis against the plant's `modes` basis. The LQR gain, the FL law
+/// and the observer are designed on the reduced model in this basis; the simulated plant runs
+/// in the case's `modes` basis, and the controller sees the plant state projected on the
+/// design basis (or its observer's estimate).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DesignBasis {
+    /// Which modes: "plant" (the plant's own `modes.selection`) or a selection.
+    pub selection: DesignSelection,
+    /// How many: 0 (the plant's own `modes.count`) or 1 to `modes.count`.
+    pub count: usize,
+}
+
+impl Default for DesignBasis {
+    fn default() -> Self {
+        DesignBasis {
+            selection: DesignSelection::Plant,
+            count: 0,
+        }
+    }
+}
+
+/// A design basis's selection: the plant's own or one of `modes.selection`'s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DesignSelection {
+    Plant,
+    Streamwise,
+    Lowest,
+    Coalescence,
+}
+
+impl DesignSelection {
+    /// The name a case file and a flag use: plant, streamwise, lowest, coalescence.
+    pub fn name(self) -> &'static str {
+        match self {
+            DesignSelection::Plant => "plant",
+            DesignSelection::Streamwise => "streamwise",
+            DesignSelection::Lowest => "lowest",
+            DesignSelection::Coalescence => "coalescence",
+        }
+    }
+}
+
+impl DesignBasis {
+    /// The design basis in full: (selection, count) with the plant's filled in.
+    pub fn resolved(&self, plant: &Modes) -> (ModeSelection, usize) {
+        let selection = match self.selection {
+            DesignSelection::Plant => plant.selection,
+            DesignSelection::Streamwise => ModeSelection::Streamwise,
+            DesignSelection::Lowest => ModeSelection::Lowest,
+            DesignSelection::Coalescence => ModeSelection::Coalescence,
+        };
+        let count = if self.count == 0 {
+            plant.count
+        } else {
+            self.count
+        };
+        (selection, count)
+    }
+
+    /// The controller is designed on a basis other than the plant's.
+    pub fn differs_from(&self, plant: &Modes) -> bool {
+        self.resolved(plant) != (plant.selection, plant.count)
+    }
+
+    /// Parses `SELECTION:COUNT`, `SELECTION` or `COUNT` (the flag's form), or `plant`.
+    pub fn parse_spec(spec: &str) -> Result<DesignBasis> {
+        let allowed = "plant, SELECTION:COUNT, SELECTION or COUNT (SELECTION: streamwise, lowest or coalescence; COUNT: an integer >= 1)";
+        let bad = || PanelError::field("--design-basis", format!("\"{spec}\""), allowed);
+        let selection = |name: &str| match name {
+            "plant" => Some(DesignSelection::Plant),
+            "streamwise" => Some(DesignSelection::Streamwise),
+            "lowest" => Some(DesignSelection::Lowest),
+            "coalescence" => Some(DesignSelection::Coalescence),
+            _ => None,
+        };
+        let count = |text: &str| text.parse::<usize>().ok().filter(|c| *c >= 1);
+        let spec_trimmed = spec.trim();
+        match spec_trimmed.split_once(':') {
+            Some((s, c)) => Ok(DesignBasis {
+                selection: selection(s.trim())
+                    .filter(|s| *s != DesignSelection::Plant)
+                    .ok_or_else(bad)?,
+                count: count(c.trim()).ok_or_else(bad)?,
+            }),
+            None => {
+                if let Some(s) = selection(spec_trimmed) {
+                    Ok(DesignBasis {
+                        selection: s,
+                        count: 0,
+                    })
+                } else {
+                    Ok(DesignBasis {
+                        selection: DesignSelection::Plant,
+                        count: count(spec_trimmed).ok_or_else(bad)?,
+                    })
+                }
+            }
+        }
+    }
 }
 
 /// The designer's model against the true one, as factors (1.1: 10 % above the truth). The
@@ -504,6 +611,8 @@ pub struct ModelSpec {
     pub observation: Observation,
     /// The sensors' rows of the modal model (reading per modal coordinate, noise).
     pub sensors: Vec<Sensor>,
+    /// The controller's design basis, (selection, count) resolved against `modes`.
+    pub design_basis: (ModeSelection, usize),
 }
 
 pub const PRESET_NAMES: [&str; 3] = ["paper", "paper-6ch", "isotropic-square"];
@@ -571,13 +680,20 @@ impl Case {
             boundary: self.boundary.clone(),
             ca: self.aero.ca,
             temperature_shape: self.thermal.distribution,
-            basis_t0: (self.modes.selection == ModeSelection::Coalescence)
+            basis_t0: (self.modes.selection == ModeSelection::Coalescence
+                || self.design_basis_resolved().0 == ModeSelection::Coalescence)
                 .then_some(self.thermal.t0),
             mesh: self.mesh.clone(),
             modes: self.modes.clone(),
             observation: self.observation.clone(),
             sensors: self.sensors.clone(),
+            design_basis: self.design_basis_resolved(),
         }
+    }
+
+    /// The controller's design basis, (selection, count), with the plant's filled in.
+    pub fn design_basis_resolved(&self) -> (ModeSelection, usize) {
+        self.control.design_basis.resolved(&self.modes)
     }
 
     /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
@@ -653,6 +769,7 @@ impl Case {
                 design_error: DesignError::default(),
                 observer: ObserverKind::None,
                 process_noise: DEFAULT_PROCESS_NOISE,
+                design_basis: DesignBasis::default(),
             },
             sensors: Vec::new(),
         }
@@ -894,6 +1011,17 @@ impl Case {
         positive("control.zeta", self.control.zeta)?;
         non_negative("control.switch_on_tau", self.control.switch_on_tau)?;
         non_negative("control.sample_rate_hz", self.control.sample_rate_hz)?;
+        let design_count = self.control.design_basis.count;
+        if design_count > self.modes.count {
+            return Err(PanelError::field(
+                "control.design_basis.count",
+                design_count,
+                format!(
+                    "0 (the plant's own) or 1 to modes.count = {}: the controller's design basis cannot be larger than the plant's",
+                    self.modes.count
+                ),
+            ));
+        }
         let e = self.control.design_error;
         for (key, value) in [
             ("control.design_error.lambda", e.lambda),
@@ -917,14 +1045,17 @@ impl Case {
         for (i, w) in self.control.omega_n.iter().enumerate() {
             positive(&format!("control.omega_n[{i}]"), *w)?;
         }
-        if !self.control.omega_n.is_empty() && self.control.omega_n.len() != self.modes.count {
+        let design_count = self.design_basis_resolved().1;
+        if !self.control.omega_n.is_empty() && self.control.omega_n.len() != design_count {
+            let what = if design_count == self.modes.count {
+                format!("modes.count = {design_count}")
+            } else {
+                format!("the design basis's {design_count} modes (control.design_basis.count)")
+            };
             return Err(PanelError::field(
                 "control.omega_n",
                 format!("{} values", self.control.omega_n.len()),
-                format!(
-                    "empty (use the modal frequencies) or exactly modes.count = {} values",
-                    self.modes.count
-                ),
+                format!("empty (use the modal frequencies) or exactly {what} values"),
             ));
         }
         Ok(())

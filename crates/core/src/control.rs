@@ -492,6 +492,25 @@ pub struct ModelReport {
     pub open_loop_growth_rate: f64,
     pub lqr: LqrReport,
     pub fl: FlReport,
+    /// Modes of the plant (the matrices above) and of the controllers' design model (the
+    /// gain below is m x 2 design_modes).
+    pub plant_modes: usize,
+    pub design_modes: usize,
+    /// The design basis when it is not the plant's (`control.design_basis`), else None.
+    pub design_basis: Option<DesignBasisReport>,
+}
+
+/// The controllers' design basis apart from the plant's.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DesignBasisReport {
+    pub selection: String,
+    pub modes: Vec<crate::modal::ModeInfo>,
+    /// design_modes x plant_modes: eta_design = projection eta_plant.
+    pub projection: Vec<Vec<f64>>,
+    /// Largest real part of the design model closed by its own LQR and linearised FL (what
+    /// the designer sees); `lqr.max_growth_rate` and `fl.max_growth_rate` are the plant's.
+    pub lqr_design_max_growth_rate: f64,
+    pub fl_design_max_growth_rate: f64,
 }
 
 /// The feedback-linearisation loop linearised about rest, without saturation:
@@ -578,9 +597,37 @@ pub fn fl_target_frequencies(modal: &ModalModel, omega_n: &[f64]) -> Vec<f64> {
     }
 }
 
+/// The plant's linearised loop closed by `controller` designed on `design` (its basis and
+/// projection) at (lambda, T0).
+pub fn plant_closed_loop(
+    plant: &ModalModel,
+    design: &crate::design_model::DesignModel,
+    controller: &mut dyn Controller,
+    lambda: f64,
+    t0: f64,
+) -> Result<DMatrix<f64>> {
+    controller.design(&design.modal, lambda, t0)?;
+    let gain = linearised_gain(controller, &design.modal);
+    let gain = crate::design_model::gain_on_plant(&design.projection, &gain);
+    Ok(closed_loop_matrix(plant, lambda, t0, &gain))
+}
+
+fn max_real_part(e: &[nalgebra::Complex<f64>]) -> f64 {
+    e.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn eigen_pairs(e: &[nalgebra::Complex<f64>]) -> Vec<[f64; 2]> {
+    e.iter().map(|z| [z.re, z.im]).collect()
+}
+
 impl ModelReport {
+    /// The plant's linear model at (lambda, T0) and the controllers designed on `design`
+    /// (None: on the plant itself); with a design basis the closed-loop eigenvalues and the
+    /// FL stability scan are those of the plant closed by the design-basis controllers.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
-        modal: &ModalModel,
+        plant: &ModalModel,
+        design: Option<&crate::design_model::DesignModel>,
         lambda: f64,
         t0: f64,
         r: f64,
@@ -588,42 +635,84 @@ impl ModelReport {
         omega_n: &[f64],
         stable_scan: crate::scan::ScanRange,
     ) -> Result<ModelReport> {
-        let lqr = Lqr::designed(modal, lambda, t0, r)?;
-        let eig = lqr.closed_loop_eigenvalues(modal, lambda, t0)?;
-        let omega_n = fl_target_frequencies(modal, omega_n);
-        let fl_eig = crate::flutter::eigenvalues(
-            &fl_linear_closed_loop(modal, lambda, t0, zeta, &omega_n),
+        let design_modal = design.map_or(plant, |d| &d.modal);
+        let lqr = Lqr::designed(design_modal, lambda, t0, r)?;
+        let design_eig = lqr.closed_loop_eigenvalues(design_modal, lambda, t0)?;
+        let omega_n = fl_target_frequencies(design_modal, omega_n);
+        let design_fl_eig = crate::flutter::eigenvalues(
+            &fl_linear_closed_loop(design_modal, lambda, t0, zeta, &omega_n),
             "feedback-linearisation closed loop",
         )?;
-        let max_re =
-            |e: &[nalgebra::Complex<f64>]| e.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+        let (eig, fl_eig, stable_intervals, design_basis) = match design {
+            None => (
+                design_eig,
+                design_fl_eig,
+                fl_stable_intervals(plant, t0, zeta, &omega_n, stable_scan)?,
+                None,
+            ),
+            Some(d) => {
+                let mut fl = FeedbackLinearisation::new(zeta, omega_n.clone());
+                let plant_eig = crate::flutter::eigenvalues(
+                    &plant_closed_loop(plant, d, &mut Lqr::new(r), lambda, t0)?,
+                    "LQR closed loop (plant)",
+                )?;
+                let plant_fl_eig = crate::flutter::eigenvalues(
+                    &plant_closed_loop(plant, d, &mut fl, lambda, t0)?,
+                    "feedback-linearisation closed loop (plant)",
+                )?;
+                let stable = crate::scan::scan(stable_scan, false, |lambda| {
+                    let mut fl = FeedbackLinearisation::new(zeta, omega_n.clone());
+                    let a = plant_closed_loop(plant, d, &mut fl, lambda, t0)?;
+                    Ok((
+                        growth_rate(&a, "feedback-linearisation closed loop")? < 0.0,
+                        (),
+                    ))
+                })?;
+                let report = DesignBasisReport {
+                    selection: d.selection.name().to_string(),
+                    modes: d.modal.modes.clone(),
+                    projection: rows(&d.projection),
+                    lqr_design_max_growth_rate: max_real_part(&design_eig),
+                    fl_design_max_growth_rate: max_real_part(&design_fl_eig),
+                };
+                (
+                    plant_eig,
+                    plant_fl_eig,
+                    stable.intervals.iter().map(|i| [i.lo, i.hi]).collect(),
+                    Some(report),
+                )
+            }
+        };
         Ok(ModelReport {
             lambda,
             t0_c: t0,
             units: "eta'' + damping eta' + stiffness eta = input V (+ cubic terms), tau = omega0 t, eta = q/h, V in volts (one per channel); w/h at the observation point = observation . eta",
-            stiffness: rows(&modal.stiffness(lambda, t0)),
-            damping: rows(&modal.damping(lambda)),
-            input: rows(&modal.input),
-            channels: modal.channels(),
-            input_condition_number: modal.input_condition_number(),
-            observation: modal.observation.iter().copied().collect(),
-            open_loop_growth_rate: growth_rate(&modal.state_matrix(lambda, t0), "open loop")?,
+            stiffness: rows(&plant.stiffness(lambda, t0)),
+            damping: rows(&plant.damping(lambda)),
+            input: rows(&plant.input),
+            channels: plant.channels(),
+            input_condition_number: plant.input_condition_number(),
+            observation: plant.observation.iter().copied().collect(),
+            open_loop_growth_rate: growth_rate(&plant.state_matrix(lambda, t0), "open loop")?,
             lqr: LqrReport {
                 q: rows(&lqr.q),
                 r,
                 gain: rows(&lqr.gain),
-                max_growth_rate: max_re(&eig),
-                closed_loop_eigenvalues: eig.iter().map(|z| [z.re, z.im]).collect(),
+                max_growth_rate: max_real_part(&eig),
+                closed_loop_eigenvalues: eigen_pairs(&eig),
                 riccati_relative_residual: lqr.relative_residual,
             },
             fl: FlReport {
                 zeta,
-                max_growth_rate: max_re(&fl_eig),
-                closed_loop_eigenvalues: fl_eig.iter().map(|z| [z.re, z.im]).collect(),
-                stable_intervals: fl_stable_intervals(modal, t0, zeta, &omega_n, stable_scan)?,
+                max_growth_rate: max_real_part(&fl_eig),
+                closed_loop_eigenvalues: eigen_pairs(&fl_eig),
+                stable_intervals,
                 stable_scan,
                 omega_n,
             },
+            plant_modes: plant.n,
+            design_modes: design_modal.n,
+            design_basis,
         })
     }
 }

@@ -103,6 +103,15 @@ pub struct RunSummary {
     /// RMS over the run's sensor readings of the estimated minus the true w/h at the
     /// observation point at each reading, when an observer runs.
     pub estimation_rms_error_w_over_h: Option<f64>,
+    /// Modes of the simulated plant (`modes`) and of the controller's design model
+    /// (`control.design_basis`).
+    pub plant_modes: usize,
+    pub design_modes: usize,
+    /// The share of the plant's linear modal energy in the part of its state outside the
+    /// design basis, summed over the run's steps: sum E(x - P^T P x) / sum E(x), with
+    /// E = (|eta'|^2 + eta^T K0 eta) / 2; 0 when the controller is designed on the plant's
+    /// basis.
+    pub out_of_design_energy_fraction: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -131,7 +140,11 @@ impl RunOptions {
 /// Builds the simulation of a case, with its controller installed (it acts from tau = 0 in
 /// `run` unless a switch-on time is given).
 pub fn simulation_for(built: &BuiltCase, case: &Case) -> Result<Simulation> {
-    let mut sim = Simulation::new(built.modal.clone(), &SimulationOptions::from_case(case))?;
+    let mut sim = Simulation::with_design_model(
+        built.modal.clone(),
+        built.design.as_ref(),
+        &SimulationOptions::from_case(case),
+    )?;
     sim.set_controller(controller_for(case))?;
     Ok(sim)
 }
@@ -288,6 +301,7 @@ pub fn run_with(
     };
     keep(sim, &mut trace);
     let (mut estimation_sq, mut estimation_count, mut readings_seen) = (0.0, 0u64, 0u64);
+    let (mut energy_outside, mut energy_total) = (0.0, 0.0);
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -303,6 +317,9 @@ pub fn run_with(
             break;
         }
         keep(sim, &mut trace);
+        let (outside, total) = sim.energy_outside_design();
+        energy_outside += outside;
+        energy_total += total;
         if let Some((readings, error)) = sim.estimation_error() {
             if readings != readings_seen {
                 readings_seen = readings;
@@ -364,6 +381,11 @@ pub fn run_with(
     );
     summary.estimation_rms_error_w_over_h =
         (estimation_count > 0).then(|| (estimation_sq / estimation_count as f64).sqrt());
+    summary.out_of_design_energy_fraction = if energy_total > 0.0 {
+        energy_outside / energy_total
+    } else {
+        0.0
+    };
     Ok(summary)
 }
 
@@ -578,6 +600,9 @@ fn summarise(
         controller: String::new(),
         observer: sim.observer_kind().name().to_string(),
         estimation_rms_error_w_over_h: None,
+        plant_modes: sim.plant_modes(),
+        design_modes: sim.design_modes(),
+        out_of_design_energy_fraction: 0.0,
         control,
         channels: stats.peak.len(),
         switch_on_tau: has_controller.then_some(controlled_from),

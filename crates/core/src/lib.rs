@@ -42,6 +42,7 @@ pub mod basis;
 pub mod case;
 pub mod closed_loop_convergence;
 pub mod control;
+pub mod design_model;
 pub mod dopri;
 pub mod error;
 pub mod experiment;

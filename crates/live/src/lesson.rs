@@ -389,7 +389,11 @@ mod tests {
                     Claim::LambdaMax { controller, .. } => {
                         let mut controls = settings.controller.clone();
                         controls.kind = *controller;
-                        let c = crate::worker::design_case(&case, &controls, Some(&built.modal));
+                        let c = crate::worker::design_case(
+                            &case,
+                            &controls,
+                            Some(built.design_modal()),
+                        );
                         quick_lambda_max(&built, &c, None, &|_| {})
                             .unwrap()
                             .lambda_max

@@ -112,7 +112,16 @@ pub struct Snapshot {
     pub lag_s: f64,
     pub commands_handled: u64,
     pub steps: u64,
+    /// Modes of the plant and of the controller's design model (`control.design_basis`).
+    pub plant_modes: usize,
+    pub design_modes: usize,
+    /// The share of the plant's modal energy outside the design basis over about the last
+    /// `DESIGN_ENERGY_WINDOW_TAU` (None when the controller is designed on the plant's basis).
+    pub out_of_design_energy_fraction: Option<f64>,
 }
+
+/// Time constant (tau) of the running share of the energy outside the design basis.
+pub const DESIGN_ENERGY_WINDOW_TAU: f64 = 10.0;
 
 /// A model that is ready, with its linear analyses.
 #[derive(Clone)]
@@ -187,6 +196,8 @@ pub struct WorkerCore {
     /// tau the simulation should have reached.
     target_tau: f64,
     commands_handled: u64,
+    /// Exponentially weighted sums of the energy outside the design basis and in all.
+    design_energy: (f64, f64),
     history: Vec<HistoryPoint>,
     outbox: VecDeque<Message>,
     #[cfg(not(target_arch = "wasm32"))]
@@ -208,6 +219,7 @@ impl WorkerCore {
             paused: false,
             target_tau: 0.0,
             commands_handled: 0,
+            design_energy: (0.0, 0.0),
             history: Vec::new(),
             outbox: VecDeque::new(),
             #[cfg(not(target_arch = "wasm32"))]
@@ -266,13 +278,15 @@ impl WorkerCore {
         let Some(info) = &self.info else { return };
         let mut case = self.case.clone();
         case.set_v_max(self.controller.v_max);
-        match Simulation::new(
+        match Simulation::with_design_model(
             info.built.modal.clone(),
+            info.built.design.as_ref(),
             &SimulationOptions::from_case(&case),
         ) {
             Ok(sim) => {
                 self.sim = Some(sim);
                 self.target_tau = 0.0;
+                self.design_energy = (0.0, 0.0);
                 self.apply_controller();
             }
             Err(e) => self
@@ -285,7 +299,7 @@ impl WorkerCore {
         design_case(
             &self.case,
             &self.controller,
-            self.info.as_ref().map(|i| &i.built.modal),
+            self.info.as_ref().map(|i| i.built.design_modal()),
         )
     }
 
@@ -451,6 +465,8 @@ impl WorkerCore {
         let budget_start = web_time_now();
         let switch_on = self.case.control.switch_on_tau;
         let wants_controller = self.controller.kind != ControllerKind::None;
+        let has_design_basis = sim.design_modes() != sim.plant_modes();
+        let energy_decay = (-sim.dt() / DESIGN_ENERGY_WINDOW_TAU).exp();
         while sim.tau() + 0.5 * sim.dt() < self.target_tau {
             if wants_controller && !sim.controller_on() && sim.tau() >= switch_on {
                 sim.switch_controller(true);
@@ -464,6 +480,11 @@ impl WorkerCore {
                 break;
             }
             k += 1;
+            if has_design_basis {
+                let (outside, total) = sim.energy_outside_design();
+                let e = &mut self.design_energy;
+                *e = (e.0 * energy_decay + outside, e.1 * energy_decay + total);
+            }
             if k.is_multiple_of(keep_every) {
                 let mut eta = [0.0; MAX_PLOTTED_MODES];
                 for (d, s) in eta.iter_mut().zip(sim.eta()) {
@@ -512,6 +533,10 @@ impl WorkerCore {
             lag_s,
             commands_handled: self.commands_handled,
             steps: sim.steps(),
+            plant_modes: sim.plant_modes(),
+            design_modes: sim.design_modes(),
+            out_of_design_energy_fraction: (has_design_basis && self.design_energy.1 > 0.0)
+                .then(|| self.design_energy.0 / self.design_energy.1),
         }));
         true
     }

@@ -1,6 +1,8 @@
 //! The control loop: the installed controller, whether it acts, how it reaches the actuator
-//! (continuously or sampled and held), the model its law is evaluated on, and the saturated
-//! voltages of every channel.
+//! (continuously or sampled and held), the model its law is evaluated on (and the basis of
+//! that model, when it is not the plant's), and the saturated voltages of every channel.
+
+use nalgebra::DMatrix;
 
 use crate::case::DesignError;
 use crate::control::Controller;
@@ -23,9 +25,34 @@ pub(super) struct ControlLoop {
     /// Voltages at the point the integrator is evaluating.
     pub acting: Vec<f64>,
     /// The model the controller is designed on and evaluates its law with, when it differs
-    /// from the true one (`control.design_error`), and the factors on lambda and T0.
-    pub design_modal: Option<Box<ModalModel>>,
+    /// from the true one (`control.design_error`, `control.design_basis`), and the factors on
+    /// lambda and T0.
+    pub design: Option<Box<LawModel>>,
     pub design_error: DesignError,
+}
+
+/// The controller's own model: perturbed by `control.design_error`, and in its own basis when
+/// `control.design_basis` is not the plant's.
+#[derive(Debug, Clone)]
+pub(crate) struct LawModel {
+    pub modal: ModalModel,
+    /// n_design x n_plant from the plant's coordinates to the model's; None: the plant's.
+    pub projection: Option<DMatrix<f64>>,
+    /// The projected state the law is evaluated at.
+    eta: Vec<f64>,
+    vel: Vec<f64>,
+}
+
+impl LawModel {
+    pub fn new(modal: ModalModel, projection: Option<DMatrix<f64>>) -> LawModel {
+        let n = modal.n;
+        LawModel {
+            modal,
+            projection,
+            eta: vec![0.0; n],
+            vel: vec![0.0; n],
+        }
+    }
 }
 
 impl ControlLoop {
@@ -46,8 +73,14 @@ impl ControlLoop {
         };
         match self.timing {
             ControlTiming::Continuous => {
-                let law_model = law_model(&self.design_modal, plant_modal);
-                c.voltages(law_model, eta, vel, &mut self.acting);
+                law_voltages(
+                    c.as_mut(),
+                    &mut self.design,
+                    plant_modal,
+                    eta,
+                    vel,
+                    &mut self.acting,
+                );
                 saturate(&mut self.acting, self.v_max);
             }
             ControlTiming::Sampled { .. } => self.acting.copy_from_slice(&self.held),
@@ -66,12 +99,38 @@ pub(super) fn saturate(voltages: &mut [f64], v_max: f64) {
     }
 }
 
-/// The model the controller designs on and evaluates its law with: the perturbed one of
-/// `control.design_error`, or the true one (a free function, so the controller field can be
-/// borrowed mutably beside it).
+/// The model the controller designs on and evaluates its law with: its own (perturbed, or in
+/// its own basis), or the true one (a free function, so the controller field can be borrowed
+/// mutably beside it).
 pub(super) fn law_model<'a>(
-    design: &'a Option<Box<ModalModel>>,
+    design: &'a Option<Box<LawModel>>,
     modal: &'a ModalModel,
 ) -> &'a ModalModel {
-    design.as_deref().unwrap_or(modal)
+    design.as_deref().map_or(modal, |d| &d.modal)
+}
+
+/// The controller's command at the plant state (eta, eta'), unsaturated, into `out`: the law
+/// evaluated on its own model at the plant state projected on that model's basis.
+pub(super) fn law_voltages(
+    controller: &mut dyn Controller,
+    design: &mut Option<Box<LawModel>>,
+    plant_modal: &ModalModel,
+    eta: &[f64],
+    vel: &[f64],
+    out: &mut [f64],
+) {
+    match design.as_deref_mut() {
+        Some(LawModel {
+            modal,
+            projection: Some(p),
+            eta: design_eta,
+            vel: design_vel,
+        }) => {
+            crate::design_model::project(p, eta, design_eta);
+            crate::design_model::project(p, vel, design_vel);
+            controller.voltages(modal, design_eta, design_vel, out);
+        }
+        Some(LawModel { modal, .. }) => controller.voltages(modal, eta, vel, out),
+        None => controller.voltages(plant_modal, eta, vel, out),
+    }
 }

@@ -25,7 +25,7 @@ use crate::modal::ModalModel;
 use crate::observer::{ObserverSettings, StateObserver};
 use crate::sensing::SeededNoise;
 
-use control_loop::{law_model, saturate, ControlLoop};
+use control_loop::{law_model, law_voltages, saturate, ControlLoop, LawModel};
 use equations::{Equations, State};
 use estimator::Estimator;
 use newmark::Newmark;
@@ -248,6 +248,16 @@ fn default_time_steps(
     })
 }
 
+/// w/h at the observation point of a model's modal values.
+fn observed(modal: &ModalModel, values: &[f64]) -> f64 {
+    modal
+        .observation
+        .iter()
+        .zip(values)
+        .map(|(o, e)| o * e)
+        .sum()
+}
+
 pub(crate) fn flush_tiny(values: &mut [f64]) {
     for v in values {
         if v.abs() < FLUSH_TO_ZERO_BELOW {
@@ -257,7 +267,18 @@ pub(crate) fn flush_tiny(values: &mut [f64]) {
 }
 
 impl Simulation {
+    /// A simulation whose controller (if any) is designed on the plant's own basis.
     pub fn new(modal: ModalModel, options: &SimulationOptions) -> Result<Simulation> {
+        Simulation::with_design_model(modal, None, options)
+    }
+
+    /// A simulation of the plant `modal` whose controller and observer are designed on
+    /// `design` (its own basis, `control.design_basis`; None: the plant's basis).
+    pub fn with_design_model(
+        modal: ModalModel,
+        design: Option<&crate::design_model::DesignModel>,
+        options: &SimulationOptions,
+    ) -> Result<Simulation> {
         let n = modal.n;
         let m = modal.channels();
         if !(options.sample_rate_hz.is_finite() && options.sample_rate_hz >= 0.0) {
@@ -312,8 +333,18 @@ impl Simulation {
             voltages: vec![0.0; m],
             held: vec![0.0; m],
             acting: vec![0.0; m],
-            design_modal: (!options.design_error.is_exact())
-                .then(|| Box::new(modal.with_design_error(&options.design_error))),
+            design: match design {
+                Some(d) => Some(Box::new(LawModel::new(
+                    d.modal.with_design_error(&options.design_error),
+                    Some(d.projection.clone()),
+                ))),
+                None => (!options.design_error.is_exact()).then(|| {
+                    Box::new(LawModel::new(
+                        modal.with_design_error(&options.design_error),
+                        None,
+                    ))
+                }),
+            },
             design_error: options.design_error,
         };
         let estimator = Estimator {
@@ -325,7 +356,7 @@ impl Simulation {
             },
             readings: vec![0.0; modal.sensors.nrows()],
             noise: SeededNoise::new(options.seed),
-            estimate: vec![0.0; 2 * n],
+            estimate: vec![0.0; 2 * law_model(&control.design, &modal).n],
             readings_taken: 0,
             reading_error_w_over_h: 0.0,
         };
@@ -364,8 +395,16 @@ impl Simulation {
         let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
         let c = control.controller.as_mut()?;
         // The law as the controller evaluates it (on its own model), closing the true plant.
-        let law_model = law_model(&control.design_modal, &plant.modal);
+        let law_model = law_model(&control.design, &plant.modal);
         let gain = crate::control::linearised_gain(c.as_mut(), law_model);
+        let gain = match control
+            .design
+            .as_deref()
+            .and_then(|d| d.projection.as_ref())
+        {
+            Some(p) => crate::design_model::gain_on_plant(p, &gain),
+            None => gain,
+        };
         Some(crate::control::closed_loop_matrix(
             &plant.modal,
             plant.lambda,
@@ -589,7 +628,7 @@ impl Simulation {
         let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
         if let Some(c) = control.controller.as_mut() {
             let e = control.design_error;
-            let law_model = law_model(&control.design_modal, &plant.modal);
+            let law_model = law_model(&control.design, &plant.modal);
             c.design(law_model, plant.lambda * e.lambda, plant.t0 * e.t0)?;
         }
         self.design_observer()?;
@@ -604,8 +643,14 @@ impl Simulation {
         out.iter_mut().for_each(|v| *v = 0.0);
         let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
         if let Some(c) = control.controller.as_mut() {
-            let law_model = law_model(&control.design_modal, &plant.modal);
-            c.voltages(law_model, &self.state.eta, &self.state.vel, out);
+            law_voltages(
+                c.as_mut(),
+                &mut control.design,
+                &plant.modal,
+                &self.state.eta,
+                &self.state.vel,
+                out,
+            );
         }
     }
 
@@ -619,7 +664,7 @@ impl Simulation {
         let (plant, control) = (&self.eqs.plant, &self.eqs.control);
         let e = control.design_error;
         let (lambda, t0) = (plant.lambda * e.lambda, plant.t0 * e.t0);
-        let law_model = law_model(&control.design_modal, &plant.modal);
+        let law_model = law_model(&control.design, &plant.modal);
         match estimator.observer.as_mut() {
             Some(o) => o.redesign(law_model, lambda, t0, &estimator.settings)?,
             None => {
@@ -650,8 +695,45 @@ impl Simulation {
 
     /// The estimated w/h at the observation point (at the latest reading).
     pub fn estimated_w_over_h(&self) -> Option<f64> {
-        let n = self.eqs.plant.modal.n;
-        self.estimate().map(|x| self.eqs.plant.observed(&x[..n]))
+        let law_model = self.law_model();
+        self.estimate()
+            .map(|x| observed(law_model, &x[..law_model.n]))
+    }
+
+    /// The model the controller is designed on and evaluates its law with: its own basis
+    /// (`control.design_basis`) and design errors, or the plant's model.
+    pub fn law_model(&self) -> &ModalModel {
+        law_model(&self.eqs.control.design, &self.eqs.plant.modal)
+    }
+
+    /// Modes of the simulated plant and of the controller's design model.
+    pub fn plant_modes(&self) -> usize {
+        self.eqs.plant.modal.n
+    }
+
+    pub fn design_modes(&self) -> usize {
+        self.law_model().n
+    }
+
+    /// The modal energy at the current state outside the controller's design basis and in
+    /// all: (E_outside, E_total), with E = (|eta'|^2 + eta^T K0 eta) / 2 in the plant's
+    /// coordinates; (0, E_total) when the controller works in the plant's basis.
+    pub fn energy_outside_design(&self) -> (f64, f64) {
+        let plant = &self.eqs.plant.modal;
+        let (eta, vel) = (&self.state.eta, &self.state.vel);
+        match self
+            .eqs
+            .control
+            .design
+            .as_deref()
+            .and_then(|d| d.projection.as_ref())
+        {
+            Some(p) => crate::design_model::energy_outside(p, &plant.k0, eta, vel),
+            None => (
+                0.0,
+                crate::design_model::linear_modal_energy(&plant.k0, eta, vel),
+            ),
+        }
     }
 
     /// Readings taken since the start, and the observer's error in w/h at the observation
@@ -741,7 +823,6 @@ impl Simulation {
         }
         let acting = self.controller_on();
         let (plant, control) = (&self.eqs.plant, &mut self.eqs.control);
-        let law_model = law_model(&control.design_modal, &plant.modal);
         let Estimator {
             observer,
             readings,
@@ -751,12 +832,15 @@ impl Simulation {
             reading_error_w_over_h,
             ..
         } = &mut self.estimator;
-        let n = plant.modal.n;
         if let Some(observer) = observer.as_mut() {
+            // The sensors read the true (plant) state; the observer and the law work in the
+            // controller's own model.
             estimator::read_sensors(readings, noise, &plant.modal, &self.state.eta);
             observer.correct(readings);
             estimate.copy_from_slice(observer.estimate());
             control.held.iter_mut().for_each(|v| *v = 0.0);
+            let law_model = law_model(&control.design, &plant.modal);
+            let n = law_model.n;
             if let (true, Some(c)) = (acting, control.controller.as_mut()) {
                 let (eta, vel) = estimate.split_at(n);
                 c.voltages(law_model, eta, vel, &mut control.held);
@@ -764,11 +848,13 @@ impl Simulation {
             }
             observer.predict(law_model, &control.held);
             *reading_error_w_over_h =
-                plant.observed(&estimate[..n]) - plant.observed(&self.state.eta);
+                observed(law_model, &estimate[..n]) - plant.observed(&self.state.eta);
             *readings_taken += 1;
         } else if let Some(c) = control.controller.as_mut() {
-            c.voltages(
-                law_model,
+            law_voltages(
+                c.as_mut(),
+                &mut control.design,
+                &plant.modal,
                 &self.state.eta,
                 &self.state.vel,
                 &mut control.held,

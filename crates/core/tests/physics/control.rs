@@ -594,3 +594,134 @@ fn a_suppressed_run_never_reaches_subnormal_numbers() {
     assert_eq!(subnormal, 0);
     assert!(sim.eta().iter().all(|v| *v == 0.0), "{:?}", sim.eta());
 }
+
+/// `control.design_basis`: the controller designed on its own basis, the plant in the case's.
+mod design_basis {
+    use super::*;
+
+    fn controlled_run(case: &Case, duration_tau: f64) -> (Vec<f64>, experiment::RunSummary) {
+        let built = BuiltCase::build(case).unwrap();
+        let mut sim = simulation_for(&built, case).unwrap();
+        let (rows, summary) = run(&mut sim, &RunOptions::new(duration_tau), |_| {}).unwrap();
+        (rows.iter().map(|r| r.w_over_h).collect(), summary)
+    }
+
+    use panel_flutter_core::experiment;
+
+    #[test]
+    fn a_design_basis_equal_to_the_plants_gives_the_same_run_bit_for_bit() {
+        // The plant's basis named explicitly (selection and count), or by count alone, is the
+        // plant's: no projection, the same numbers as without the setting.
+        let plain = case(
+            Case::paper(),
+            &["control.controller=lqr", "aero.lambda=900"],
+        );
+        let (reference, s) = controlled_run(&plain, 20.0);
+        assert_eq!((s.plant_modes, s.design_modes), (6, 6));
+        for overrides in [
+            vec![
+                "control.design_basis.selection=\"streamwise\"",
+                "control.design_basis.count=6",
+            ],
+            vec!["control.design_basis.count=6"],
+        ] {
+            let mut o = vec!["control.controller=lqr", "aero.lambda=900"];
+            o.extend(overrides.iter().copied());
+            let c = case(Case::paper(), &o);
+            assert!(BuiltCase::build(&c).unwrap().design.is_none(), "{o:?}");
+            let (w, s) = controlled_run(&c, 20.0);
+            assert_eq!(w, reference, "{o:?}");
+            assert_eq!(s.out_of_design_energy_fraction, 0.0);
+        }
+    }
+
+    #[test]
+    fn a_plant_with_only_the_design_modes_has_no_energy_outside_them() {
+        // The lowest two modes of the paper panel are its first two streamwise ones, found by
+        // two different selections (and eigen-solves): the projection is a signed identity, so
+        // the run equals the plant-basis design's to rounding and no energy lies outside.
+        let plant = [
+            "modes.selection=\"lowest\"",
+            "modes.count=2",
+            "control.controller=lqr",
+            "aero.lambda=900",
+        ];
+        let (reference, _) = controlled_run(&case(Case::paper(), &plant), 20.0);
+        let mut o = plant.to_vec();
+        o.push("control.design_basis.selection=\"streamwise\"");
+        let c = case(Case::paper(), &o);
+        let built = BuiltCase::build(&c).unwrap();
+        let design = built.design.as_ref().expect("a projected design model");
+        for (i, v) in design.projection.iter().enumerate() {
+            let expected = if i % 3 == 0 { 1.0 } else { 0.0 };
+            assert!(
+                (v.abs() - expected).abs() < 1e-6,
+                "projection {}",
+                design.projection
+            );
+        }
+        let (w, s) = controlled_run(&c, 20.0);
+        assert_eq!((s.plant_modes, s.design_modes), (2, 2));
+        assert!(
+            s.out_of_design_energy_fraction < 1e-12,
+            "{}",
+            s.out_of_design_energy_fraction
+        );
+        let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in w.iter().zip(&reference) {
+            assert!((a - b).abs() < 1e-6 * scale, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn a_six_mode_design_runs_on_a_24_mode_plant_and_leaves_energy_outside_it() {
+        // The note's 6 streamwise modes as the design model of a 24-mode coalescence plant:
+        // the plant keeps modes the controller does not know, and some energy goes there.
+        for controller in ["lqr", "fl"] {
+            let c = case(
+                Case::paper(),
+                &[
+                    "modes.selection=\"coalescence\"",
+                    "modes.count=24",
+                    "control.design_basis.selection=\"streamwise\"",
+                    "control.design_basis.count=6",
+                    &format!("control.controller={controller}"),
+                    "aero.lambda=400",
+                ],
+            );
+            let (w, s) = controlled_run(&c, 10.0);
+            assert_eq!((s.plant_modes, s.design_modes), (24, 6), "{controller}");
+            assert!(w.iter().all(|v| v.is_finite()));
+            let f = s.out_of_design_energy_fraction;
+            assert!(f > 1e-6 && f < 1.0, "{controller}: fraction {f}");
+        }
+    }
+
+    #[test]
+    fn a_design_basis_the_plant_cannot_hold_is_refused_naming_the_field() {
+        let e = Case::paper()
+            .with_overrides(&["control.design_basis.count=7".to_string()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("control.design_basis.count") && e.contains('7'),
+            "{e}"
+        );
+        // The (1,2) mode is among the lowest three but not among the plant's streamwise modes.
+        let outside = case(
+            Case::paper(),
+            &[
+                "control.design_basis.selection=\"lowest\"",
+                "control.design_basis.count=3",
+            ],
+        );
+        let Err(e) = BuiltCase::build(&outside) else {
+            panic!("lowest:3 built as a design basis of 6 streamwise modes");
+        };
+        let e = e.to_string();
+        assert!(
+            e.contains("control.design_basis") && e.contains("lowest:3"),
+            "{e}"
+        );
+    }
+}
