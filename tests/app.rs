@@ -172,15 +172,33 @@ fn the_app_moves_lambda_and_switches_the_controller() {
     let lambda_cr = info.lambda_cr.expect("flutter boundary");
     harness.run_steps(3);
     harness.get_by_label(&format!("lambda_cr = {lambda_cr:.1}"));
-    // The converged lambda_cr beside it, and the warning: the note's 6-mode streamwise basis
-    // is 23 % low for this lay-up.
+    // The converged lambda_cr beside it; the default basis (8 coalescence modes) is within
+    // 2 % of it, so no truncation warning.
     let (converged, _) = info
         .lambda_cr_converged
         .clone()
         .expect("converged lambda_cr");
-    assert!(converged > 1.2 * lambda_cr, "{converged} vs {lambda_cr}");
+    assert!(
+        (converged - lambda_cr).abs() < 0.02 * converged,
+        "{converged} vs {lambda_cr}"
+    );
     harness.get_by_label(&format!("converged: {converged:.1} (32 lowest modes)"));
-    harness.get_by_label_contains("warning: the chosen modal basis puts lambda_cr at");
+    assert!(harness
+        .query_by_label_contains("warning: the chosen modal basis")
+        .is_none());
+    // Above lambda_cr the linear panel is stable again for a stretch (about 400 to 490).
+    let [stable_from, stable_to] = *info
+        .restabilised
+        .first()
+        .expect("the default panel is stable again above lambda_cr");
+    harness
+        .get_by_role_and_label(
+            eframe::egui::accesskit::Role::Slider,
+            "lambda (dynamic pressure)",
+        )
+        .set_value_accesskit((0.5 * (stable_from + stable_to)).round());
+    harness.run_steps(3);
+    harness.get_by_label_contains("above lambda_cr but stable again here");
     harness
         .get_by_role_and_label(
             eframe::egui::accesskit::Role::Slider,
@@ -205,8 +223,7 @@ fn the_app_moves_lambda_and_switches_the_controller() {
         ControllerKind::Lqr
     );
     // lambda_max of LQR arrives from the background search (at a lower priority, so a busy
-    // machine slows it: up to 180 s while the other app tests run their studies beside it);
-    // 900 is inside it for the paper panel.
+    // machine slows it: up to 180 s while the other app tests run their studies beside it).
     let mut waited = 0;
     while harness.state().lambda_max_of(ControllerKind::Lqr).is_none() && waited < 18000 {
         harness.run_steps(1);
@@ -221,6 +238,18 @@ fn the_app_moves_lambda_and_switches_the_controller() {
         .expect("lambda_max found");
     harness.run_steps(2);
     harness.get_by_label_contains(&format!("lambda_max = {:.0}", lmax[0]));
+    // 900 is beyond LQR's lambda_max in the default basis (about 640); just below it, past
+    // the stable stretch, the panel flutters and LQR suppresses it.
+    harness.get_by_label_contains("beyond lambda_max: not suppressible");
+    let inside = (lmax[0] - 10.0).round();
+    assert!(inside > stable_to, "{inside} vs {stable_to}");
+    harness
+        .get_by_role_and_label(
+            eframe::egui::accesskit::Role::Slider,
+            "lambda (dynamic pressure)",
+        )
+        .set_value_accesskit(inside);
+    harness.run_steps(3);
     harness.get_by_label_contains("between lambda_cr and lambda_max: suppressible");
     harness.get_by_label("Feedback linearisation").click();
     harness.run_steps(3);

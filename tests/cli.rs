@@ -57,7 +57,8 @@ fn the_printed_case_loads_back_unchanged() {
 
 #[test]
 fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
-    let v = json(&["analyze", "--json"]);
+    // The note's basis, 23 % below the converged lambda_cr: the warning case.
+    let v = json(&["analyze", "--json", "--preset", "paper-note-basis"]);
     for key in [
         "d110_n_m",
         "omega0_rad_s",
@@ -103,6 +104,10 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
         "{c}"
     );
     assert!(c["notes"].as_array().unwrap().is_empty(), "{}", c["notes"]);
+    // That is the default panel's basis: the same report.
+    let default = json(&["analyze", "--json"]);
+    assert_eq!(default["lambda_cr"], c["lambda_cr"]);
+    assert_eq!(default["modal_basis"].as_array().unwrap().len(), 8);
     let basis = v["modal_basis"].as_array().unwrap();
     assert_eq!(basis.len(), 6);
     assert!(basis
@@ -111,6 +116,8 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
     let csv = scratch("loci.csv");
     let (ok, _, err) = panel(&[
         "analyze",
+        "--preset",
+        "paper-note-basis",
         "--sweep-lambda",
         "0:400:100",
         "--csv",
@@ -124,7 +131,14 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
     assert_eq!(text.lines().count(), 1 + 5 * 6, "5 lambdas x 6 branches");
     // Without aerodynamic damping: analyze's boundaries with c_a = 0 are those of the case
     // with --set aero.ca=0, and the loci view's --ca 0 draws the loci of that case.
-    let undamped = json(&["analyze", "--json", "--set", "aero.ca=0"]);
+    let undamped = json(&[
+        "analyze",
+        "--json",
+        "--preset",
+        "paper-note-basis",
+        "--set",
+        "aero.ca=0",
+    ]);
     for (key, again) in [
         ("lambda_cr_without_damping", "lambda_cr"),
         ("lambda_cr_converged_without_damping", "lambda_cr_converged"),
@@ -137,7 +151,16 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
             scratch(&format!("{name}.png")),
             scratch(&format!("{name}.csv")),
         );
-        let mut all = vec!["render", "--view", "loci", "--lambda", "200:300:50"];
+        // (In a streamwise basis: a coalescence basis is chosen again for another c_a.)
+        let mut all = vec![
+            "render",
+            "--view",
+            "loci",
+            "--preset",
+            "paper-note-basis",
+            "--lambda",
+            "200:300:50",
+        ];
         all.extend_from_slice(args);
         all.extend([
             "--out",
@@ -196,7 +219,7 @@ fn simulate_reports_its_summary_and_writes_the_history() {
     let header = text.lines().next().unwrap();
     assert_eq!(
         header,
-        "tau,t_s,w_over_h,voltage_v,eta_1,eta_2,eta_3,eta_4,eta_5,eta_6"
+        "tau,t_s,w_over_h,voltage_v,eta_1,eta_2,eta_3,eta_4,eta_5,eta_6,eta_7,eta_8"
     );
     let steps = v["steps"].as_u64().unwrap() as usize;
     assert_eq!(text.lines().count(), 1 + 1 + steps / 10);
@@ -230,7 +253,9 @@ fn model_and_lambda_max_report_their_keys() {
         2 * n
     );
     assert!(v["lqr"]["r"].as_f64().unwrap() > 0.0);
-    // The linearised FL loop of the one-channel panel is stable just above lambda_cr only.
+    // The linearised FL loop of the one-channel panel in the note's basis is stable just
+    // above lambda_cr only.
+    let v = json(&["model", "--json", "--preset", "paper-note-basis"]);
     let stable = v["fl"]["stable_intervals"].as_array().unwrap();
     assert!(!stable.is_empty());
     let hi = stable[0][1].as_f64().unwrap();
@@ -246,6 +271,8 @@ fn model_and_lambda_max_report_their_keys() {
 
     let v = json(&[
         "lambda-max",
+        "--preset",
+        "paper-note-basis",
         "--controller",
         "fl",
         "--lambda-to",
@@ -449,7 +476,14 @@ fn a_controller_named_anywhere_acts_from_the_start() {
 /// accuracy as their orders say (Newmark 2 at 80 steps a period, RK4 4 at 40, adaptive 5(4)).
 #[test]
 fn integrators_compares_the_three_at_equal_accuracy() {
-    let v = json(&["integrators", "--duration-tau", "50", "--json"]);
+    let v = json(&[
+        "integrators",
+        "--preset",
+        "paper-note-basis",
+        "--duration-tau",
+        "50",
+        "--json",
+    ]);
     let rows = v["rows"].as_array().unwrap();
     let reference = v["reference_amplitude_w_over_h"].as_f64().unwrap();
     assert!((reference - 1.647).abs() < 0.01, "{reference}");
@@ -613,7 +647,16 @@ fn compare_reports_every_controller_over_switch_on_phases() {
     // The basis warning: given in the note's basis, not in one within 5 % of the converged
     // lambda_cr, where FL suppresses at lambda 350 (README, "The closed-loop answers in a
     // converged basis").
-    let note = json(&["compare", "--lambda", "600", "--phases", "1", "--json"]);
+    let note = json(&[
+        "compare",
+        "--preset",
+        "paper-note-basis",
+        "--lambda",
+        "600",
+        "--phases",
+        "1",
+        "--json",
+    ]);
     assert!(note["warnings"][0]
         .as_str()
         .unwrap()
@@ -827,8 +870,11 @@ fn a_failed_export_leaves_no_file_behind() {
 #[test]
 fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
     let sensor = "sensors=[{kind=\"displacement\", x_over_a=0.3, y_over_b=0.5, noise=0.0001}]";
+    // In the note's basis, where LQR suppresses the limit cycle at lambda = 900.
     let (_, toml, _) = panel(&[
         "case",
+        "--preset",
+        "paper-note-basis",
         "--set",
         "control.observer=ekf",
         "--set",
@@ -864,6 +910,9 @@ fn an_observer_is_chosen_by_flag_set_or_case_file_and_bad_sensors_are_named() {
         ("case file", vec!["--case", path.to_str().unwrap()]),
     ] {
         let mut args = vec!["--controller", "lqr"];
+        if how != "case file" {
+            args.extend(["--preset", "paper-note-basis"]);
+        }
         args.extend_from_slice(&extra);
         let v = simulate(&args);
         assert_eq!(v["observer"], "ekf", "{how}: {v}");
@@ -1144,12 +1193,12 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
         f(r, 3)
     };
     assert_eq!(amplitude("none", "up", "200.000000"), 0.0);
-    assert!(amplitude("none", "up", "500.000000") > 0.5);
+    assert!(amplitude("none", "up", "600.000000") > 0.2);
     assert_eq!(amplitude("lqr", "down", "500.000000"), 0.0);
     // The continuation reaches the same open-loop limit cycle as a fresh run (`bifurcation`).
-    let fresh = json(&["bifurcation", "--lambda", "500:500:1", "--json"]);
+    let fresh = json(&["bifurcation", "--lambda", "600:600:1", "--json"]);
     let fresh = fresh[0]["lco_amplitude_w_over_h"].as_f64().unwrap();
-    let continued = amplitude("none", "down", "500.000000");
+    let continued = amplitude("none", "down", "600.000000");
     assert!(
         (continued - fresh).abs() < 0.02 * fresh,
         "{continued} against {fresh}"
@@ -1637,7 +1686,7 @@ fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
             "--design-basis",
             "lowest:3",
         ],
-        &["control.design_basis", "lowest:3", "6 streamwise"],
+        &["control.design_basis", "lowest:3", "8 coalescence"],
     );
     assert_fails_naming(
         &["simulate", "--design-basis", "upwind:3"],

@@ -26,6 +26,10 @@ pub(super) struct LambdaMaxArgs {
     /// Digital controller: sample-and-hold at this rate (Hz); 0 = continuous.
     #[arg(long)]
     sample_rate_hz: Option<f64>,
+    /// Stop at the first lambda above lambda_cr that is not suppressed: lambda_max alone,
+    /// without the suppressible intervals further up (as the app searches it).
+    #[arg(long)]
+    first_interval: bool,
     #[arg(long)]
     json: bool,
 }
@@ -39,6 +43,7 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         tolerance,
         phases,
         sample_rate_hz,
+        first_interval,
         json,
     } = args;
     let mut case = case.resolve_with(controller.as_deref(), sample_rate_hz)?;
@@ -55,6 +60,7 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         resolution,
         tolerance,
         phases,
+        first_interval_only: first_interval,
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new_spinner();

@@ -199,6 +199,18 @@ pub(super) fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
+/// A headless command piped into `head` (or any reader that stops early) ends the way Unix
+/// tools do, killed by SIGPIPE, instead of panicking in `println!` on the closed pipe: Rust
+/// ignores SIGPIPE by default.
+fn quit_quietly_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of one signal before any thread is started; no
+    // handler of this program is replaced.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
     let command = cli.command.unwrap_or(Command::App(app::AppArgs {
@@ -221,6 +233,9 @@ pub fn run() -> Result<()> {
         lesson: None,
         lessons: None,
     }));
+    if !matches!(command, Command::App(_)) {
+        quit_quietly_on_closed_pipe();
+    }
     match command {
         Command::App(args) => app::run_app(args),
         Command::Render(args) => render::run_render(args),

@@ -7,6 +7,12 @@ pub(super) fn print_lambda_max(r: &experiment::LambdaMax) {
         "controller {}  channels {}  control {}  V_max {:.1} V  lambda_cr {:.2}",
         r.controller, r.channels, r.control, r.v_max_v, r.lambda_cr
     );
+    if r.design_modes != r.plant_modes {
+        println!(
+            "designed on {} of the plant's {} modes (control.design_basis)",
+            r.design_modes, r.plant_modes
+        );
+    }
     println!(
         "scan [{:.2}, {:.1}] step {:.3}, boundaries to {:.2} %, {} switch-on phase(s), {} trials",
         r.lambda_cr,
@@ -64,6 +70,12 @@ pub(super) fn print_comparison(c: &experiment::Comparison) {
         opt(c.lambda_cr, 2),
         c.phases
     );
+    if c.design_modes != c.plant_modes {
+        println!(
+            "controllers designed on {} of the plant's {} modes (control.design_basis)",
+            c.design_modes, c.plant_modes
+        );
+    }
     println!("| controller | channels | suppressed | peak V min / median / max | demand V | RMS V | saturated | settling tau | linear growth |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for r in &c.rows {

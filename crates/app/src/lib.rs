@@ -574,7 +574,10 @@ pub(crate) struct Recent {
 
 /// Green for a regime where the panel is safe (below lambda_cr, or suppressible), red else.
 pub fn regime_colour(regime: &str) -> egui::Color32 {
-    if regime.starts_with("below") || regime.starts_with("between") {
+    if regime.starts_with("below")
+        || regime.starts_with("between")
+        || regime.contains("stable again")
+    {
         egui::Color32::from_rgb(20, 120, 40)
     } else {
         egui::Color32::from_rgb(190, 60, 20)
@@ -593,6 +596,7 @@ fn lambda_max_slot(kind: ControllerKind) -> usize {
 pub fn regime_text(
     lambda: f64,
     lambda_cr: Option<f64>,
+    restabilised: &[[f64; 2]],
     lambda_max: Option<&Result<[f64; 2], String>>,
     controller: ControllerKind,
 ) -> String {
@@ -601,6 +605,14 @@ pub fn regime_text(
     };
     if lambda < lcr {
         return format!("below lambda_cr: the panel is stable (lambda {lambda:.0} < {lcr:.0})");
+    }
+    if let Some([lo, hi]) = restabilised
+        .iter()
+        .find(|[lo, hi]| (*lo..=*hi).contains(&lambda))
+    {
+        return format!(
+            "above lambda_cr but stable again here: the open loop is stable from {lo:.0} to {hi:.0}"
+        );
     }
     match (controller, lambda_max) {
         (ControllerKind::None, _) => {

@@ -159,7 +159,12 @@ impl PanelApp {
         let amplitude = window.iter().map(|p| p.w_over_h.abs()).fold(0.0, f64::max);
         let peak_v = window.iter().map(|p| p.voltage_v.abs()).fold(0.0, f64::max);
         let lcr = self.model.as_ref().and_then(|m| m.lambda_cr);
-        let regime = super::regime_text(lambda, lcr, self.lambda_max_of(kind), kind);
+        let restabilised = self
+            .model
+            .as_ref()
+            .map(|m| m.restabilised.clone())
+            .unwrap_or_default();
+        let regime = super::regime_text(lambda, lcr, &restabilised, self.lambda_max_of(kind), kind);
         let ink = egui::Color32::from_rgb(20, 30, 60);
         ui.horizontal_wrapped(|ui| {
             ui.label(

@@ -74,7 +74,12 @@ impl PanelApp {
                 );
             }
         }
-        let regime = regime_text(lambda, lcr, lmax.as_ref(), kind);
+        let restabilised = self
+            .model
+            .as_ref()
+            .map(|m| m.restabilised.clone())
+            .unwrap_or_default();
+        let regime = regime_text(lambda, lcr, &restabilised, lmax.as_ref(), kind);
         let colour = regime_colour(&regime);
         ui.label(egui::RichText::new(regime).color(colour).strong());
     }

@@ -9,7 +9,7 @@ use panel_flutter_core::case::{Case, ControllerKind, IntegratorKind, ModeSelecti
 use panel_flutter_core::experiment::simulation_for;
 
 fn build(c: &mut Criterion) {
-    let paper = Case::paper();
+    let paper = Case::paper_note_basis();
     c.bench_function(
         "build default model (12x6, assembly + modes + modal model)",
         |b| b.iter(|| BuiltCase::build(black_box(&paper)).expect("build")),
@@ -26,7 +26,7 @@ fn build(c: &mut Criterion) {
 }
 
 fn force(c: &mut Criterion) {
-    let built = BuiltCase::build(&Case::paper()).expect("build");
+    let built = BuiltCase::build(&Case::paper_note_basis()).expect("build");
     let cubic = &built.modal.cubic;
     let eta: Vec<f64> = (0..cubic.n).map(|i| 0.3 / (1.0 + i as f64)).collect();
     let mut f = vec![0.0; cubic.n];
@@ -42,7 +42,7 @@ fn force(c: &mut Criterion) {
     // basis grows (docs/benchmarks.md divides one by the other).
     let mut group = c.benchmark_group("force by basis size");
     for n in [12, 24, 32, 40] {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.modes.count = n;
         case.modes.selection = ModeSelection::Coalescence;
         let built = BuiltCase::build(&case).expect("build");
@@ -67,7 +67,7 @@ fn integrate(c: &mut Criterion) {
         IntegratorKind::Rk4,
         IntegratorKind::Adaptive,
     ] {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.simulation.integrator = integrator;
         let built = BuiltCase::build(&case).expect("build");
         // Settle into the limit cycle first (setup, not timed), then time one second of
@@ -116,7 +116,7 @@ fn lambda_max_search(c: &mut Criterion) {
     let mut group = c.benchmark_group("control");
     group.sample_size(10);
     for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
         // The full-interval scan of `lambda-max`: lambda_cr to 1500 at 1 % of lambda_cr.
@@ -145,7 +145,7 @@ fn lambda_max_search(c: &mut Criterion) {
         (ModeSelection::Coalescence, 24),
         (ModeSelection::Lowest, 32),
     ] {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.control.controller = ControllerKind::Lqr;
         case.modes.selection = selection;
         case.modes.count = count;
@@ -174,7 +174,7 @@ fn suppressed_against_open_loop(c: &mut Criterion) {
     let mut group = c.benchmark_group("suppressed run");
     group.sample_size(10);
     for kind in [ControllerKind::None, ControllerKind::Lqr] {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
         group.bench_function(
@@ -198,7 +198,7 @@ fn explorer_studies(c: &mut Criterion) {
     use panel_flutter_core::explorer::{run_study_on, LociSpec, Study, StudyControl};
     let mut group = c.benchmark_group("explorer");
     group.sample_size(10);
-    let case = Case::paper();
+    let case = Case::paper_note_basis();
     let built = BuiltCase::build(&case).expect("build");
     let control = StudyControl {
         cancel: Default::default(),

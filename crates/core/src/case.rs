@@ -615,7 +615,10 @@ pub struct ModelSpec {
     pub design_basis: (ModeSelection, usize),
 }
 
-pub const PRESET_NAMES: [&str; 3] = ["paper", "paper-6ch", "isotropic-square"];
+pub const PRESET_NAMES: [&str; 4] = ["paper", "paper-note-basis", "paper-6ch", "isotropic-square"];
+
+/// Modes of the default panel's basis (coalescence selection); see [`Case::paper`].
+pub const DEFAULT_BASIS_MODES: usize = 8;
 
 /// The graphite/epoxy ply of physics.md section 1 (the Mei-group set).
 pub fn graphite_epoxy() -> Material {
@@ -696,8 +699,23 @@ impl Case {
         self.control.design_basis.resolved(&self.modes)
     }
 
-    /// The note's panel (physics.md section 1) with the calibrated leading-edge patch.
+    /// The default panel: the note's plate (physics.md section 1) with the calibrated
+    /// leading-edge patch, reduced to the `DEFAULT_BASIS_MODES` modes taking most part in the
+    /// flutter coalescence. That is the smallest basis from which every larger one tried puts
+    /// lambda_cr within 2 % of the converged 303.5 (8 modes: 299.9), and it runs live at
+    /// hundreds of tau a second with a controller on (the guide's "The default basis").
     pub fn paper() -> Case {
+        let mut case = Case::paper_note_basis();
+        case.name = "paper".to_string();
+        case.modes.count = DEFAULT_BASIS_MODES;
+        case.modes.selection = ModeSelection::Coalescence;
+        case
+    }
+
+    /// The note's panel in the note's own basis, its 6 lowest streamwise modes (the preset
+    /// `paper-note-basis`): the basis the note's numbers are reproduced in. It puts lambda_cr
+    /// at 233.9, 23 % below the converged boundary.
+    pub fn paper_note_basis() -> Case {
         let a = 0.3;
         let b = 0.3;
         let angles = [45.0, -45.0, 90.0, 0.0, 0.0, 90.0, -45.0, 45.0];
@@ -712,7 +730,7 @@ impl Case {
         let dx = a / 12.0;
         let dy = b / 6.0;
         Case {
-            name: "paper".to_string(),
+            name: "paper-note-basis".to_string(),
             plate: Plate { a, b, h: 1.0e-3 },
             plies,
             materials: material_library(),
@@ -777,7 +795,7 @@ impl Case {
 
     /// The benchmark plate of physics.md section 6: isotropic, nu = 0.3, square, no PZT, c_a = 0.
     pub fn isotropic_square() -> Case {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.name = "isotropic-square".to_string();
         case.plies = vec![Ply {
             material: "aluminium".to_string(),
@@ -800,7 +818,7 @@ impl Case {
     /// streamwise mode (m = 1..6) its own lever, so the 6 x 6 modal input is well conditioned
     /// (condition number 16.6; README, "Actuator channels").
     pub fn paper_six_channels() -> Case {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.name = "paper-6ch".to_string();
         let dx = case.plate.a / 12.0;
         let dy = case.plate.b / 6.0;
@@ -832,6 +850,7 @@ impl Case {
     pub fn preset(name: &str) -> Result<Case> {
         match name {
             "paper" => Ok(Case::paper()),
+            "paper-note-basis" => Ok(Case::paper_note_basis()),
             "paper-6ch" => Ok(Case::paper_six_channels()),
             "isotropic-square" => Ok(Case::isotropic_square()),
             other => Err(PanelError::field(
@@ -1411,7 +1430,7 @@ mod tests {
 
     #[test]
     fn the_model_spec_ignores_the_operating_point_and_controller_but_not_the_basis_t0() {
-        let base = Case::paper();
+        let base = Case::paper_note_basis();
         let moved = with(
             &base,
             &[

@@ -240,7 +240,7 @@ mod tests {
 
     #[test]
     fn counts_must_be_at_least_two_and_increasing() {
-        let case = Case::paper();
+        let case = Case::paper_note_basis();
         let options = LambdaMaxOptions::default();
         for counts in [&[8][..], &[8, 8], &[12, 8], &[0, 4]] {
             let err = closed_loop_convergence(

@@ -1000,6 +1000,12 @@ pub struct LambdaMax {
     /// Settings that make the answer doubtful, checked at the top of the scan (`warnings`).
     pub warnings: Vec<String>,
     pub trials: Vec<TrialPoint>,
+    /// Modes of the simulated plant and of the controller's design model
+    /// (`control.design_basis`).
+    #[serde(default)]
+    pub plant_modes: usize,
+    #[serde(default)]
+    pub design_modes: usize,
 }
 
 /// The suppressible intervals of lambda over [lambda_cr, lambda_to]: the note's experiment
@@ -1121,6 +1127,9 @@ pub fn lambda_max_from_scan(
             i.hi
         )),
         (Some(_), _) => None,
+        (None, true) if options.first_interval_only => Some(format!(
+            "lambda just above lambda_cr = {lambda_cr:.2} is not suppressed, so there is no lambda_max (the scan stopped there)"
+        )),
         (None, true) => Some(format!(
             "no lambda in [{lambda_cr:.2}, {:.1}] is suppressed: there is no lambda_max",
             options.lambda_to
@@ -1157,6 +1166,8 @@ pub fn lambda_max_from_scan(
         },
         warnings,
         trials: result.points.into_iter().map(|p| p.detail).collect(),
+        plant_modes: sim.plant_modes(),
+        design_modes: sim.design_modes(),
     })
 }
 
@@ -1190,6 +1201,10 @@ pub struct Comparison {
     pub rows: Vec<CompareRow>,
     /// The closed-loop basis warning (`analysis::closed_loop_basis_warning`), if any.
     pub warnings: Vec<String>,
+    /// Modes of the simulated plant and of the controllers' design model
+    /// (`control.design_basis`).
+    pub plant_modes: usize,
+    pub design_modes: usize,
 }
 
 /// The case with every patch on channel 0 (one shared voltage).
@@ -1216,8 +1231,10 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
     let mut rows = Vec::new();
     let mut lambda_cr = None;
     let mut warnings = Vec::new();
+    let mut modes = (0, 0);
     for (v, variant) in variants.iter().enumerate() {
         let built = BuiltCase::build(variant)?;
+        modes = (built.modal.n, built.design_modal().n);
         if v == 0 {
             lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
                 .map(|f| f.lambda_cr);
@@ -1265,6 +1282,8 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         observer: case.control.observer.name().to_string(),
         rows,
         warnings,
+        plant_modes: modes.0,
+        design_modes: modes.1,
     })
 }
 

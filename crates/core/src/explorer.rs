@@ -1669,7 +1669,7 @@ mod tests {
         };
         let study = Study::Loci(LociSpec::default());
         assert!(matches!(
-            run_study(&Case::paper(), &study, &control),
+            run_study(&Case::paper_note_basis(), &study, &control),
             Err(PanelError::Cancelled)
         ));
     }

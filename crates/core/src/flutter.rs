@@ -87,6 +87,52 @@ pub fn flutter_boundary(model: &ModalModel, t0: f64) -> Result<Option<FlutterPoi
     }))
 }
 
+/// The stretches of [lambda_cr, to] in which the linear panel is stable again above its
+/// flutter boundary (the default panel, from 8 coalescence modes up: about 400 to 490), each
+/// end bisected to 1e-3 of it on a grid of `step`. Empty when it flutters throughout.
+pub fn restabilised_stretches(
+    model: &ModalModel,
+    t0: f64,
+    lambda_cr: f64,
+    to: f64,
+    step: f64,
+) -> Result<Vec<[f64; 2]>> {
+    let tol = neutral_tolerance(model);
+    let stable = |lambda: f64| -> Result<bool> { Ok(max_growth(model, lambda, t0)?.0 <= tol) };
+    let bisect = |mut lo: f64, mut hi: f64, stable_at_lo: bool| -> Result<f64> {
+        while hi - lo > 1e-3 * hi {
+            let mid = 0.5 * (lo + hi);
+            if stable(mid)? == stable_at_lo {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Ok(0.5 * (lo + hi))
+    };
+    let mut out = Vec::new();
+    let (mut previous, mut previous_stable) = (lambda_cr, false);
+    let mut start = None;
+    let mut lambda = lambda_cr + step;
+    while lambda <= to && step > 0.0 {
+        let now = stable(lambda)?;
+        if now != previous_stable {
+            let edge = bisect(previous, lambda, previous_stable)?;
+            if now {
+                start = Some(edge);
+            } else if let Some(lo) = start.take() {
+                out.push([lo, edge]);
+            }
+        }
+        (previous, previous_stable) = (lambda, now);
+        lambda += step;
+    }
+    if let Some(lo) = start {
+        out.push([lo, previous]);
+    }
+    Ok(out)
+}
+
 /// One root of a locus at one lambda.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct LocusPoint {

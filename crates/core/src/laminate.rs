@@ -241,7 +241,7 @@ mod tests {
 
     #[test]
     fn d110_of_the_paper_laminate_matches_the_closed_form() {
-        let case = Case::paper();
+        let case = Case::paper_note_basis();
         let d110 = reference_bending_stiffness(&case).expect("laminate");
         // E1 h^3 / (12 (1 - nu12 nu21)), physics.md section 2.
         let (e1, e2, nu12, h): (f64, f64, f64, f64) = (155.0e9, 8.07e9, 0.22, 1.0e-3);
@@ -255,7 +255,7 @@ mod tests {
 
     #[test]
     fn symmetric_laminates_have_no_coupling_and_the_bimorph_no_net_force() {
-        let case = Case::paper();
+        let case = Case::paper_note_basis();
         for lam in [
             bare_laminate(&case).unwrap(),
             patched_laminate(&case).unwrap(),

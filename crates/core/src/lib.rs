@@ -14,7 +14,7 @@
 //! use panel_flutter_core::experiment::simulation_for;
 //! use panel_flutter_core::flutter::flutter_boundary;
 //!
-//! let mut case = Case::paper(); // the note's plate in its 6-mode streamwise basis
+//! let mut case = Case::paper_note_basis(); // the note's plate in its 6-mode streamwise basis
 //! let built = BuiltCase::build(&case)?; // finite elements, then the modal reduction
 //! let lambda_cr = flutter_boundary(&built.modal, case.thermal.t0)?
 //!     .expect("the paper panel flutters")

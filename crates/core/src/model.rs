@@ -641,7 +641,7 @@ mod tests {
     #[test]
     fn rigid_motions_strain_nothing_and_constant_curvature_gives_d11_times_area() {
         let (mesh, quad) = element_quad();
-        let lam = bare_laminate(&Case::paper()).unwrap();
+        let lam = bare_laminate(&Case::paper_note_basis()).unwrap();
         let kb = bending_stiffness(&quad, &lam.d);
         let rigid = nodal_bending(&mesh, [0.3, -1.2, 0.7], 0.0);
         let scale = lam.d[(0, 0)] * mesh.dx * mesh.dy;
@@ -659,7 +659,7 @@ mod tests {
     #[test]
     fn constant_membrane_strain_gives_a11_times_area() {
         let (mesh, quad) = element_quad();
-        let lam = bare_laminate(&Case::paper()).unwrap();
+        let lam = bare_laminate(&Case::paper_note_basis()).unwrap();
         let km = membrane_stiffness(&quad, &lam.a);
         let mut u = [0.0; NM];
         let mut rigid = [0.0; NM];
@@ -676,7 +676,7 @@ mod tests {
 
     #[test]
     fn global_matrices_are_symmetric_and_the_aero_matrix_is_skew_after_constraints() {
-        let model = PanelModel::build(&Case::paper()).unwrap();
+        let model = PanelModel::build(&Case::paper_note_basis()).unwrap();
         let (ka, g) = model.aero_element_matrices();
         for i in 0..NB {
             for j in 0..NB {

@@ -166,7 +166,7 @@ mod reading_tests {
 
     #[test]
     fn readings_of_a_sine_field_match_the_closed_form() {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         let (x0, x1, y0, y1) = (0.0, 0.075, 0.05, 0.25);
         case.sensors = vec![
             Sensor::Displacement {

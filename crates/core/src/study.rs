@@ -688,7 +688,7 @@ mod tests {
     #[test]
     fn the_hash_follows_the_spec() {
         let spec = StudySpec {
-            case: Case::paper(),
+            case: Case::paper_note_basis(),
             job: StudyJob::View {
                 study: Study::Map(crate::explorer::MapSpec::default()),
             },

@@ -104,7 +104,9 @@ impl Lesson {
             })
     }
 
-    /// The built-in lesson on the default panel (the note's plate, 6 streamwise modes).
+    /// The built-in lesson on the note's plate in the note's basis (its 6 lowest streamwise
+    /// modes, the preset `paper-note-basis`), so that the note's numbers can be shown; its last
+    /// step contrasts the converged basis and the app's default.
     pub fn builtin() -> Lesson {
         let step = |title: &str, link: &str, text: &str, claims: Vec<Claim>| LessonStep {
             title: title.into(),
@@ -118,7 +120,7 @@ impl Lesson {
             steps: vec![
                 step(
                     "The panel at rest",
-                    "preset=paper&lambda=150&t0=0&controller=none&view=live",
+                    "preset=paper-note-basis&lambda=150&t0=0&controller=none&view=live",
                     "A composite plate in supersonic flow, at a dynamic pressure lambda = 150 below \
                      its flutter boundary. Kick it (K): the air damps every disturbance, and the \
                      deflection trace dies out.",
@@ -126,7 +128,7 @@ impl Lesson {
                 ),
                 step(
                     "Flutter onset",
-                    "preset=paper&lambda=300&t0=0&controller=none&view=live",
+                    "preset=paper-note-basis&lambda=300&t0=0&controller=none&view=live",
                     "Above lambda_cr = LAMBDA_CR_COLD two modes coalesce and the flow feeds energy into the \
                      plate: a small disturbance grows by itself. Watch the trace grow, then level \
                      off.",
@@ -136,7 +138,7 @@ impl Lesson {
                 ),
                 step(
                     "The limit cycle",
-                    "preset=paper&lambda=900&t0=0&controller=none&view=live",
+                    "preset=paper-note-basis&lambda=900&t0=0&controller=none&view=live",
                     "At lambda = 900 the panel settles on a limit cycle: stretching of the \
                      mid-plane (von Karman) stiffens it as it bends, so the amplitude stays \
                      finite. Such a panel does not break at once; it fails by fatigue.",
@@ -144,7 +146,7 @@ impl Lesson {
                 ),
                 step(
                     "Heating",
-                    "preset=paper&lambda=150&t0=0.8&controller=none&view=live",
+                    "preset=paper-note-basis&lambda=150&t0=0.8&controller=none&view=live",
                     "Heat the plate to 0.8 of its buckling temperature: the thermal stress \
                      softens it, and lambda_cr falls from LAMBDA_CR_COLD to LAMBDA_CR_HOT, so lambda = 150, \
                      stable when cold, now flutters.",
@@ -154,7 +156,7 @@ impl Lesson {
                 ),
                 step(
                     "LQR switched on",
-                    "preset=paper&lambda=900&t0=0&controller=lqr&view=live",
+                    "preset=paper-note-basis&lambda=900&t0=0&controller=lqr&view=live",
                     "The PZT patches near the leading edge now bend the plate against its motion, \
                      with gains from an LQR designed on the linear modal model. The limit cycle \
                      dies out within a few periods; the voltage trace shows the effort.",
@@ -162,7 +164,7 @@ impl Lesson {
                 ),
                 step(
                     "Saturation",
-                    "preset=paper&lambda=900&t0=0&controller=lqr&vmax=50&view=live",
+                    "preset=paper-note-basis&lambda=900&t0=0&controller=lqr&vmax=50&view=live",
                     "The actuator's voltage is limited. At V_max = 50 V the LQR saturates and \
                      lambda_max, the highest lambda it suppresses, falls to about \
                      LAMBDA_MAX_50 (the readout at the top): at lambda = 900 the panel flutters \
@@ -174,7 +176,7 @@ impl Lesson {
                 ),
                 step(
                     "Feedback linearisation",
-                    "preset=paper&lambda=900&t0=0&controller=fl&view=live",
+                    "preset=paper-note-basis&lambda=900&t0=0&controller=fl&view=live",
                     "Feedback linearisation is designed on the nonlinear model: it cancels the \
                      cubic stiffness and places the poles. Saturated at V_max it does not \
                      suppress the limit cycle at lambda = 900, although the source note says it \
@@ -183,7 +185,7 @@ impl Lesson {
                 ),
                 step(
                     "Where feedback linearisation works",
-                    "preset=paper&lambda=480&t0=0&controller=fl&view=live",
+                    "preset=paper-note-basis&lambda=480&t0=0&controller=fl&view=live",
                     "FL does suppress flutter, but only just above lambda_cr (its lambda_max is \
                      LAMBDA_MAX_FL) and in a narrow window around lambda = 480, where the limit \
                      cycle dies out with little voltage. Its cancellation of the nonlinear terms \
@@ -195,7 +197,7 @@ impl Lesson {
                 ),
                 step(
                     "lambda_max against the voltage",
-                    "preset=paper&lambda=900&t0=0&controller=none&view=vmax",
+                    "preset=paper-note-basis&lambda=900&t0=0&controller=none&view=vmax",
                     "How far each controller pushes lambda_max as the voltage limit grows, \
                      computed in the background. LQR gains steadily with V_max; FL hardly moves \
                      past lambda_cr. At the default V_max = 250 V the LQR readout gives about LAMBDA_MAX_250.",
@@ -206,11 +208,12 @@ impl Lesson {
                 ),
                 step(
                     "Why the basis matters",
-                    "preset=paper&lambda=300&t0=0&controller=none&view=loci",
+                    "preset=paper-note-basis&lambda=300&t0=0&controller=none&view=loci",
                     "Everything so far used the note's 6 streamwise modes. The root loci show the \
                      coalescence that sets lambda_cr = LAMBDA_CR_COLD; with the 32 lowest modes the boundary \
                      moves to LAMBDA_CR_32, and the closed-loop answers change with it (see the \
-                     guide's converged-basis chapter).",
+                     guide's converged-basis chapter). The app's default panel keeps the 8 modes \
+                     that take most part in the coalescence, within 2 % of that boundary.",
                     vec![
                         Claim::LambdaCr {
                             value: LAMBDA_CR_COLD,
@@ -253,7 +256,7 @@ impl Lesson {
 }
 
 // The built-in lesson's numbers, measured with `panel-flutter analyze` and `lambda-max` on the
-// default panel (the app's readout: 5 % grid, bisected to 1 %) and checked by the tests
+// note's basis, preset paper-note-basis (the app's readout: 5 % grid, bisected to 1 %) and checked by the tests
 // against the analysis within `CLAIM_TOLERANCE`.
 const LAMBDA_CR_COLD: f64 = 233.9;
 /// At T0 = 0.8 T0_cr.

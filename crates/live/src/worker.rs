@@ -131,6 +131,8 @@ pub struct ModelInfo {
     /// lambda_cr with the converged basis, and that basis.
     pub lambda_cr_converged: Option<(f64, panel_flutter_core::analysis::ConvergedBasis)>,
     pub t0_cr: Option<f64>,
+    /// Where the open loop is stable again above lambda_cr, within the app's lambda range.
+    pub restabilised: Vec<[f64; 2]>,
     pub build_seconds: f64,
 }
 
@@ -256,11 +258,24 @@ impl WorkerCore {
                     panel_flutter_core::analysis::converged_lambda_cr(&built.model)
                         .ok()
                         .and_then(|(l, basis)| l.map(|l| (l, basis)));
+                let restabilised = lambda_cr
+                    .and_then(|l| {
+                        panel_flutter_core::flutter::restabilised_stretches(
+                            &built.modal,
+                            self.case.thermal.t0,
+                            l,
+                            *crate::LAMBDA_RANGE.end(),
+                            0.01 * l,
+                        )
+                        .ok()
+                    })
+                    .unwrap_or_default();
                 let info = ModelInfo {
                     built: Arc::new(built),
                     lambda_cr,
                     lambda_cr_converged,
                     t0_cr,
+                    restabilised,
                     build_seconds: web_time_now() - start,
                 };
                 self.info = Some(info.clone());

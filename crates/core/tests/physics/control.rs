@@ -37,7 +37,7 @@ fn riccati_matches_closed_forms() {
 
 #[test]
 fn lqr_at_lambda_900_has_a_small_residual_and_a_hurwitz_closed_loop() {
-    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let lqr = Lqr::designed(&b.modal, 900.0, 0.0, b.model.case.control.r).unwrap();
     assert!(
         lqr.relative_residual < 1e-9,
@@ -57,7 +57,7 @@ fn lqr_at_lambda_900_has_a_small_residual_and_a_hurwitz_closed_loop() {
 fn fully_actuated_feedback_linearisation_gives_the_designed_linear_loop() {
     // A synthetic case with one actuator per mode: the law cancels all of the nonlinear, aero
     // and thermal terms, so each mode must follow eta'' + 2 zeta w eta' + w^2 eta = 0.
-    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let m = &b.modal;
     let n = m.n;
     let (zeta, lambda, t0) = (0.1, 900.0, 5.0);
@@ -121,10 +121,10 @@ fn fully_actuated_feedback_linearisation_gives_the_designed_linear_loop() {
 
 #[test]
 fn the_actuator_never_receives_more_than_v_max() {
-    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     for controller in ["lqr", "fl"] {
         let c = case(
-            Case::paper(),
+            Case::paper_note_basis(),
             &[
                 &format!("control.controller=\"{controller}\""),
                 "aero.lambda=1400",
@@ -199,7 +199,7 @@ fn the_actuator_never_receives_more_than_v_max() {
 
 #[test]
 fn the_same_case_gives_bit_identical_results() {
-    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let go = || {
         let b = BuiltCase::build(&c).unwrap();
         let mut sim = simulation_for(&b, &c).unwrap();
@@ -277,7 +277,7 @@ fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
     // One channel: the law cancels the dynamics along the modal input only, and the rest of the
     // loop is stable on two separate stretches of lambda. The nonlinear experiment must find
     // both (the old search stopped at the first unsuppressed lambda).
-    let c = case(Case::paper(), &["control.controller=\"fl\""]);
+    let c = case(Case::paper_note_basis(), &["control.controller=\"fl\""]);
     let b = BuiltCase::build(&c).unwrap();
     let options = LambdaMaxOptions {
         lambda_to: 600.0,
@@ -322,7 +322,8 @@ fn in_a_converged_basis_the_panel_flutters_restabilises_and_flutters_again() {
     // of the flutter eigenvector and the 24 lowest modes, must agree on where the linear panel
     // is unstable: from lambda_cr to about 400, stable again, unstable from about 490. The
     // note's 6-mode streamwise basis misses the window (unstable from its lambda_cr on).
-    let build = |overrides: &[&str]| BuiltCase::build(&case(Case::paper(), overrides)).unwrap();
+    let build =
+        |overrides: &[&str]| BuiltCase::build(&case(Case::paper_note_basis(), overrides)).unwrap();
     let coalescence = build(&["modes.selection=\"coalescence\"", "modes.count=8"]);
     let lowest = build(&["modes.selection=\"lowest\"", "modes.count=24"]);
     let streamwise = build(&[]);
@@ -348,9 +349,9 @@ fn feedback_linearisations_second_interval_belongs_to_the_six_mode_basis() {
     // panel: with 8 streamwise modes (lambda_cr unchanged to 0.01 %) the linearised FL loop is
     // unstable on the whole scan above lambda_cr, and the nonlinear experiment suppresses
     // nowhere. The README reports this dependence on the basis.
-    let c6 = case(Case::paper(), &["control.controller=\"fl\""]);
+    let c6 = case(Case::paper_note_basis(), &["control.controller=\"fl\""]);
     let c8 = case(
-        Case::paper(),
+        Case::paper_note_basis(),
         &["control.controller=\"fl\"", "modes.count=8"],
     );
     let (b6, b8) = (
@@ -393,7 +394,7 @@ fn a_sample_and_hold_destabilises_a_feedback_linearisation_loop_stable_in_contin
     // 10 kHz, x+ = (Phi + Gamma G) x with [Phi Gamma; 0 I] = exp([A B; 0 0] h), is not.
     let lambda = 480.0;
     let c = case(
-        Case::paper(),
+        Case::paper_note_basis(),
         &[
             "control.controller=\"fl\"",
             &format!("aero.lambda={lambda}"),
@@ -431,7 +432,7 @@ fn a_sample_and_hold_destabilises_a_feedback_linearisation_loop_stable_in_contin
             format!("aero.lambda={lambda}"),
         ];
         o.extend(extra.iter().map(|s| s.to_string()));
-        let c = Case::paper().with_overrides(&o).unwrap();
+        let c = Case::paper_note_basis().with_overrides(&o).unwrap();
         let mut sim = simulation_for(&b, &c).unwrap();
         let (_, s) = run(
             &mut sim,
@@ -460,7 +461,7 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
     // fine RK4 reference. Evaluated at every Newton iterate, the closed loop keeps Newmark's
     // second order (measured 2.0 between dt = 1e-3 and 5e-4); held over each step, the voltage
     // lags by up to a step and the error is first order (0.9).
-    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let w_end = |integrator: &str, dt: f64, held: bool| {
         let mut o = vec![
             "control.controller=\"lqr\"".to_string(),
@@ -471,7 +472,7 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
         if held {
             o.push(format!("control.sample_rate_hz={}", b.modal.omega0 / dt));
         }
-        let c = Case::paper().with_overrides(&o).unwrap();
+        let c = Case::paper_note_basis().with_overrides(&o).unwrap();
         let mut sim = simulation_for(&b, &c).unwrap();
         sim.switch_controller(true);
         sim.advance_to(0.5).unwrap();
@@ -491,14 +492,14 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
 
 #[test]
 fn lqr_peak_voltage_depends_on_where_in_the_limit_cycle_it_comes_on() {
-    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
     let e = note_experiment(&b, &c, 900.0, 8, true).unwrap();
     assert_eq!(e.trials.len(), 8);
     assert!(e.trials.iter().all(|t| t.suppressed), "{:?}", e.trials);
     // The phases span one period of the open-loop limit cycle, whose frequency an independent
     // open-loop run reads from its mean crossings.
-    let mut open = case(Case::paper(), &[]);
+    let mut open = case(Case::paper_note_basis(), &[]);
     open.control.controller = panel_flutter_core::case::ControllerKind::None;
     let mut sim = simulation_for(&b, &open).unwrap();
     let s = run_summary(&mut sim, 100.0).unwrap();
@@ -577,7 +578,7 @@ fn a_suppressed_run_never_reaches_subnormal_numbers() {
     // magnitude. Without the flush to zero it ends near 5e-320, where every operation is slow
     // (8.5 s for this run against 0.95 s open loop); with it every coordinate is either zero or
     // a normal number at every step.
-    let c = case(Case::paper(), &["control.controller=\"lqr\""]);
+    let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
     let mut sim = simulation_for(&b, &c).unwrap();
     sim.switch_controller(true);
@@ -613,7 +614,7 @@ mod design_basis {
         // The plant's basis named explicitly (selection and count), or by count alone, is the
         // plant's: no projection, the same numbers as without the setting.
         let plain = case(
-            Case::paper(),
+            Case::paper_note_basis(),
             &["control.controller=lqr", "aero.lambda=900"],
         );
         let (reference, s) = controlled_run(&plain, 20.0);
@@ -627,7 +628,7 @@ mod design_basis {
         ] {
             let mut o = vec!["control.controller=lqr", "aero.lambda=900"];
             o.extend(overrides.iter().copied());
-            let c = case(Case::paper(), &o);
+            let c = case(Case::paper_note_basis(), &o);
             assert!(BuiltCase::build(&c).unwrap().design.is_none(), "{o:?}");
             let (w, s) = controlled_run(&c, 20.0);
             assert_eq!(w, reference, "{o:?}");
@@ -646,10 +647,10 @@ mod design_basis {
             "control.controller=lqr",
             "aero.lambda=900",
         ];
-        let (reference, _) = controlled_run(&case(Case::paper(), &plant), 20.0);
+        let (reference, _) = controlled_run(&case(Case::paper_note_basis(), &plant), 20.0);
         let mut o = plant.to_vec();
         o.push("control.design_basis.selection=\"streamwise\"");
-        let c = case(Case::paper(), &o);
+        let c = case(Case::paper_note_basis(), &o);
         let built = BuiltCase::build(&c).unwrap();
         let design = built.design.as_ref().expect("a projected design model");
         for (i, v) in design.projection.iter().enumerate() {
@@ -679,7 +680,7 @@ mod design_basis {
         // the plant keeps modes the controller does not know, and some energy goes there.
         for controller in ["lqr", "fl"] {
             let c = case(
-                Case::paper(),
+                Case::paper_note_basis(),
                 &[
                     "modes.selection=\"coalescence\"",
                     "modes.count=24",
@@ -699,7 +700,7 @@ mod design_basis {
 
     #[test]
     fn a_design_basis_the_plant_cannot_hold_is_refused_naming_the_field() {
-        let e = Case::paper()
+        let e = Case::paper_note_basis()
             .with_overrides(&["control.design_basis.count=7".to_string()])
             .unwrap_err()
             .to_string();
@@ -709,7 +710,7 @@ mod design_basis {
         );
         // The (1,2) mode is among the lowest three but not among the plant's streamwise modes.
         let outside = case(
-            Case::paper(),
+            Case::paper_note_basis(),
             &[
                 "control.design_basis.selection=\"lowest\"",
                 "control.design_basis.count=3",

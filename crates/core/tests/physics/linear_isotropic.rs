@@ -148,7 +148,7 @@ fn the_coalescence_basis_converges_with_few_modes_where_the_streamwise_one_does_
     // themselves agree with the lowest 24 to 0.5 %); the coalescence basis closes the gap.
     let lambda_cr = |selection: &str, count: usize| {
         let b = BuiltCase::build(&case(
-            Case::paper(),
+            Case::paper_note_basis(),
             &[
                 "pzt.enabled=false",
                 &format!("modes.selection=\"{selection}\""),

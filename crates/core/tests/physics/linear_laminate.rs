@@ -5,7 +5,7 @@ use super::*;
 
 #[test]
 fn bare_laminate_matches_rayleigh_ritz_and_the_reference_values() {
-    let c = case(Case::paper(), &["pzt.enabled=false"]);
+    let c = case(Case::paper_note_basis(), &["pzt.enabled=false"]);
     let b = BuiltCase::build(&c).unwrap();
     let r = analyze(&b).unwrap();
     assert!(rel(r.d110_n_m, 12.949) < 0.015, "D110 {}", r.d110_n_m);
@@ -40,7 +40,7 @@ fn bare_laminate_matches_rayleigh_ritz_and_the_reference_values() {
 fn linear_frequencies_drop_to_zero_at_the_buckling_temperature() {
     // The fundamental of K_b + T0 K_G vanishes as T0 -> T0_cr: omega^2 is linear in T0 for the
     // buckling mode, so omega^2(T0) / omega^2(0) ~ 1 - T0/T0_cr near it (checked at 90 %).
-    let c = case(Case::paper(), &["pzt.enabled=false"]);
+    let c = case(Case::paper_note_basis(), &["pzt.enabled=false"]);
     let b = BuiltCase::build(&c).unwrap();
     let t_cr = b.model.critical_temperature().unwrap().unwrap();
     let w0 = b.model.vibration_modes(0.0, 1).unwrap()[0].omega;
@@ -72,7 +72,7 @@ fn aerodynamic_damping_is_proportional_only_on_a_uniform_plate() {
     use panel_flutter_core::case::ModeSelection;
     use panel_flutter_core::model::PanelModel;
     let basis = |pzt: bool| {
-        let mut case = Case::paper();
+        let mut case = Case::paper_note_basis();
         case.pzt.enabled = pzt;
         let model = PanelModel::build(&case).unwrap();
         reduce_linear(&model, 32, ModeSelection::Lowest).unwrap()
@@ -120,13 +120,13 @@ fn aerodynamic_damping_is_proportional_only_on_a_uniform_plate() {
         "patched: {undamped} undamped, {slightly} at c_a = 1e-4"
     );
     // The damping-free boundary of analyze is the one of a model built with c_a = 0.
-    let mut case = Case::paper();
+    let mut case = Case::paper_note_basis();
     case.aero.ca = 0.0;
     let rebuilt = flutter_boundary(&BuiltCase::build(&case).unwrap().modal, 0.0)
         .unwrap()
         .unwrap()
         .lambda_cr;
-    let report = analyze(&BuiltCase::build(&Case::paper()).unwrap()).unwrap();
+    let report = analyze(&BuiltCase::build(&Case::paper_note_basis()).unwrap()).unwrap();
     let from_report = report.lambda_cr_without_damping.unwrap();
     assert!(
         (from_report - rebuilt).abs() < 1e-9 * rebuilt,

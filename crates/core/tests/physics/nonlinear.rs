@@ -147,9 +147,9 @@ fn both_integrators_converge_to_the_same_limit_cycle() {
 /// (continuously, and sampled at 50 kHz) it suppresses the limit cycle as the others do.
 #[test]
 fn the_adaptive_integrator_meets_its_tolerance_and_agrees_with_rk4_and_newmark() {
-    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let built = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let amplitude = |integrator: IntegratorKind, rtol: f64, dt_factor: f64| {
-        let mut c = Case::paper();
+        let mut c = Case::paper_note_basis();
         c.simulation.integrator = integrator;
         c.simulation.rtol = rtol;
         let mut sim = simulation_for(&built, &c).unwrap();
@@ -183,7 +183,7 @@ fn the_adaptive_integrator_meets_its_tolerance_and_agrees_with_rk4_and_newmark()
         );
     }
     for rate in [0.0, 50_000.0] {
-        let mut c = Case::paper();
+        let mut c = Case::paper_note_basis();
         c.simulation.integrator = IntegratorKind::Adaptive;
         c.control.controller = panel_flutter_core::case::ControllerKind::Lqr;
         c.control.sample_rate_hz = rate;
@@ -238,7 +238,7 @@ fn a_diverging_run_stops_with_a_typed_error() {
 
 #[test]
 fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
-    let b = BuiltCase::build(&Case::paper()).unwrap();
+    let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
     assert!(lcr < 900.0, "the note: lambda_cr < 900, got {lcr}");
     let mut sim = simulation_for(&b, &b.model.case).unwrap();

@@ -10,7 +10,7 @@ fn observed_case(observer: &str, extra: &[&str]) -> Case {
         "sensors=[{kind=\"displacement\", x_over_a=0.3, y_over_b=0.5, noise=0.0}]".to_string(),
     ];
     overrides.extend(extra.iter().map(|s| s.to_string()));
-    Case::paper()
+    Case::paper_note_basis()
         .with_overrides(&overrides)
         .expect("valid overrides")
 }

@@ -10,14 +10,14 @@ fn cross_ply(overrides: &[&str]) -> Case {
         "plies=[{material=\"graphite-epoxy\",angle_deg=0.0,thickness=0.5e-3},{material=\"graphite-epoxy\",angle_deg=90.0,thickness=0.5e-3}]",
     ];
     o.extend_from_slice(overrides);
-    case(Case::paper(), &o)
+    case(Case::paper_note_basis(), &o)
 }
 
 #[test]
 fn an_unsymmetric_lay_up_runs_and_its_coupled_frequency_matches_rayleigh_ritz() {
     // A symmetric lay-up has no quadratic terms (computed anyway, to round-off), the cross-ply
     // has them; the nonlinear model no longer refuses it.
-    let sym = BuiltCase::build(&case(Case::paper(), &["pzt.enabled=false"])).unwrap();
+    let sym = BuiltCase::build(&case(Case::paper_note_basis(), &["pzt.enabled=false"])).unwrap();
     let (q_sym, c_sym) = panel_flutter_core::basis::coupling_magnitudes(&sym.model).unwrap();
     assert!(
         q_sym <= 1e-10 * c_sym,
@@ -178,7 +178,7 @@ fn a_pzt_layer_on_one_face_pushes_in_plane_like_a_uniform_temperature() {
     // And a one-face patch runs closed loop: LQR suppresses the default panel's limit cycle at
     // lambda 480 with its leading-edge patch on the top face only.
     let one = case(
-        Case::paper(),
+        Case::paper_note_basis(),
         &[
             "pzt.faces=\"top\"",
             "control.controller=\"lqr\"",
@@ -207,9 +207,9 @@ fn a_pzt_layer_on_one_face_pushes_in_plane_like_a_uniform_temperature() {
 /// gain of the exact design at 1.1 lambda. The plant stays the true one in both.
 #[test]
 fn a_design_error_changes_the_law_and_not_the_plant() {
-    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let built = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let law = |overrides: &[&str], lambda: f64, r: f64| {
-        let mut c = Case::paper()
+        let mut c = Case::paper_note_basis()
             .with_overrides(&overrides.iter().map(|s| s.to_string()).collect::<Vec<_>>())
             .unwrap();
         c.aero.lambda = lambda;
@@ -220,7 +220,7 @@ fn a_design_error_changes_the_law_and_not_the_plant() {
         // B G: the closed loop less the true open loop.
         closed - built.modal.state_matrix(lambda, 0.0)
     };
-    let r = Case::paper().control.r;
+    let r = Case::paper_note_basis().control.r;
     let doubled = law(&["control.design_error.actuator_gain=2"], 900.0, r);
     let exact_quarter_r = law(&[], 900.0, r / 4.0);
     let diff = (&doubled - &exact_quarter_r * 0.5).norm();
