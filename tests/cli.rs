@@ -314,6 +314,27 @@ fn model_and_lambda_max_report_their_keys() {
             .contains("closed-loop answers more than lambda_cr")),
         "{warnings:?}"
     );
+    // --first-interval stops at lambda_max: the same answer from fewer trials.
+    let first = json(&[
+        "lambda-max",
+        "--preset",
+        "paper-note-basis",
+        "--controller",
+        "fl",
+        "--lambda-to",
+        "400",
+        "--resolution",
+        "20",
+        "--first-interval",
+        "--json",
+    ]);
+    assert_eq!(first["lambda_max"], v["lambda_max"]);
+    assert_eq!(first["bracket"], v["bracket"]);
+    assert!(first["trials"].as_array().unwrap().len() < v["trials"].as_array().unwrap().len());
+    assert_eq!(
+        (first["plant_modes"].clone(), first["design_modes"].clone()),
+        (6.into(), 6.into())
+    );
     // The controller may come from --set (or a case file) instead of the flag.
     let v = json(&[
         "lambda-max",
