@@ -138,14 +138,14 @@ impl ClosedLoopConvergenceArgs {
 
 pub(super) fn parse_selection(text: &str) -> Result<panel_flutter_core::case::ModeSelection> {
     use panel_flutter_core::case::ModeSelection;
-    [
-        ModeSelection::Coalescence,
-        ModeSelection::Lowest,
-        ModeSelection::Streamwise,
-    ]
-    .into_iter()
-    .find(|s| s.name() == text)
-    .with_context(|| format!("--selection = {text:?}: expected coalescence, lowest or streamwise"))
+    ModeSelection::ALL
+        .into_iter()
+        .find(|s| s.name() == text)
+        .with_context(|| {
+            format!(
+                "--selection = {text:?}: expected coalescence, lowest, streamwise or flutter-range"
+            )
+        })
 }
 
 pub(super) fn parse_counts(text: &str) -> Result<Vec<usize>> {

@@ -205,6 +205,12 @@ impl PanelApp {
                 ModeSelection::Coalescence,
                 "coalescence",
             );
+            ui.radio_value(
+                &mut case.modes.selection,
+                ModeSelection::FlutterRange,
+                "flutter-range",
+            )
+            .on_hover_text("the modes with the largest share in the least-stable root anywhere from lambda_cr to 1500");
         });
         let plant_count = case.modes.count;
         let design = &mut case.control.design_basis;
@@ -223,6 +229,7 @@ impl PanelApp {
                 DesignSelection::Streamwise,
                 DesignSelection::Lowest,
                 DesignSelection::Coalescence,
+                DesignSelection::FlutterRange,
             ] {
                 ui.radio_value(&mut design.selection, selection, selection.name());
             }

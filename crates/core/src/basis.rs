@@ -220,7 +220,9 @@ pub fn select_modes(model: &PanelModel, count: usize, selection: ModeSelection) 
     let tolerance = model.case.modes.cluster_tolerance;
     // A few more than needed, so a cluster at the cut is complete.
     let mut wanted = match selection {
-        ModeSelection::Lowest | ModeSelection::Coalescence => count + 4,
+        ModeSelection::Lowest | ModeSelection::Coalescence | ModeSelection::FlutterRange => {
+            count + 4
+        }
         ModeSelection::Streamwise => (3 * count + 6).max(12),
     }
     .min(free);
@@ -251,7 +253,7 @@ pub fn select_modes(model: &PanelModel, count: usize, selection: ModeSelection) 
         let chosen: Vec<BasisMode> = match selection {
             // (`choose_basis` routes coalescence to `select_coalescence`, which asks for the
             // lowest modes here.)
-            ModeSelection::Lowest | ModeSelection::Coalescence => {
+            ModeSelection::Lowest | ModeSelection::Coalescence | ModeSelection::FlutterRange => {
                 classified.into_iter().take(count).collect()
             }
             ModeSelection::Streamwise => classified
@@ -284,6 +286,7 @@ pub const CONVERGED_BASIS_MODES: usize = 32;
 pub fn choose_basis(model: &PanelModel, count: usize, selection: ModeSelection) -> Result<Basis> {
     match selection {
         ModeSelection::Coalescence => select_coalescence(model, count),
+        ModeSelection::FlutterRange => select_flutter_range(model, count),
         other => select_modes(model, count, other),
     }
 }
@@ -292,17 +295,57 @@ pub fn choose_basis(model: &PanelModel, count: usize, selection: ModeSelection) 
 /// flutter root at their lambda_cr (modal energy of the critical eigenvector), in order of
 /// frequency: a basis chosen by the coalescence it has to represent.
 pub fn select_coalescence(model: &PanelModel, count: usize) -> Result<Basis> {
+    select_by_participation(model, count, "coalescence", |linear, lambda_cr, t0| {
+        flutter::participation_at(linear, lambda_cr * (1.0 + 1e-6), t0)
+    })
+}
+
+/// Where the flutter-range selection looks: lambda_cr, then every `FLUTTER_RANGE_STEP` up to
+/// `FLUTTER_RANGE_TO`, lambda-max's default end (`experiment::LMAX_SCAN_TO`, checked by a test).
+pub const FLUTTER_RANGE_TO: f64 = 1500.0;
+pub const FLUTTER_RANGE_STEP: f64 = 50.0;
+
+/// The `count` modes of the lowest `CONVERGED_BASIS_MODES` with the largest share in the
+/// least-stable root at some lambda from lambda_cr to `FLUTTER_RANGE_TO` (the largest share
+/// over that grid), in order of frequency: a basis for the closed-loop answers, which live
+/// there, where the coalescence selection looks at lambda_cr only.
+pub fn select_flutter_range(model: &PanelModel, count: usize) -> Result<Basis> {
+    select_by_participation(model, count, "flutter-range", |linear, lambda_cr, t0| {
+        let mut best = flutter::participation_at(linear, lambda_cr * (1.0 + 1e-6), t0)?;
+        let mut lambda = (lambda_cr / FLUTTER_RANGE_STEP).floor() * FLUTTER_RANGE_STEP;
+        while lambda + FLUTTER_RANGE_STEP <= FLUTTER_RANGE_TO {
+            lambda += FLUTTER_RANGE_STEP;
+            let shares = flutter::participation_at(linear, lambda, t0)?;
+            for (b, s) in best.iter_mut().zip(shares) {
+                *b = b.max(s);
+            }
+        }
+        Ok(best)
+    })
+}
+
+/// The `count` modes of the lowest `CONVERGED_BASIS_MODES` ranked by `participation` (one
+/// share per mode of their linear model, given its lambda_cr and T0), in order of frequency.
+fn select_by_participation(
+    model: &PanelModel,
+    count: usize,
+    name: &str,
+    participation: impl Fn(&ModalModel, f64, f64) -> Result<Vec<f64>>,
+) -> Result<Basis> {
     let free = model.bending_map.free_count;
     let reference_count = CONVERGED_BASIS_MODES.max(count).min(free);
     let reference = select_modes(model, reference_count, ModeSelection::Lowest)?;
     let linear = reduce_basis(model, reference.clone(), false)?;
-    let participation = flutter::critical_participation(&linear, model.case.thermal.t0)?
+    let t0 = model.case.thermal.t0;
+    let lambda_cr = flutter::flutter_boundary(&linear, t0)?
         .ok_or_else(|| {
             PanelError::Model(format!(
-                "modes.selection = \"coalescence\" needs a flutter boundary of the lowest {reference_count} modes below lambda = {}; use \"lowest\" or \"streamwise\"",
+                "modes.selection = \"{name}\" needs a flutter boundary of the lowest {reference_count} modes below lambda = {}; use \"lowest\" or \"streamwise\"",
                 flutter::SCAN_LIMIT
             ))
-        })?;
+        })?
+        .lambda_cr;
+    let participation = participation(&linear, lambda_cr, t0)?;
     let mut order: Vec<usize> = (0..participation.len()).collect();
     order.sort_by(|&a, &b| {
         participation[b]

@@ -158,16 +158,37 @@ pub enum ModeSelection {
     /// The modes that take the largest part in the flutter root at lambda_cr of the lowest
     /// `basis::CONVERGED_BASIS_MODES` (see `basis::select_coalescence`).
     Coalescence,
+    /// The modes that take the largest part in the least-stable root anywhere from lambda_cr
+    /// to lambda-max's default end (see `basis::select_flutter_range`): a basis for the
+    /// closed-loop answers, which live up there.
+    FlutterRange,
 }
 
 impl ModeSelection {
-    /// The name a case file and a flag use: streamwise, lowest, coalescence.
+    /// The name a case file and a flag use: streamwise, lowest, coalescence, flutter-range.
     pub fn name(self) -> &'static str {
         match self {
             ModeSelection::Streamwise => "streamwise",
             ModeSelection::Lowest => "lowest",
             ModeSelection::Coalescence => "coalescence",
+            ModeSelection::FlutterRange => "flutter-range",
         }
+    }
+
+    /// Every selection, in the order the help text names them.
+    pub const ALL: [ModeSelection; 4] = [
+        ModeSelection::Streamwise,
+        ModeSelection::Lowest,
+        ModeSelection::Coalescence,
+        ModeSelection::FlutterRange,
+    ];
+
+    /// The selection depends on T0 (it is chosen at the flutter boundary of the case's T0).
+    pub fn depends_on_t0(self) -> bool {
+        matches!(
+            self,
+            ModeSelection::Coalescence | ModeSelection::FlutterRange
+        )
     }
 }
 
@@ -458,16 +479,19 @@ pub enum DesignSelection {
     Streamwise,
     Lowest,
     Coalescence,
+    FlutterRange,
 }
 
 impl DesignSelection {
-    /// The name a case file and a flag use: plant, streamwise, lowest, coalescence.
+    /// The name a case file and a flag use: plant, streamwise, lowest, coalescence,
+    /// flutter-range.
     pub fn name(self) -> &'static str {
         match self {
             DesignSelection::Plant => "plant",
             DesignSelection::Streamwise => "streamwise",
             DesignSelection::Lowest => "lowest",
             DesignSelection::Coalescence => "coalescence",
+            DesignSelection::FlutterRange => "flutter-range",
         }
     }
 }
@@ -480,6 +504,7 @@ impl DesignBasis {
             DesignSelection::Streamwise => ModeSelection::Streamwise,
             DesignSelection::Lowest => ModeSelection::Lowest,
             DesignSelection::Coalescence => ModeSelection::Coalescence,
+            DesignSelection::FlutterRange => ModeSelection::FlutterRange,
         };
         let count = if self.count == 0 {
             plant.count
@@ -496,13 +521,14 @@ impl DesignBasis {
 
     /// Parses `SELECTION:COUNT`, `SELECTION` or `COUNT` (the flag's form), or `plant`.
     pub fn parse_spec(spec: &str) -> Result<DesignBasis> {
-        let allowed = "plant, SELECTION:COUNT, SELECTION or COUNT (SELECTION: streamwise, lowest or coalescence; COUNT: an integer >= 1)";
+        let allowed = "plant, SELECTION:COUNT, SELECTION or COUNT (SELECTION: streamwise, lowest, coalescence or flutter-range; COUNT: an integer >= 1)";
         let bad = || PanelError::field("--design-basis", format!("\"{spec}\""), allowed);
         let selection = |name: &str| match name {
             "plant" => Some(DesignSelection::Plant),
             "streamwise" => Some(DesignSelection::Streamwise),
             "lowest" => Some(DesignSelection::Lowest),
             "coalescence" => Some(DesignSelection::Coalescence),
+            "flutter-range" => Some(DesignSelection::FlutterRange),
             _ => None,
         };
         let count = |text: &str| text.parse::<usize>().ok().filter(|c| *c >= 1);
@@ -683,9 +709,9 @@ impl Case {
             boundary: self.boundary.clone(),
             ca: self.aero.ca,
             temperature_shape: self.thermal.distribution,
-            basis_t0: (self.modes.selection == ModeSelection::Coalescence
-                || self.design_basis_resolved().0 == ModeSelection::Coalescence)
-                .then_some(self.thermal.t0),
+            basis_t0: (self.modes.selection.depends_on_t0()
+                || self.design_basis_resolved().0.depends_on_t0())
+            .then_some(self.thermal.t0),
             mesh: self.mesh.clone(),
             modes: self.modes.clone(),
             observation: self.observation.clone(),

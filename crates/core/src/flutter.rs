@@ -204,7 +204,12 @@ pub fn critical_participation(model: &ModalModel, t0: f64) -> Result<Option<Vec<
         return Ok(None);
     };
     // Just above the boundary the critical root is the one with the largest real part.
-    let lambda = point.lambda_cr * (1.0 + 1e-6);
+    participation_at(model, point.lambda_cr * (1.0 + 1e-6), t0).map(Some)
+}
+
+/// How much each mode takes part in the least-stable root at `lambda`: the modal energy
+/// shares of its eigenvector, as in [`critical_participation`].
+pub fn participation_at(model: &ModalModel, lambda: f64, t0: f64) -> Result<Vec<f64>> {
     let a = model.state_matrix(lambda, t0);
     let (_, root) = max_growth(model, lambda, t0)?;
     let n2 = a.nrows();
@@ -240,5 +245,5 @@ pub fn critical_participation(model: &ModalModel, t0: f64) -> Result<Option<Vec<
         .map(|i| model.k0[(i, i)].max(0.0) * x[i].norm_sqr() + x[n + i].norm_sqr())
         .collect();
     let total: f64 = energy.iter().sum();
-    Ok(Some(energy.iter().map(|e| e / total.max(1e-300)).collect()))
+    Ok(energy.iter().map(|e| e / total.max(1e-300)).collect())
 }

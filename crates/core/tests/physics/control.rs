@@ -341,6 +341,66 @@ fn in_a_converged_basis_the_panel_flutters_restabilises_and_flutters_again() {
     );
     let s = open_loop_unstable_intervals(&streamwise, 200.0, 700.0, 1.0);
     assert_eq!(s.len(), 1, "streamwise 6: {s:?}");
+    // The stretch the app reports as stable again (bisected) lies between the grid's two
+    // unstable intervals, to within one grid step.
+    let lambda_cr = flutter_boundary(&coalescence.modal, 0.0)
+        .unwrap()
+        .unwrap()
+        .lambda_cr;
+    let stretches = panel_flutter_core::flutter::restabilised_stretches(
+        &coalescence.modal,
+        0.0,
+        lambda_cr,
+        700.0,
+        0.01 * lambda_cr,
+    )
+    .unwrap();
+    assert_eq!(stretches.len(), 1, "{stretches:?}");
+    assert!(
+        (stretches[0][0] - a[0][1]).abs() <= 1.0 && (stretches[0][1] - a[1][0]).abs() <= 1.0,
+        "{stretches:?} against the grid's {a:?}"
+    );
+    assert!(panel_flutter_core::flutter::restabilised_stretches(
+        &streamwise.modal,
+        0.0,
+        233.9,
+        700.0,
+        2.3
+    )
+    .unwrap()
+    .is_empty());
+}
+
+#[test]
+fn the_flutter_range_basis_keeps_lambda_cr_of_a_larger_basis() {
+    // The modes with the largest share in the least-stable root anywhere up to lambda 1500:
+    // with 16 of them lambda_cr is within 1 % of the 32 lowest modes' (an independent, larger
+    // reduction of the same finite-element model), and the 8 chosen at lambda_cr alone are
+    // among them.
+    let build =
+        |overrides: &[&str]| BuiltCase::build(&case(Case::paper_note_basis(), overrides)).unwrap();
+    let range = build(&["modes.selection=\"flutter-range\"", "modes.count=16"]);
+    let lowest = build(&["modes.selection=\"lowest\"", "modes.count=32"]);
+    let cr = |b: &BuiltCase| flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
+    assert!(
+        rel(cr(&range), cr(&lowest)) < 0.01,
+        "{} vs {}",
+        cr(&range),
+        cr(&lowest)
+    );
+    let coalescence = build(&["modes.selection=\"coalescence\"", "modes.count=8"]);
+    let hz = |b: &BuiltCase| -> Vec<f64> { b.modal.modes.iter().map(|m| m.frequency_hz).collect() };
+    let in_range = hz(&range);
+    for f in hz(&coalescence) {
+        assert!(
+            in_range.iter().any(|g| rel(*g, f) < 1e-9),
+            "{f} Hz not in {in_range:?}"
+        );
+    }
+    assert_eq!(
+        panel_flutter_core::basis::FLUTTER_RANGE_TO,
+        panel_flutter_core::experiment::LMAX_SCAN_TO
+    );
 }
 
 #[test]
