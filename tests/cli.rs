@@ -1216,14 +1216,39 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     assert_eq!(amplitude("none", "up", "200.000000"), 0.0);
     assert!(amplitude("none", "up", "600.000000") > 0.2);
     assert_eq!(amplitude("lqr", "down", "500.000000"), 0.0);
-    // The continuation reaches the same open-loop limit cycle as a fresh run (`bifurcation`).
-    let fresh = json(&["bifurcation", "--lambda", "600:600:1", "--json"]);
-    let fresh = fresh[0]["lco_amplitude_w_over_h"].as_f64().unwrap();
+    // The continuation reaches the same open-loop limit cycle as a fresh run from rest.
+    let fresh = json(&[
+        "simulate",
+        "--set",
+        "aero.lambda=600",
+        "--duration-tau",
+        "150",
+        "--json",
+    ]);
+    let fresh = fresh["lco_amplitude_w_over_h"].as_f64().unwrap();
     let continued = amplitude("none", "down", "600.000000");
     assert!(
         (continued - fresh).abs() < 0.02 * fresh,
         "{continued} against {fresh}"
     );
+    // `bifurcation` is the same study: its open-loop branches are the view's, number for number.
+    let cli_csv = scratch("bifurcation-cli.csv");
+    let diagram = json(&[
+        "bifurcation",
+        "--lambda",
+        "0:600:100",
+        "--duration-tau",
+        "100",
+        "--csv",
+        cli_csv.to_str().unwrap(),
+        "--json",
+    ]);
+    let (_, _, cli_rows) = read_csv(&cli_csv);
+    let open_rows: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "none").collect();
+    assert_eq!(cli_rows.iter().collect::<Vec<_>>(), open_rows);
+    let branches = diagram["branches"].as_array().unwrap();
+    assert_eq!(branches.len(), 2, "up and down");
+    assert!(branches.iter().all(|b| b["controller"] == "none"));
 
     // Placement: the current patch is the case's (lambda_cr of `analyze`), and the move one
     // element longer is the model `analyze` builds with that patch.

@@ -320,64 +320,99 @@ pub(super) struct BifurcationArgs {
     /// Length of each run in tau.
     #[arg(long, default_value_t = 150.0)]
     duration_tau: f64,
+    /// none (the default), lqr or fl: whose branches (the controller's, continued up from rest
+    /// and down from the open-loop limit cycle).
+    #[arg(long)]
+    controller: Option<String>,
     #[arg(long)]
     csv: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
 
+/// The bifurcation diagram: the explorer's study (`render --view bifurcation`), continued up
+/// from rest and down from the limit cycle, without the suppressible intervals.
 pub(super) fn run_bifurcation(args: BifurcationArgs) -> Result<()> {
+    use panel_flutter_core::explorer::{self as ex, Direction, Study, StudyResult};
     let BifurcationArgs {
         case,
         lambda,
         duration_tau,
+        controller,
         csv,
         json,
     } = args;
     let case = case.resolve()?;
-    let lambdas = parse_range("--lambda", &lambda)?;
+    let (from, to, step) = super::render::parse_grid("--lambda", &lambda)?;
+    let controller = controller
+        .as_deref()
+        .map(parse_controller)
+        .transpose()?
+        .unwrap_or(ControllerKind::None);
+    let study = Study::Bifurcation(ex::BifurcationSpec {
+        lambda_from: from,
+        lambda_to: to,
+        lambda_step: step,
+        duration_tau,
+        controllers: vec![controller],
+        intervals: false,
+    });
     let built = BuiltCase::build(&case)?;
-    let bar = progress_bar(lambdas.len() as u64, "bifurcation");
-    let points = experiment::bifurcation(&built, &case, &lambdas, duration_tau, &|| bar.inc(1))?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    let report = |p: ex::StudyProgress| {
+        bar.set_message(format!("bifurcation {}/{}", p.done, p.total));
+        bar.tick();
+    };
+    let control = ex::StudyControl {
+        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+        report: &report,
+    };
+    let result = ex::run_study_on(&built, &case, &study, &control)?;
     bar.finish_and_clear();
+    let StudyResult::Bifurcation(diagram) = &result else {
+        bail!("the bifurcation study returned another view");
+    };
     if let Some(path) = csv {
-        let mut text =
-            String::from("lambda,lco_amplitude_w_over_h,lco_omega_over_omega0,settled,diverged\n");
-        for p in &points {
-            text.push_str(&format!(
-                "{},{:.9e},{},{},{}\n",
-                p.lambda,
-                p.lco_amplitude_w_over_h,
-                p.lco_omega_over_omega0
-                    .map_or(String::new(), |w| format!("{w:.9e}")),
-                p.settled,
-                p.diverged.is_some()
-            ));
-        }
-        write_atomically(&path, text.as_bytes())?;
-        eprintln!("wrote {} points to {}", points.len(), path.display());
+        write_atomically(&path, result.to_csv().as_bytes())?;
+        eprintln!("wrote {} to {}", diagram.title, path.display());
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&points)?);
-    } else {
+        println!("{}", serde_json::to_string_pretty(diagram)?);
+        return Ok(());
+    }
+    println!("{}", diagram.title);
+    for branch in &diagram.branches {
+        println!(
+            "{} {}:",
+            branch.controller.name(),
+            match branch.direction {
+                Direction::Up => "up from rest",
+                Direction::Down => "down from the limit cycle",
+            }
+        );
         println!(
             "{:>10} {:>14} {:>14} {:>8}",
             "lambda", "W_max/h", "omega/omega0", "settled"
         );
-        for p in &points {
+        for p in &branch.points {
             println!(
-                "{:>10.2} {:>14.5} {:>14} {:>8}{}",
+                "{:>10.2} {:>14.5} {:>14} {:>8}{}{}",
                 p.lambda,
-                p.lco_amplitude_w_over_h,
-                opt(p.lco_omega_over_omega0, 3),
+                p.amplitude_w_over_h,
+                opt(p.omega_over_omega0, 3),
                 p.settled,
-                if p.diverged.is_some() {
-                    "  diverged"
+                if p.diverged { "  diverged" } else { "" },
+                if branch.jumps.contains(&p.lambda) {
+                    "  jump"
                 } else {
                     ""
                 }
             );
         }
+    }
+    let both = diagram.coexisting(controller);
+    if !both.is_empty() {
+        println!("two branches coexist at lambda {both:?}");
     }
     Ok(())
 }

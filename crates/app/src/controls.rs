@@ -193,7 +193,7 @@ impl PanelApp {
         ui.add(egui::Slider::new(&mut case.mesh.nx, 2..=48).text("elements along x"));
         ui.add(egui::Slider::new(&mut case.mesh.ny, 2..=24).text("elements along y"));
         ui.add(egui::Slider::new(&mut case.modes.count, 1..=12).text("modes"));
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             ui.radio_value(
                 &mut case.modes.selection,
                 ModeSelection::Streamwise,
@@ -222,7 +222,7 @@ impl PanelApp {
         .on_hover_text(
             "control.design_basis: the controller and its observer are designed on this many modes; the plant keeps all of its own (spillover into the rest)",
         );
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             ui.label("design basis");
             for selection in [
                 DesignSelection::Plant,

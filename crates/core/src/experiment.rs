@@ -1,5 +1,5 @@
 //! Experiments built on the simulation: a recorded run with its summary (limit-cycle amplitude
-//! and frequency, voltages, suppression), bifurcation sweeps over lambda, the note's
+//! and frequency, voltages, suppression), the note's
 //! experiment over switch-on phases, the suppressible intervals of lambda (lambda_max) and the
 //! controller comparison. Definitions (windows, thresholds) are the constants below.
 
@@ -644,54 +644,6 @@ pub fn run_summary(sim: &mut Simulation, duration_tau: f64) -> Result<RunSummary
         ..RunOptions::new(duration_tau)
     };
     Ok(run(sim, &options, |_| {})?.1)
-}
-
-/// One point of a bifurcation diagram.
-#[derive(Debug, Clone, Serialize)]
-pub struct BifurcationPoint {
-    pub lambda: f64,
-    pub lco_amplitude_w_over_h: f64,
-    pub lco_omega_over_omega0: Option<f64>,
-    pub settled: bool,
-    pub diverged: Option<String>,
-}
-
-/// Limit-cycle amplitude and frequency against lambda, in parallel over lambda.
-pub fn bifurcation(
-    built: &BuiltCase,
-    case: &Case,
-    lambdas: &[f64],
-    duration_tau: f64,
-    progress: &(dyn Fn() + Sync),
-) -> Result<Vec<BifurcationPoint>> {
-    par_map(lambdas, &|&lambda| {
-        let mut c = case.clone();
-        c.aero.lambda = lambda;
-        c.control.controller = crate::case::ControllerKind::None;
-        let mut sim = simulation_for(built, &c)?;
-        let s = run_summary(&mut sim, duration_tau)?;
-        progress();
-        // Below flutter the perturbation decays (or, undamped at lambda = 0, merely persists):
-        // a limit cycle is a response that grew well beyond its start.
-        let grown =
-            s.lco_amplitude_w_over_h > (2.0 * c.simulation.initial_w_over_h.abs()).max(1e-4);
-        let amp = if !grown {
-            0.0
-        } else {
-            s.lco_amplitude_w_over_h
-        };
-        Ok(BifurcationPoint {
-            lambda,
-            lco_amplitude_w_over_h: amp,
-            lco_omega_over_omega0: if amp > 0.0 {
-                s.lco_omega_over_omega0
-            } else {
-                None
-            },
-            settled: s.settled,
-            diverged: s.diverged,
-        })
-    })
 }
 
 /// min / median / max of a set of values.
