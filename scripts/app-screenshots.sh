@@ -30,7 +30,10 @@ shot() {
   echo "docs/screenshots/$name"
 }
 lambda900=(--set aero.lambda=900 --playback 0.2 --plot-window-tau 10)
+# The README's picture: the default panel. The guide's controller shots are at the note's
+# operating point in the note's basis, where LQR suppresses lambda = 900.
 shot open-loop-lambda-900.png 14 "${lambda900[@]}"
+lambda900=(--preset paper-note-basis "${lambda900[@]}")
 shot lqr-lambda-900.png 9 "${lambda900[@]}" --set 'control.controller="lqr"' --set control.switch_on_tau=50
 shot fl-lambda-900.png 9 "${lambda900[@]}" --set 'control.controller="fl"' --set control.switch_on_tau=50
 shot presentation.png 14 "${lambda900[@]}" --presentation

@@ -172,7 +172,7 @@ fn the_app_moves_lambda_and_switches_the_controller() {
     let lambda_cr = info.lambda_cr.expect("flutter boundary");
     harness.run_steps(3);
     harness.get_by_label(&format!("lambda_cr = {lambda_cr:.1}"));
-    // The converged lambda_cr beside it; the default basis (8 coalescence modes) is within
+    // The converged lambda_cr beside it; the default basis (12 coalescence modes) is within
     // 2 % of it, so no truncation warning.
     let (converged, _) = info
         .lambda_cr_converged

@@ -97,7 +97,7 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
         "--set",
         "modes.selection=coalescence",
         "--set",
-        "modes.count=8",
+        "modes.count=12",
     ]);
     assert!(
         c["basis_truncation_error"].as_f64().unwrap().abs() < 0.05,
@@ -107,7 +107,7 @@ fn analyze_reports_the_documented_keys_and_the_sweep_writes_loci() {
     // That is the default panel's basis: the same report.
     let default = json(&["analyze", "--json"]);
     assert_eq!(default["lambda_cr"], c["lambda_cr"]);
-    assert_eq!(default["modal_basis"].as_array().unwrap().len(), 8);
+    assert_eq!(default["modal_basis"].as_array().unwrap().len(), 12);
     let basis = v["modal_basis"].as_array().unwrap();
     assert_eq!(basis.len(), 6);
     assert!(basis
@@ -219,7 +219,7 @@ fn simulate_reports_its_summary_and_writes_the_history() {
     let header = text.lines().next().unwrap();
     assert_eq!(
         header,
-        "tau,t_s,w_over_h,voltage_v,eta_1,eta_2,eta_3,eta_4,eta_5,eta_6,eta_7,eta_8"
+        "tau,t_s,w_over_h,voltage_v,eta_1,eta_2,eta_3,eta_4,eta_5,eta_6,eta_7,eta_8,eta_9,eta_10,eta_11,eta_12"
     );
     let steps = v["steps"].as_u64().unwrap() as usize;
     assert_eq!(text.lines().count(), 1 + 1 + steps / 10);
@@ -1134,13 +1134,14 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
     assert!(rows.iter().any(|r| r[0] == "LQR") && rows.iter().any(|r| r[0] == "FL (linearised)"));
 
     // lambda_max against V_max: the same number as `lambda-max` with the readout's grid.
-    let (_, csv) = render("vmax", &["--controller", "fl", "--v-max", "100,250"]);
+    let (_, csv) = render("vmax", &["--controller", "lqr", "--v-max", "100,250"]);
     let (_, _, rows) = read_csv(std::path::Path::new(&csv));
     assert_eq!(rows.len(), 2);
     let scan = json(&[
         "lambda-max",
         "--controller",
-        "fl",
+        "lqr",
+        "--first-interval",
         "--resolution",
         &format!("{}", 0.05 * lambda_cr),
         "--tolerance",
@@ -1148,7 +1149,7 @@ fn render_draws_every_explorer_view_and_its_csv_holds_the_cores_numbers() {
         "--json",
     ]);
     let at_250 = rows.iter().find(|r| r[1] == "250.000").unwrap();
-    assert_eq!(at_250[0], "fl");
+    assert_eq!(at_250[0], "lqr");
     let expected = scan["lambda_max"].as_f64().unwrap();
     assert!(
         (f(at_250, 2) - expected).abs() < 1e-6 * expected,
@@ -1732,14 +1733,14 @@ fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
             "--design-basis",
             "lowest:3",
         ],
-        &["control.design_basis", "lowest:3", "8 coalescence"],
+        &["control.design_basis", "lowest:3", "12 coalescence"],
     );
     assert_fails_naming(
         &["simulate", "--design-basis", "upwind:3"],
         &[
             "--design-basis",
             "upwind:3",
-            "streamwise, lowest or coalescence",
+            "streamwise, lowest, coalescence or flutter-range",
         ],
     );
     assert_fails_naming(

@@ -644,7 +644,7 @@ pub struct ModelSpec {
 pub const PRESET_NAMES: [&str; 4] = ["paper", "paper-note-basis", "paper-6ch", "isotropic-square"];
 
 /// Modes of the default panel's basis (coalescence selection); see [`Case::paper`].
-pub const DEFAULT_BASIS_MODES: usize = 8;
+pub const DEFAULT_BASIS_MODES: usize = 12;
 
 /// The graphite/epoxy ply of physics.md section 1 (the Mei-group set).
 pub fn graphite_epoxy() -> Material {
@@ -727,9 +727,11 @@ impl Case {
 
     /// The default panel: the note's plate (physics.md section 1) with the calibrated
     /// leading-edge patch, reduced to the `DEFAULT_BASIS_MODES` modes taking most part in the
-    /// flutter coalescence. That is the smallest basis from which every larger one tried puts
-    /// lambda_cr within 2 % of the converged 303.5 (8 modes: 299.9), and it runs live at
-    /// hundreds of tau a second with a controller on (the guide's "The default basis").
+    /// flutter coalescence: lambda_cr 299.8, within 2 % of the converged 303.5, and the
+    /// smallest such basis whose open-loop limit cycle at the app's default lambda = 900 is the
+    /// converged one's (amplitude within 3 %, frequency within 14 %; 8 modes flutter there in
+    /// their highest mode instead). It runs live at hundreds of tau a second with a controller
+    /// on (the guide's "The default basis").
     pub fn paper() -> Case {
         let mut case = Case::paper_note_basis();
         case.name = "paper".to_string();

@@ -212,7 +212,7 @@ impl Lesson {
                     "Everything so far used the note's 6 streamwise modes. The root loci show the \
                      coalescence that sets lambda_cr = LAMBDA_CR_COLD; with the 32 lowest modes the boundary \
                      moves to LAMBDA_CR_32, and the closed-loop answers change with it (see the \
-                     guide's converged-basis chapter). The app's default panel keeps the 8 modes \
+                     guide's converged-basis chapter). The app's default panel keeps the 12 modes \
                      that take most part in the coalescence, within 2 % of that boundary.",
                     vec![
                         Claim::LambdaCr {
