@@ -269,18 +269,24 @@ fn model_and_lambda_max_report_their_keys() {
     assert!(cond.is_finite() && cond >= 1.0, "{cond}");
     assert_eq!(v["lqr"]["gain"].as_array().unwrap().len(), 6);
 
-    let v = json(&[
-        "lambda-max",
-        "--preset",
-        "paper-note-basis",
-        "--controller",
-        "fl",
-        "--lambda-to",
-        "400",
-        "--resolution",
-        "20",
-        "--json",
-    ]);
+    // FL in the note's basis on a coarse grid to 400, with more flags after these.
+    let fl_scan = |extra: &[&str]| {
+        let mut args = vec![
+            "lambda-max",
+            "--preset",
+            "paper-note-basis",
+            "--controller",
+            "fl",
+            "--lambda-to",
+            "400",
+            "--resolution",
+            "20",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        json(&args)
+    };
+    let v = fl_scan(&[]);
     for key in [
         "controller",
         "lambda_cr",
@@ -315,19 +321,7 @@ fn model_and_lambda_max_report_their_keys() {
         "{warnings:?}"
     );
     // --first-interval stops at lambda_max: the same answer from fewer trials.
-    let first = json(&[
-        "lambda-max",
-        "--preset",
-        "paper-note-basis",
-        "--controller",
-        "fl",
-        "--lambda-to",
-        "400",
-        "--resolution",
-        "20",
-        "--first-interval",
-        "--json",
-    ]);
+    let first = fl_scan(&["--first-interval"]);
     assert_eq!(first["lambda_max"], v["lambda_max"]);
     assert_eq!(first["bracket"], v["bracket"]);
     assert!(first["trials"].as_array().unwrap().len() < v["trials"].as_array().unwrap().len());
@@ -1716,6 +1710,25 @@ fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
     assert_eq!(projection[0].as_array().unwrap().len(), 8);
     assert_eq!(m["design_basis"]["selection"], "streamwise");
     assert!(json(&["model", "--json"])["design_basis"].is_null());
+    // lambda-max and compare run the same design model on the same plant.
+    for (command, plant) in [
+        (vec!["lambda-max", "--first-interval", "--json"], &plant[..]),
+        // (compare runs every controller)
+        (
+            vec!["compare", "--lambda", "400", "--phases", "1", "--json"],
+            &plant[..4],
+        ),
+    ] {
+        let mut args = command.clone();
+        args.extend_from_slice(plant);
+        args.extend(["--design-basis", "streamwise:3"]);
+        let v = json(&args);
+        assert_eq!(
+            (v["plant_modes"].clone(), v["design_modes"].clone()),
+            (8.into(), 3.into()),
+            "{command:?}"
+        );
+    }
 
     let mut too_many = plant.to_vec();
     too_many.extend(["--design-basis", "9"]);

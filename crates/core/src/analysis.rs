@@ -2,12 +2,12 @@
 
 use serde::Serialize;
 
-use crate::basis::reduce;
+use crate::basis::choose_basis;
 use crate::case::Case;
 use crate::design_model::DesignModel;
 use crate::error::{PanelError, Result};
 use crate::flutter::{flutter_boundary, FlutterPoint};
-use crate::modal::{ModalModel, ModeInfo};
+use crate::modal::{reduce_basis, ModalModel, ModeInfo};
 use crate::model::PanelModel;
 
 #[derive(Debug, Clone, Serialize)]
@@ -125,19 +125,41 @@ pub struct BuiltCase {
     pub modal: ModalModel,
     /// The controller's design model when `control.design_basis` is not the plant's basis.
     pub design: Option<DesignModel>,
+    /// lambda_cr of the lowest modes the basis was chosen from, when its selection computed it
+    /// (the coalescence and flutter-range selections): (modes, lambda_cr).
+    reference_boundary: Option<(usize, Option<f64>)>,
 }
 
 impl BuiltCase {
     pub fn build(case: &Case) -> Result<BuiltCase> {
         let model = PanelModel::build(case)?;
-        let modal = reduce(&model)?;
+        let basis = choose_basis(&model, case.modes.count, case.modes.selection)?;
+        let reference_boundary = basis.reference_boundary;
+        let modal = reduce_basis(&model, basis, true)?;
         let design = DesignModel::build(&model, &modal)?;
         Ok(BuiltCase {
             spec: case.model_spec(),
             model,
             modal,
             design,
+            reference_boundary,
         })
+    }
+
+    /// [`converged_lambda_cr`] of this model, taken from the basis selection when it computed
+    /// the same boundary (the same modes, reduced the same way), else computed.
+    pub fn converged_lambda_cr(&self) -> Result<(Option<f64>, ConvergedBasis)> {
+        let modes = crate::basis::CONVERGED_BASIS_MODES.min(self.model.bending_map.free_count);
+        match self.reference_boundary {
+            Some((count, lambda_cr)) if count == modes => Ok((
+                lambda_cr,
+                ConvergedBasis {
+                    selection: "lowest".into(),
+                    modes,
+                },
+            )),
+            _ => converged_lambda_cr(&self.model),
+        }
     }
 
     /// The model the controller is designed on: the design basis's, or the plant's.

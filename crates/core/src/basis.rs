@@ -266,6 +266,7 @@ pub fn select_modes(model: &PanelModel, count: usize, selection: ModeSelection) 
             return Ok(Basis {
                 spectrum,
                 modes: chosen,
+                reference_boundary: None,
             });
         }
         if wanted >= free || wanted >= 400 {
@@ -360,6 +361,7 @@ fn select_by_participation(
             .into_iter()
             .map(|i| reference.modes[i].clone())
             .collect(),
+        reference_boundary: Some((reference_count, Some(lambda_cr))),
     })
 }
 

@@ -362,6 +362,9 @@ pub struct BasisMode {
 pub struct Basis {
     pub spectrum: Vec<f64>,
     pub modes: Vec<BasisMode>,
+    /// The flutter boundary of the lowest-modes reference a selection by participation was
+    /// chosen from (None for the other selections): (modes, lambda_cr).
+    pub reference_boundary: Option<(usize, Option<f64>)>,
 }
 
 impl Basis {

@@ -254,10 +254,10 @@ impl WorkerCore {
                     .flatten()
                     .map(|f| f.lambda_cr);
                 let t0_cr = built.model.critical_temperature().ok().flatten();
-                let lambda_cr_converged =
-                    panel_flutter_core::analysis::converged_lambda_cr(&built.model)
-                        .ok()
-                        .and_then(|(l, basis)| l.map(|l| (l, basis)));
+                let lambda_cr_converged = built
+                    .converged_lambda_cr()
+                    .ok()
+                    .and_then(|(l, basis)| l.map(|l| (l, basis)));
                 let restabilised = lambda_cr
                     .and_then(|l| {
                         panel_flutter_core::flutter::restabilised_stretches(

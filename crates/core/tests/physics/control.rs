@@ -401,6 +401,11 @@ fn the_flutter_range_basis_keeps_lambda_cr_of_a_larger_basis() {
         panel_flutter_core::basis::FLUTTER_RANGE_TO,
         panel_flutter_core::experiment::LMAX_SCAN_TO
     );
+    // The converged lambda_cr the selection computed on its way is the one computed afresh.
+    for b in [&range, &coalescence, &lowest] {
+        let fresh = panel_flutter_core::analysis::converged_lambda_cr(&b.model).unwrap();
+        assert_eq!(b.converged_lambda_cr().unwrap().0, fresh.0);
+    }
 }
 
 #[test]
