@@ -192,7 +192,7 @@ impl PanelApp {
         let case = &mut self.settings.case;
         ui.add(egui::Slider::new(&mut case.mesh.nx, 2..=48).text("elements along x"));
         ui.add(egui::Slider::new(&mut case.mesh.ny, 2..=24).text("elements along y"));
-        ui.add(egui::Slider::new(&mut case.modes.count, 1..=12).text("modes"));
+        ui.add(egui::Slider::new(&mut case.modes.count, 1..=24).text("modes"));
         ui.horizontal_wrapped(|ui| {
             ui.radio_value(
                 &mut case.modes.selection,
