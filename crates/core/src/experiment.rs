@@ -302,6 +302,8 @@ pub fn run_with(
     keep(sim, &mut trace);
     let (mut estimation_sq, mut estimation_count, mut readings_seen) = (0.0, 0u64, 0u64);
     let (mut energy_outside, mut energy_total) = (0.0, 0.0);
+    // Only a design basis of its own has energy outside it (and this runs every step).
+    let measure_design_energy = sim.has_design_basis();
     let mut diverged = None;
     let mut stopped_early = None;
     let end = start_tau + duration;
@@ -317,9 +319,11 @@ pub fn run_with(
             break;
         }
         keep(sim, &mut trace);
-        let (outside, total) = sim.energy_outside_design();
-        energy_outside += outside;
-        energy_total += total;
+        if measure_design_energy {
+            let (outside, total) = sim.energy_outside_design();
+            energy_outside += outside;
+            energy_total += total;
+        }
         if let Some((readings, error)) = sim.estimation_error() {
             if readings != readings_seen {
                 readings_seen = readings;

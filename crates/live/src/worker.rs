@@ -480,7 +480,7 @@ impl WorkerCore {
         let budget_start = web_time_now();
         let switch_on = self.case.control.switch_on_tau;
         let wants_controller = self.controller.kind != ControllerKind::None;
-        let has_design_basis = sim.design_modes() != sim.plant_modes();
+        let has_design_basis = sim.has_design_basis();
         let energy_decay = (-sim.dt() / DESIGN_ENERGY_WINDOW_TAU).exp();
         while sim.tau() + 0.5 * sim.dt() < self.target_tau {
             if wants_controller && !sim.controller_on() && sim.tau() >= switch_on {

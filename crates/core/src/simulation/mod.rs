@@ -715,6 +715,16 @@ impl Simulation {
         self.law_model().n
     }
 
+    /// The controller works in a basis of its own (`control.design_basis`): its law sees the
+    /// plant state projected on it.
+    pub fn has_design_basis(&self) -> bool {
+        self.eqs
+            .control
+            .design
+            .as_ref()
+            .is_some_and(|d| d.projection.is_some())
+    }
+
     /// The modal energy at the current state outside the controller's design basis and in
     /// all: (E_outside, E_total), with E = (|eta'|^2 + eta^T K0 eta) / 2 in the plant's
     /// coordinates; (0, E_total) when the controller works in the plant's basis.
