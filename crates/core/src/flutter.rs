@@ -196,19 +196,9 @@ pub(crate) fn match_branches(prev: &[Complex<f64>], new: Vec<Complex<f64>>) -> V
         .collect()
 }
 
-/// How much each mode takes part in the flutter root at lambda_cr: the modal energy
-/// k0_ii |x_i|^2 + |x'_i|^2 of the critical eigenvector (inverse iteration at the critical
-/// eigenvalue), normalised to sum 1. None when the model does not flutter.
-pub fn critical_participation(model: &ModalModel, t0: f64) -> Result<Option<Vec<f64>>> {
-    let Some(point) = flutter_boundary(model, t0)? else {
-        return Ok(None);
-    };
-    // Just above the boundary the critical root is the one with the largest real part.
-    participation_at(model, point.lambda_cr * (1.0 + 1e-6), t0).map(Some)
-}
-
 /// How much each mode takes part in the least-stable root at `lambda`: the modal energy
-/// shares of its eigenvector, as in [`critical_participation`].
+/// k0_ii |x_i|^2 + |x'_i|^2 of its eigenvector (inverse iteration at that eigenvalue),
+/// normalised to sum 1. Just above lambda_cr that root is the flutter root.
 pub fn participation_at(model: &ModalModel, lambda: f64, t0: f64) -> Result<Vec<f64>> {
     let a = model.state_matrix(lambda, t0);
     let (_, root) = max_growth(model, lambda, t0)?;
