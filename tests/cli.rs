@@ -1769,3 +1769,130 @@ fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
         &["control.omega_n", "6 values", "design basis's 3 modes"],
     );
 }
+
+#[test]
+fn attractor_reports_the_open_loop_motion_and_names_bad_grids() {
+    // Below lambda_cr the note-basis panel comes to rest; at lambda 600 it is in a limit cycle
+    // (README: periodic, W/h about 1.35), whose largest Lyapunov exponent is 0.
+    let csv = scratch("attractor.csv");
+    let report = json(&[
+        "attractor",
+        "--preset",
+        "paper-note-basis",
+        "--lambda",
+        "100:600:500",
+        "--transient-tau",
+        "30",
+        "--json",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{report}");
+    assert_eq!(rows[0]["character"], "at-rest", "{}", rows[0]);
+    assert!(rows[0]["lyapunov_exponent_per_tau"].as_f64().unwrap() < 0.0);
+    assert_eq!(rows[1]["character"], "periodic", "{}", rows[1]);
+    let exponent = rows[1]["lyapunov_exponent_per_tau"].as_f64().unwrap();
+    assert!(
+        exponent.abs() < 0.05,
+        "exponent of a limit cycle {exponent}"
+    );
+    let envelope = rows[1]["envelope_w_over_h"][1].as_f64().unwrap();
+    assert!((envelope - 1.35).abs() < 0.05, "envelope {envelope}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].starts_with("# paper-note-basis: 12x6 elements"),
+        "{text}"
+    );
+    assert!(
+        lines[1].starts_with("lambda,character,lyapunov_exponent_per_tau"),
+        "{text}"
+    );
+    assert_eq!(lines.len(), 4, "{text}");
+    assert!(lines[3].starts_with("600,periodic,"), "{text}");
+    // The same case through --set is the same report (the motion does not depend on the path).
+    let via_set = json(&[
+        "attractor",
+        "--preset",
+        "paper",
+        "--set",
+        "modes.count=6",
+        "--set",
+        "modes.selection=\"streamwise\"",
+        "--lambda",
+        "600:600:1",
+        "--transient-tau",
+        "30",
+        "--json",
+    ]);
+    assert_eq!(
+        via_set["rows"][0]["lyapunov_exponent_per_tau"],
+        rows[1]["lyapunov_exponent_per_tau"]
+    );
+    // A controller named by flag, by --set or in a case file closes the loop after the
+    // transient: LQR suppresses the note-basis panel at lambda 600 (README), so the closed loop
+    // is at rest and decays (negative exponent), the same on every path.
+    let closed = |extra: &[&str]| {
+        let mut args = vec![
+            "attractor",
+            "--lambda",
+            "600:600:1",
+            "--transient-tau",
+            "30",
+            "--closed-loop-settle-tau",
+            "10",
+            "--window-tau",
+            "20",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        json(&args)
+    };
+    let by_flag = closed(&["--preset", "paper-note-basis", "--controller", "lqr"]);
+    assert_eq!(by_flag["controller"], "lqr");
+    assert_eq!(by_flag["rows"][0]["controller"], "lqr");
+    assert_eq!(by_flag["rows"][0]["character"], "at-rest", "{by_flag}");
+    assert!(
+        by_flag["rows"][0]["lyapunov_exponent_per_tau"]
+            .as_f64()
+            .unwrap()
+            < 0.0
+    );
+    let by_set = closed(&[
+        "--preset",
+        "paper-note-basis",
+        "--set",
+        "control.controller=\"lqr\"",
+    ]);
+    assert_eq!(by_set["rows"], by_flag["rows"]);
+    let case_file = scratch("attractor-lqr.toml");
+    let (ok, toml, err) = panel(&[
+        "case",
+        "--preset",
+        "paper-note-basis",
+        "--set",
+        "control.controller=\"lqr\"",
+    ]);
+    assert!(ok, "{err}");
+    std::fs::write(&case_file, toml).unwrap();
+    let by_file = closed(&["--case", case_file.to_str().unwrap()]);
+    assert_eq!(by_file["rows"], by_flag["rows"]);
+    assert_fails_naming(
+        &["attractor", "--controller", "pid"],
+        &["--controller", "pid", "none, lqr or fl"],
+    );
+    assert_fails_naming(
+        &["attractor", "--lambda", "900:600:100"],
+        &["--lambda", "900:600:100"],
+    );
+    assert_fails_naming(
+        &["attractor", "--lambda", "300:600:0"],
+        &["--lambda", "STEP"],
+    );
+    assert_fails_naming(
+        &["attractor", "--window-tau", "0"],
+        &["--window-tau", "> 0"],
+    );
+    assert_fails_naming(&["attractor", "--transient-tau=-1"], &["--transient-tau"]);
+}

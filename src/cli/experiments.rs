@@ -1,4 +1,4 @@
-//! The time-domain experiments: `simulate`, `lambda-max`, `compare`, `integrators`, `bifurcation`.
+//! The time-domain experiments: `simulate`, `lambda-max`, `compare`, `integrators`, `bifurcation`, `attractor`.
 
 use super::*;
 
@@ -414,5 +414,159 @@ pub(super) fn run_bifurcation(args: BifurcationArgs) -> Result<()> {
     if !both.is_empty() {
         println!("two branches coexist at lambda {both:?}");
     }
+    Ok(())
+}
+
+/// The arguments of `attractor`.
+#[derive(Args)]
+pub(super) struct AttractorArgs {
+    #[command(flatten)]
+    case: CaseArgs,
+    /// START:STOP:STEP of lambda.
+    #[arg(long, default_value = "300:1500:100")]
+    lambda: String,
+    /// none, lqr or fl (default: the case's control.controller): with a controller, the motion
+    /// of the closed loop switched on at --transient-tau, measured from
+    /// --closed-loop-settle-tau later.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Open loop up to this tau (the note's switch-on instant).
+    #[arg(long, default_value_t = panel_flutter_core::experiment::LMAX_SETTLE_TAU)]
+    transient_tau: f64,
+    /// With a controller: closed loop for this long before the measurement.
+    #[arg(long, default_value_t = 20.0)]
+    closed_loop_settle_tau: f64,
+    /// Length of the measurement in tau.
+    #[arg(long, default_value_t = 100.0)]
+    window_tau: f64,
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+/// Lambdas from a START:STOP:STEP grid of `flag`, checked.
+fn lambda_grid(flag: &str, text: &str) -> Result<Vec<f64>> {
+    let (from, to, step) = super::render::parse_grid(flag, text)?;
+    if !(from.is_finite() && from >= 0.0 && to.is_finite() && to >= from) {
+        bail!("{flag} = {text:?}: START and STOP must be finite, 0 <= START <= STOP");
+    }
+    if !(step.is_finite() && step > 0.0) {
+        bail!("{flag} = {text:?}: STEP must be a finite number > 0");
+    }
+    let count = ((to - from) / step + 1e-9).floor() as usize + 1;
+    if count > 2000 {
+        bail!("{flag} = {text:?}: {count} lambdas; at most 2000");
+    }
+    Ok((0..count).map(|i| from + i as f64 * step).collect())
+}
+
+/// The open-loop motion against lambda: at rest, periodic, modulated or chaotic, with the
+/// largest Lyapunov exponent.
+pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
+    use panel_flutter_core::attractor::{characterise_each, AttractorOptions};
+    let AttractorArgs {
+        case,
+        lambda,
+        controller,
+        transient_tau,
+        closed_loop_settle_tau,
+        window_tau,
+        csv,
+        json,
+    } = args;
+    let case = case.resolve_with_controller(controller.as_deref())?;
+    case.validate()?;
+    let lambdas = lambda_grid("--lambda", &lambda)?;
+    let options = AttractorOptions {
+        transient_tau,
+        closed_loop_settle_tau,
+        window_tau,
+        ..AttractorOptions::default()
+    };
+    options.validate()?;
+    let built = BuiltCase::build(&case)?;
+    let started = std::time::Instant::now();
+    let rows = characterise_each(&built, &case, &lambdas, &options)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    if let Some(path) = csv {
+        let mut text = format!(
+            "# {}, controller {}: the motion after the transient (attractor)\nlambda,character,lyapunov_exponent_per_tau,lyapunov_exponent_per_s,envelope_min_w_over_h,envelope_max_w_over_h,peak_min_w_over_h,peak_max_w_over_h\n",
+            panel_flutter_core::explorer::case_title(&case),
+            case.control.controller.name()
+        );
+        let num = |v: Option<f64>| {
+            v.filter(|x| x.is_finite())
+                .map_or(String::new(), |x| format!("{x}"))
+        };
+        for r in &rows {
+            text.push_str(&format!(
+                "{},{},{},{},{},{},{},{}\n",
+                r.lambda,
+                r.character.name(),
+                num(r.lyapunov_exponent_per_tau),
+                num(r.lyapunov_exponent_per_s),
+                num(Some(r.envelope_w_over_h[0])),
+                num(Some(r.envelope_w_over_h[1])),
+                num(Some(r.peaks_w_over_h[0])),
+                num(Some(r.peaks_w_over_h[1])),
+            ));
+        }
+        write_atomically(&path, text.as_bytes())?;
+        eprintln!("wrote {} lambdas to {}", rows.len(), path.display());
+    }
+    if json {
+        let out = serde_json::json!({
+            "case": case.name,
+            "controller": case.control.controller.name(),
+            "modes": case.modes.count,
+            "selection": case.modes.selection,
+            "options": options,
+            "rows": rows,
+            "wall_s": wall_s,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    let phase = if case.control.controller == ControllerKind::None {
+        format!("open loop from tau {transient_tau}")
+    } else {
+        format!(
+            "{} switched on at tau {transient_tau}, from tau {}",
+            case.control.controller.name(),
+            transient_tau + closed_loop_settle_tau
+        )
+    };
+    println!(
+        "{} ({} modes), {phase} for {window_tau} tau: largest Lyapunov exponent (per tau), envelope = peak |w/h| per {} tau",
+        case.name,
+        case.modes.count,
+        panel_flutter_core::attractor::ENVELOPE_WINDOW_TAU
+    );
+    println!(
+        "{:>10} {:>10} {:>12} {:>18} {:>18}",
+        "lambda", "motion", "exponent", "envelope W/h", "peaks w/h"
+    );
+    let pair = |p: [f64; 2]| {
+        if p[0].is_finite() {
+            format!("{:.3}-{:.3}", p[0], p[1])
+        } else {
+            "-".into()
+        }
+    };
+    for r in &rows {
+        println!(
+            "{:>10.1} {:>10} {:>12} {:>18} {:>18}{}",
+            r.lambda,
+            r.character.name(),
+            opt(r.lyapunov_exponent_per_tau, 4),
+            pair(r.envelope_w_over_h),
+            pair(r.peaks_w_over_h),
+            r.diverged
+                .as_deref()
+                .map_or(String::new(), |d| format!("  ({d})"))
+        );
+    }
+    println!("{} lambdas in {wall_s:.1} s", rows.len());
     Ok(())
 }

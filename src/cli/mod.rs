@@ -162,6 +162,9 @@ enum Command {
     Simulate(experiments::SimulateArgs),
     /// Limit-cycle amplitude and frequency against lambda (parallel over lambda).
     Bifurcation(experiments::BifurcationArgs),
+    /// The open-loop motion against lambda (the one a controller is switched on in): at rest,
+    /// periodic, modulated or chaotic, with its largest Lyapunov exponent.
+    Attractor(experiments::AttractorArgs),
     /// A study as shards for a batch engine (Slurm array, Kubernetes indexed job): `study run
     /// --shard K/N` computes one part, `study merge` puts the parts together.
     #[command(subcommand)]
@@ -249,6 +252,7 @@ pub fn run() -> Result<()> {
         Command::Integrators(args) => experiments::run_integrators(args),
         Command::Simulate(args) => experiments::run_simulate(args),
         Command::Bifurcation(args) => experiments::run_bifurcation(args),
+        Command::Attractor(args) => experiments::run_attractor(args),
         Command::Study(command) => study::run_study_command(command),
     }
 }

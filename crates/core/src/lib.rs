@@ -38,6 +38,7 @@
 
 pub mod analysis;
 pub mod atomic_file;
+pub mod attractor;
 pub mod basis;
 pub mod case;
 pub mod closed_loop_convergence;

@@ -777,6 +777,23 @@ impl Simulation {
         self.refresh_acceleration();
     }
 
+    /// Puts the run at the modal state (eta, eta') without moving its time: the voltages and
+    /// the acceleration follow the new state (a twin displaced from a run, say).
+    pub fn set_modal_state(&mut self, eta: &[f64], eta_dot: &[f64]) -> Result<()> {
+        let n = self.state.eta.len();
+        if eta.len() != n || eta_dot.len() != n {
+            return Err(PanelError::field(
+                "modal state",
+                format!("{} coordinates and {} rates", eta.len(), eta_dot.len()),
+                format!("{n} of each (the plant's modes)"),
+            ));
+        }
+        self.state.eta.copy_from_slice(eta);
+        self.state.vel.copy_from_slice(eta_dot);
+        self.refresh_acceleration();
+        Ok(())
+    }
+
     /// Puts the panel back at rest.
     pub fn reset(&mut self, initial_w_over_h: f64) {
         self.state.eta.iter_mut().for_each(|v| *v = 0.0);

@@ -245,3 +245,45 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
     let s = run_summary(&mut sim, 100.0).unwrap();
     assert!(s.settled && s.lco_amplitude_w_over_h > 0.5, "{s:?}");
 }
+
+#[test]
+fn the_lyapunov_exponent_of_a_decaying_linear_motion_is_its_least_damped_rate() {
+    // Closed form: a linear system's nearby trajectories separate at the largest real part of
+    // its state matrix. Below lambda_cr, from a disturbance of 1e-6 h, the cubic terms are 1e-12
+    // of the linear ones.
+    use panel_flutter_core::attractor::{characterise, AttractorOptions, Character};
+    let b = iso(&["aero.ca=0.01", "simulation.initial_w_over_h=1e-6"]);
+    let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
+    let lambda = 0.6 * lcr;
+    let rate =
+        panel_flutter_core::control::growth_rate(&b.modal.state_matrix(lambda, 0.0), "open loop")
+            .unwrap();
+    assert!(rate < 0.0);
+    let options = AttractorOptions {
+        transient_tau: 0.0,
+        window_tau: 60.0,
+        align_tau: 20.0,
+        ..AttractorOptions::default()
+    };
+    let a = characterise(&b, &b.model.case, lambda, &options).unwrap();
+    let exponent = a.lyapunov_exponent_per_tau.unwrap();
+    assert_eq!(a.character, Character::AtRest);
+    assert!(
+        rel(exponent, rate) < 0.02,
+        "exponent {exponent} against the least-damped rate {rate}"
+    );
+}
+
+#[test]
+fn the_isotropic_limit_cycle_is_periodic_with_a_zero_lyapunov_exponent() {
+    // physics.md: 6 modes, c_a = 0.01, lambda = 800: a limit cycle, W_max/h = 1.055. A stable
+    // limit cycle's largest exponent is 0 (the direction along the orbit neither grows nor
+    // decays); the estimate over 90 tau resolves it to about 0.02 (README).
+    use panel_flutter_core::attractor::{characterise, AttractorOptions, Character};
+    let b = iso(&["mesh.nx=24", "mesh.ny=12", "aero.ca=0.01"]);
+    let a = characterise(&b, &b.model.case, 800.0, &AttractorOptions::default()).unwrap();
+    let exponent = a.lyapunov_exponent_per_tau.unwrap();
+    assert_eq!(a.character, Character::Periodic, "{a:?}");
+    assert!(exponent.abs() < 0.03, "exponent {exponent}");
+    assert!(rel(a.envelope_w_over_h[1], 1.055) < 0.03, "{a:?}");
+}
