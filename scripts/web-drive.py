@@ -104,6 +104,18 @@ class Browser:
         return self._read(deadline)
 
 
+# The keys --press can send: DOM key name and Windows virtual key code.
+KEYS = {"F11": 122, "F12": 123}
+
+
+def press(browser, session, key):
+    code = KEYS[key]
+    for kind in ("rawKeyDown", "keyUp"):
+        browser.send("Input.dispatchKeyEvent",
+                     {"type": kind, "key": key, "code": key, "windowsVirtualKeyCode": code,
+                      "nativeVirtualKeyCode": code}, session=session)
+
+
 def console_text(event):
     args = event["params"].get("args", [])
     return " ".join(str(a.get("value", a.get("description", ""))) for a in args)
@@ -116,6 +128,8 @@ def main():
     parser.add_argument("--log", required=True, help="where the console lines go")
     parser.add_argument("--state", help="the DOM's title and data-* (JSON), read after the first --until")
     parser.add_argument("--screenshot", help="a PNG of the page, taken after the last --until")
+    parser.add_argument("--press", action="append", default=[], choices=sorted(KEYS),
+                        help="a key pressed on the page after the first --until")
     parser.add_argument("--timeout", type=float, default=300)
     parser.add_argument("--chromium", default="chromium")
     parser.add_argument("--size", default="1280x800")
@@ -154,6 +168,9 @@ def main():
                                               session=session)
                         with open(args.state, "w", encoding="utf-8") as f:
                             f.write(result["result"]["value"])
+                    if first:
+                        for key in args.press:
+                            press(browser, session, key)
                     first = False
         if missing is None and args.screenshot:
             shot = browser.send("Page.captureScreenshot", {"format": "png"}, session=session)

@@ -180,6 +180,14 @@ mod entry {
         anchor.set_href(&url);
         anchor.set_download(name);
         anchor.click();
+        // The browser test waits for this line (F12's screenshot).
+        web_sys::console::log_1(
+            &format!(
+                "panel-flutter downloaded {name} ({} bytes, {mime})",
+                bytes.len()
+            )
+            .into(),
+        );
         web_sys::Url::revoke_object_url(&url).ok()
     }
 

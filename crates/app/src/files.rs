@@ -119,6 +119,19 @@ impl PanelApp {
         }
     }
 
+    /// The window as a PNG download once egui has drawn the next frame (the browser's
+    /// screenshot: the Files button and F12).
+    pub(crate) fn request_download_screenshot(&mut self, ctx: &egui::Context) {
+        let slot: PendingPng = self.screenshot_png.clone();
+        let ctx2 = ctx.clone();
+        ctx.request_screenshot(move |image| {
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(encode_png(&image));
+            }
+            ctx2.request_repaint();
+        });
+    }
+
     /// A picked case file is opened, a finished screenshot downloaded (called every frame).
     pub(crate) fn poll_web_files(&mut self) {
         let picked = self.web_files.as_mut().and_then(|f| (f.picked_case)());
@@ -149,15 +162,8 @@ impl PanelApp {
         ui.separator();
         ui.heading("Files");
         ui.horizontal(|ui| {
-            if ui.button("Screenshot (PNG)").clicked() {
-                let slot: PendingPng = self.screenshot_png.clone();
-                let ctx2 = ctx.clone();
-                ctx.request_screenshot(move |image| {
-                    if let Ok(mut s) = slot.lock() {
-                        *s = Some(encode_png(&image));
-                    }
-                    ctx2.request_repaint();
-                });
+            if ui.button("Screenshot (PNG, F12)").clicked() {
+                self.request_download_screenshot(ctx);
             }
             if ui.button("Case (TOML)").clicked() {
                 match self.case_for_saving().to_toml() {

@@ -722,7 +722,9 @@ impl PanelApp {
             self.take_screenshot(ctx);
         }
         #[cfg(target_arch = "wasm32")]
-        let _ = shot;
+        if shot && self.web_files.is_some() {
+            self.request_download_screenshot(ctx);
+        }
         if pause {
             let paused = self.latest.as_ref().is_some_and(|s| s.paused);
             self.send(Command::Pause(!paused));
