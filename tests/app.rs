@@ -794,11 +794,7 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
             }),
         },
     };
-    let quiet = |_| {};
-    let control = StudyControl {
-        cancel: Default::default(),
-        report: &quiet,
-    };
+    let control = StudyControl::silent();
     let file = run_unsharded(&spec, &control).unwrap();
     let path = scratch("opened-study.json");
     std::fs::write(&path, serde_json::to_string_pretty(&file).unwrap()).unwrap();

@@ -187,7 +187,7 @@ fn run_closed_loop_convergence(
     };
     let bar = indicatif::ProgressBar::new_spinner();
     // A row can take many minutes: each one is reported on stderr as it finishes.
-    let table = closed_loop_convergence(&case, selection, &counts, &options, &|p| match p {
+    let report = |p: ConvergenceProgress| match p {
         ConvergenceProgress::Trial {
             count,
             trials,
@@ -210,7 +210,14 @@ fn run_closed_loop_convergence(
                 r.wall_s
             )
         }),
-    })?;
+    };
+    let table = closed_loop_convergence(
+        &case,
+        selection,
+        &counts,
+        &options,
+        &RunControl::reporting(&report),
+    )?;
     bar.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string_pretty(&table)?);

@@ -64,7 +64,7 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         ..Default::default()
     };
     let bar = indicatif::ProgressBar::new_spinner();
-    let mut result = experiment::lambda_max(&built, &case, &options, &|t| {
+    let report = |t: experiment::TrialPoint| {
         bar.set_message(format!(
             "lambda {:.1}: {}",
             t.lambda,
@@ -75,7 +75,9 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
             }
         ));
         bar.tick();
-    })?;
+    };
+    let mut result =
+        experiment::lambda_max(&built, &case, &options, &RunControl::reporting(&report))?;
     bar.finish_and_clear();
     result
         .warnings
@@ -363,10 +365,7 @@ pub(super) fn run_bifurcation(args: BifurcationArgs) -> Result<()> {
         bar.set_message(format!("bifurcation {}/{}", p.done, p.total));
         bar.tick();
     };
-    let control = ex::StudyControl {
-        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
-        report: &report,
-    };
+    let control = ex::StudyControl::reporting(&report);
     let result = ex::run_study_on(&built, &case, &study, &control)?;
     bar.finish_and_clear();
     let StudyResult::Bifurcation(diagram) = &result else {

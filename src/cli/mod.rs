@@ -11,6 +11,7 @@ use panel_flutter_core::case::Case;
 use panel_flutter_core::case::{ControllerKind, ObserverKind};
 use panel_flutter_core::experiment::{self, RunOptions};
 use panel_flutter_core::flutter::root_loci;
+use panel_flutter_core::run_control::RunControl;
 
 mod analysis;
 mod app;

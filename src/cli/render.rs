@@ -403,10 +403,7 @@ pub(super) fn render_explorer_view(
                 bar.set_length(p.total as u64);
                 bar.set_position(p.done as u64);
             };
-            let control = ex::StudyControl {
-                cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
-                report: &report,
-            };
+            let control = ex::StudyControl::reporting(&report);
             let result = ex::run_study(&case, &study, &control)?;
             bar.finish_and_clear();
             (case, result)

@@ -285,10 +285,7 @@ fn run(args: StudyRunArgs) -> Result<()> {
             bar.set_position(p.done as u64);
         }
     };
-    let control = StudyControl {
-        cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
-        report: &report,
-    };
+    let control = StudyControl::reporting(&report);
     let hash = spec.hash();
     let Some(shard) = shard else {
         if out.exists() && !args.force {
@@ -417,11 +414,7 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
     if !calibrate {
         return Ok(());
     }
-    let quiet = |_: StudyProgress| {};
-    let control = StudyControl {
-        cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
-        report: &quiet,
-    };
+    let control = StudyControl::silent();
     match (&spec.job, &built) {
         (StudyJob::View { study }, Some(built)) => {
             let plan = StudyPlan::new(built, case, study)?;
@@ -450,7 +443,13 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
             let grid_len = range.grid().len();
             let mid = owned.get(owned.len() / 2).copied().unwrap_or(0);
             let t = std::time::Instant::now();
-            let block = experiment::lambda_max_block(built, case, &options, mid..mid + 1, &|_| {})?;
+            let block = experiment::lambda_max_block(
+                built,
+                case,
+                &options,
+                mid..mid + 1,
+                &RunControl::silent(),
+            )?;
             let seconds = t.elapsed().as_secs_f64();
             let trials = 1
                 + usize::from(mid + 1 < grid_len)

@@ -248,11 +248,8 @@ mod entry {
             .map_err(|e| e.to_string())
             .and_then(|case| {
                 let study: Study = serde_json::from_str(study_json).map_err(|e| e.to_string())?;
-                let control = StudyControl {
-                    // A cancelled job's worker is terminated by the page.
-                    cancel: Default::default(),
-                    report: &report,
-                };
+                // A cancelled job's worker is terminated by the page.
+                let control = StudyControl::reporting(&report);
                 panel_flutter_core::explorer::run_study(&case, &study, &control)
                     .map_err(|e| e.to_string())
             });

@@ -130,7 +130,7 @@ fn lambda_max_search(c: &mut Criterion) {
                             &built,
                             &case,
                             &options,
-                            &|_| {},
+                            &panel_flutter_core::run_control::RunControl::silent(),
                         )
                         .expect("search")
                         .lambda_max,
@@ -200,10 +200,7 @@ fn explorer_studies(c: &mut Criterion) {
     group.sample_size(10);
     let case = Case::paper_note_basis();
     let built = BuiltCase::build(&case).expect("build");
-    let control = StudyControl {
-        cancel: Default::default(),
-        report: &|_| {},
-    };
+    let control = StudyControl::silent();
     let studies = [
         (
             "root loci 0:1200:5, three loops",

@@ -8,6 +8,7 @@ use crate::analysis::BuiltCase;
 use crate::case::{Case, ModeSelection};
 use crate::error::{PanelError, Result};
 use crate::experiment::{lambda_max, LambdaMaxOptions, TrialPoint};
+use crate::run_control::RunControl;
 
 /// Two basis sizes agree when lambda_cr and lambda_max differ by at most this fraction.
 pub const AGREEMENT: f64 = 0.02;
@@ -87,12 +88,12 @@ pub fn closed_loop_convergence(
     selection: ModeSelection,
     counts: &[usize],
     options: &LambdaMaxOptions,
-    progress: &(dyn Fn(&ConvergenceProgress) + Sync),
+    control: &RunControl<ConvergenceProgress>,
 ) -> Result<ClosedLoopConvergence> {
     check_counts(counts)?;
     let rows = counts
         .iter()
-        .map(|&count| convergence_row(case, selection, count, options, progress))
+        .map(|&count| convergence_row(case, selection, count, options, control))
         .collect::<Result<Vec<_>>>()?;
     Ok(convergence_table(case, selection, options, rows))
 }
@@ -122,7 +123,7 @@ pub fn convergence_row(
     selection: ModeSelection,
     count: usize,
     options: &LambdaMaxOptions,
-    progress: &(dyn Fn(&ConvergenceProgress) + Sync),
+    control: &RunControl<ConvergenceProgress>,
 ) -> Result<ConvergenceRow> {
     let mut c = case.clone();
     c.modes.count = count;
@@ -131,14 +132,15 @@ pub fn convergence_row(
     let start = web_time::Instant::now();
     let built = BuiltCase::build(&c)?;
     let trials = std::sync::atomic::AtomicUsize::new(0);
-    let result = lambda_max(&built, &c, options, &|t| {
+    let trial = |last: TrialPoint| {
         let done = trials.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        progress(&ConvergenceProgress::Trial {
+        control.report(ConvergenceProgress::Trial {
             count,
             trials: done,
-            last: t.clone(),
+            last,
         });
-    })?;
+    };
+    let result = lambda_max(&built, &c, options, &control.nested(&trial))?;
     let row = ConvergenceRow {
         selection: selection.name().into(),
         count,
@@ -150,7 +152,7 @@ pub fn convergence_row(
         wall_s: start.elapsed().as_secs_f64(),
         message: result.message,
     };
-    progress(&ConvergenceProgress::Row(row.clone()));
+    control.report(ConvergenceProgress::Row(row.clone()));
     Ok(row)
 }
 
@@ -248,7 +250,7 @@ mod tests {
                 ModeSelection::Coalescence,
                 counts,
                 &options,
-                &|_| {},
+                &RunControl::silent(),
             )
             .expect_err("bad counts");
             assert!(err.to_string().contains("--counts"), "{err}");

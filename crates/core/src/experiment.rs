@@ -9,6 +9,7 @@ use crate::analysis::BuiltCase;
 use crate::case::Case;
 use crate::control::controller_for;
 use crate::error::{PanelError, Result};
+use crate::run_control::RunControl;
 use crate::scan::{par_map, scan, scan_block, Interval, ScanBlock, ScanRange, ScanResult};
 use crate::simulation::{ControlTiming, Simulation, SimulationOptions};
 
@@ -914,8 +915,6 @@ pub struct LambdaMaxOptions {
     pub phases: usize,
     /// Stop at the first unsuppressed grid point (the app's readout needs only lambda_max).
     pub first_interval_only: bool,
-    /// Set from elsewhere to stop the scan (`PanelError::Cancelled`) before its next trial.
-    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Default for LambdaMaxOptions {
@@ -927,7 +926,6 @@ impl Default for LambdaMaxOptions {
             tolerance: LMAX_TOLERANCE,
             phases: 1,
             first_interval_only: false,
-            cancel: None,
         }
     }
 }
@@ -965,16 +963,17 @@ pub struct LambdaMax {
 }
 
 /// The suppressible intervals of lambda over [lambda_cr, lambda_to]: the note's experiment
-/// (`note_experiment`) at every point of a grid, each boundary bisected to the tolerance.
+/// (`note_experiment`) at every point of a grid, each boundary bisected to the tolerance; each
+/// trial is reported to `control`, which can stop the scan before its next trial.
 pub fn lambda_max(
     built: &BuiltCase,
     case: &Case,
     options: &LambdaMaxOptions,
-    progress: &(dyn Fn(&TrialPoint) + Sync),
+    control: &RunControl<TrialPoint>,
 ) -> Result<LambdaMax> {
     let (lambda_cr, range) = lambda_max_range(built, case, options)?;
     let result = scan(range, options.first_interval_only, |lambda| {
-        lambda_max_trial(built, case, options, lambda, progress)
+        lambda_max_trial(built, case, options, lambda, control)
     })?;
     lambda_max_from_scan(built, case, options, lambda_cr, result)
 }
@@ -1020,7 +1019,7 @@ pub fn lambda_max_block(
     case: &Case,
     options: &LambdaMaxOptions,
     block: std::ops::Range<usize>,
-    progress: &(dyn Fn(&TrialPoint) + Sync),
+    control: &RunControl<TrialPoint>,
 ) -> Result<ScanBlock<TrialPoint>> {
     if options.first_interval_only {
         return Err(PanelError::field(
@@ -1031,7 +1030,7 @@ pub fn lambda_max_block(
     }
     let (_, range) = lambda_max_range(built, case, options)?;
     scan_block(range, block, |lambda| {
-        lambda_max_trial(built, case, options, lambda, progress)
+        lambda_max_trial(built, case, options, lambda, control)
     })
 }
 
@@ -1040,15 +1039,9 @@ fn lambda_max_trial(
     case: &Case,
     options: &LambdaMaxOptions,
     lambda: f64,
-    progress: &(dyn Fn(&TrialPoint) + Sync),
+    control: &RunControl<TrialPoint>,
 ) -> Result<(bool, TrialPoint)> {
-    if options
-        .cancel
-        .as_ref()
-        .is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed))
-    {
-        return Err(PanelError::Cancelled);
-    }
+    control.check_cancelled()?;
     let e = note_experiment(built, case, lambda, options.phases, false)?;
     let point = TrialPoint {
         lambda,
@@ -1058,7 +1051,7 @@ fn lambda_max_trial(
         peak_voltage_v: e.peak_voltage_v.map_or(0.0, |s| s.max),
         diverged: e.open_loop_diverged.is_some() || e.trials.iter().any(|t| t.diverged.is_some()),
     };
-    progress(&point);
+    control.report(point.clone());
     Ok((point.suppressed, point))
 }
 

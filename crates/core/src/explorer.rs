@@ -10,8 +10,7 @@
 //! - map: lambda_max over (V_max, T0/T0_cr), cells coarse to fine;
 //! - placement: T0_cr, lambda_cr and lambda_max of the patch and of its one-element moves.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 use serde::{Deserialize, Serialize};
 
@@ -22,6 +21,7 @@ use crate::experiment::{
     run_summary, simulation_for, LambdaMax, LambdaMaxOptions, TrialPoint, LMAX_SETTLE_TAU,
 };
 use crate::modal::ModalModel;
+use crate::run_control::RunControl;
 
 /// A branch jump: neighbouring points of one sweep whose amplitudes differ by more than this
 /// (w/h). A grid step that resolves the square-root growth above lambda_cr stays below it.
@@ -394,28 +394,12 @@ pub struct StudyProgress {
     pub partial: Option<StudyResult>,
 }
 
-/// What a running study reports to and is stopped by.
-pub struct StudyControl<'a> {
-    pub cancel: Arc<AtomicBool>,
-    pub report: &'a (dyn Fn(StudyProgress) + Sync),
-}
+/// What a running study reports to and is stopped by: the core's one [`RunControl`].
+pub type StudyControl<'a> = RunControl<'a, StudyProgress>;
 
 impl StudyControl<'_> {
-    /// `PanelError::Cancelled` once the study's user has asked it to stop.
-    pub fn check_cancelled(&self) -> Result<()> {
-        self.check()
-    }
-
-    fn check(&self) -> Result<()> {
-        if self.cancel.load(Ordering::Relaxed) {
-            Err(PanelError::Cancelled)
-        } else {
-            Ok(())
-        }
-    }
-
     fn progress(&self, done: usize, total: usize, partial: Option<StudyResult>) {
-        (self.report)(StudyProgress {
+        self.report(StudyProgress {
             done,
             total,
             partial,
@@ -441,17 +425,15 @@ pub fn case_title(case: &Case) -> String {
 pub fn quick_lambda_max(
     built: &BuiltCase,
     case: &Case,
-    cancel: Option<Arc<AtomicBool>>,
-    progress: &(dyn Fn(&TrialPoint) + Sync),
+    control: &RunControl<TrialPoint>,
 ) -> Result<LambdaMax> {
     let options = LambdaMaxOptions {
         resolution_of_lambda_cr: 0.05,
         tolerance: 0.01,
         first_interval_only: true,
-        cancel,
         ..Default::default()
     };
-    crate::experiment::lambda_max(built, case, &options, progress)
+    crate::experiment::lambda_max(built, case, &options, control)
 }
 
 /// Runs a study on a case to the end (or until cancelled: `PanelError::Cancelled`).
@@ -475,7 +457,7 @@ pub fn run_study_on(
     let mut units: Vec<Option<UnitResult>> = vec![None; weights.len()];
     let mut done = 0;
     for (index, weight) in weights.iter().enumerate() {
-        control.check()?;
+        control.check_cancelled()?;
         let unit = plan.run_unit(index, control, &|partial: &UnitResult, steps: usize| {
             if matches!(study, Study::Loci(_)) {
                 return;
@@ -796,17 +778,17 @@ impl<'a> StudyPlan<'a> {
                 let mut c = case.clone();
                 c.control.controller = *controller;
                 let trials = std::sync::atomic::AtomicUsize::new(0);
-                let bracket =
-                    match quick_lambda_max(built, &c, Some(control.cancel.clone()), &|_| {
-                        let done = trials.fetch_add(1, Ordering::Relaxed) + 1;
-                        control.progress(done, 0, None);
-                    }) {
-                        Ok(r) => r
-                            .bracket
-                            .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into())),
-                        Err(PanelError::Cancelled) => return Err(PanelError::Cancelled),
-                        Err(e) => Err(e.to_string()),
-                    };
+                let trial = |_: TrialPoint| {
+                    let done = trials.fetch_add(1, Ordering::Relaxed) + 1;
+                    control.progress(done, 0, None);
+                };
+                let bracket = match quick_lambda_max(built, &c, &control.nested(&trial)) {
+                    Ok(r) => r
+                        .bracket
+                        .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into())),
+                    Err(PanelError::Cancelled) => return Err(PanelError::Cancelled),
+                    Err(e) => Err(e.to_string()),
+                };
                 Ok(UnitResult::LambdaMax {
                     controller: *controller,
                     bracket,
@@ -1212,7 +1194,7 @@ fn sweep(
     let mut sim = start(first)?;
     let mut points = Vec::with_capacity(ordered.len());
     for (k, &lambda) in ordered.iter().enumerate() {
-        control.check()?;
+        control.check_cancelled()?;
         sim.set_lambda(lambda)?;
         if direction == Direction::Up && sim.w_over_h().abs() < nudge.abs() {
             sim.perturb(nudge);
@@ -1259,10 +1241,9 @@ fn suppressible_intervals(
         resolution_of_lambda_cr: 0.05,
         tolerance: 0.01,
         lambda_to: spec.lambda_to.max(lambda_cr.unwrap_or(0.0)),
-        cancel: Some(control.cancel.clone()),
         ..Default::default()
     };
-    match crate::experiment::lambda_max(built, &c, &options, &|_| {}) {
+    match crate::experiment::lambda_max(built, &c, &options, &control.nested(&|_| {})) {
         Ok(r) => Ok(SuppressibleIntervals {
             controller,
             lambda_max: r.lambda_max,
@@ -1348,7 +1329,7 @@ fn lambda_max_point(
     case: &Case,
     control: &StudyControl,
 ) -> Result<QuickLambdaMax> {
-    match quick_lambda_max(built, case, Some(control.cancel.clone()), &|_| {}) {
+    match quick_lambda_max(built, case, &control.nested(&|_| {})) {
         // The quick search always stops at the first failure: that caveat is not news here.
         Ok(r) => Ok((
             r.lambda_max,
@@ -1663,8 +1644,9 @@ mod tests {
 
     #[test]
     fn a_cancelled_study_stops_with_cancelled() {
+        let cancelled = std::sync::atomic::AtomicBool::new(true);
         let control = StudyControl {
-            cancel: Arc::new(AtomicBool::new(true)),
+            cancel: Some(&cancelled),
             report: &|_| {},
         };
         let study = Study::Loci(LociSpec::default());

@@ -56,6 +56,7 @@ pub mod modal;
 pub mod model;
 pub mod observer;
 pub mod pair_product;
+pub mod run_control;
 pub mod scan;
 pub mod sensing;
 pub mod simulation;

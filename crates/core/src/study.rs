@@ -84,7 +84,6 @@ impl ScanSettings {
             tolerance: self.tolerance,
             phases: self.phases,
             first_interval_only: false,
-            cancel: None,
         }
     }
 }
@@ -301,8 +300,8 @@ pub fn run_unsharded(spec: &StudySpec, control: &StudyControl) -> Result<StudyFi
         }
         StudyJob::LambdaMax { scan } => {
             let built = BuiltCase::build(case)?;
-            let options = cancellable(scan.options(), control);
-            let mut result = lambda_max(&built, case, &options, &|_| {})?;
+            let options = scan.options();
+            let mut result = lambda_max(&built, case, &options, &control.nested(&|_| {}))?;
             add_basis_warning(&built, &mut result)?;
             StudyOutcome::LambdaMax(result)
         }
@@ -311,22 +310,17 @@ pub fn run_unsharded(spec: &StudySpec, control: &StudyControl) -> Result<StudyFi
             counts,
             scan,
         } => {
-            let options = cancellable(scan.options(), control);
+            let options = scan.options();
             StudyOutcome::Convergence(closed_loop_convergence(
                 case,
                 *selection,
                 counts,
                 &options,
-                &|_| {},
+                &control.nested(&|_| {}),
             )?)
         }
     };
     Ok(StudyFile::new(spec, outcome))
-}
-
-fn cancellable(mut options: LambdaMaxOptions, control: &StudyControl) -> LambdaMaxOptions {
-    options.cancel = Some(control.cancel.clone());
-    options
 }
 
 /// The closed-loop basis warning that `lambda-max` adds to its answer.
@@ -424,7 +418,7 @@ pub fn run_shard(
             }
         }
         (StudyJob::LambdaMax { scan }, Some(built)) => {
-            let options = cancellable(scan.options(), control);
+            let options = scan.options();
             let owned =
                 units_owned.first().copied().unwrap_or(0)..units_owned.last().map_or(0, |l| l + 1);
             let mut next = owned.start;
@@ -437,7 +431,8 @@ pub fn run_shard(
                 control.check_cancelled()?;
                 let points = LAMBDA_MAX_CHECKPOINT_POINTS.max(2 * crate::scan::worker_count());
                 let end = (next + points).min(owned.end);
-                let block = lambda_max_block(built, case, &options, next..end, &|_| {})?;
+                let block =
+                    lambda_max_block(built, case, &options, next..end, &control.nested(&|_| {}))?;
                 if let PartUnits::LambdaMax { blocks } = &mut part.results {
                     blocks.push(block);
                 }
@@ -454,7 +449,7 @@ pub fn run_shard(
             },
             None,
         ) => {
-            let options = cancellable(scan.options(), control);
+            let options = scan.options();
             for &index in &units_owned {
                 let PartUnits::Convergence { rows } = &part.results else {
                     return Err(PanelError::Study("a part of another kind of study".into()));
@@ -468,7 +463,7 @@ pub fn run_shard(
                     *selection,
                     counts[index],
                     &options,
-                    &|_: &ConvergenceProgress| {},
+                    &control.nested(&|_: ConvergenceProgress| {}),
                 )?;
                 if let PartUnits::Convergence { rows } = &mut part.results {
                     rows.push((index, row));

@@ -138,7 +138,7 @@ impl JobRunner {
                                 let _ = sender.send(JobEvent::Progress { id, progress });
                             };
                             let control = panel_flutter_core::explorer::StudyControl {
-                                cancel,
+                                cancel: Some(&cancel),
                                 report: &report,
                             };
                             let work = || match &built {

@@ -362,6 +362,7 @@ mod tests {
         use panel_flutter_core::analysis::{analyze, BuiltCase};
         use panel_flutter_core::explorer::quick_lambda_max;
         use panel_flutter_core::flutter::flutter_boundary;
+        use panel_flutter_core::run_control::RunControl;
         let lesson = Lesson::builtin();
         let mut checked = 0;
         for (k, step) in lesson.steps.iter().enumerate() {
@@ -397,7 +398,7 @@ mod tests {
                             &controls,
                             Some(built.design_modal()),
                         );
-                        quick_lambda_max(&built, &c, None, &|_| {})
+                        quick_lambda_max(&built, &c, &RunControl::silent())
                             .unwrap()
                             .lambda_max
                             .unwrap()

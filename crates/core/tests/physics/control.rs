@@ -9,6 +9,7 @@ use panel_flutter_core::control::{
     FeedbackLinearisation, Lqr,
 };
 use panel_flutter_core::experiment::{lambda_max, note_experiment, LambdaMaxOptions};
+use panel_flutter_core::run_control::RunControl;
 
 #[test]
 fn riccati_matches_closed_forms() {
@@ -284,7 +285,7 @@ fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
         resolution: Some(8.0),
         ..Default::default()
     };
-    let r = lambda_max(&b, &c, &options, &|_| {}).unwrap();
+    let r = lambda_max(&b, &c, &options, &RunControl::silent()).unwrap();
     assert_eq!(r.intervals.len(), 2, "{:?}", r.intervals);
     let lmax = r.lambda_max.expect("FL suppresses just above lambda_cr");
     assert_eq!(r.intervals[0][0], r.lambda_cr);
@@ -444,7 +445,7 @@ fn feedback_linearisations_second_interval_belongs_to_the_six_mode_basis() {
         resolution: Some(8.0),
         ..Default::default()
     };
-    let r = lambda_max(&b8, &c8, &options, &|_| {}).unwrap();
+    let r = lambda_max(&b8, &c8, &options, &RunControl::silent()).unwrap();
     assert!(
         r.intervals.iter().all(|i| i[1] < 1.02 * lambda_cr8),
         "8 modes, nonlinear: {:?}",
