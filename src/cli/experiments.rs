@@ -486,7 +486,19 @@ pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
     options.validate()?;
     let built = BuiltCase::build(&case)?;
     let started = std::time::Instant::now();
-    let rows = characterise_each(&built, &case, &lambdas, &options)?;
+    let bar = super::progress_bar(lambdas.len() as u64, "lambdas");
+    let report = |a: panel_flutter_core::attractor::Attractor| {
+        bar.set_message(format!("lambda {:.1}: {}", a.lambda, a.character.name()));
+        bar.inc(1);
+    };
+    let rows = characterise_each(
+        &built,
+        &case,
+        &lambdas,
+        &options,
+        &RunControl::reporting(&report),
+    )?;
+    bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(path) = csv {
         let mut text = format!(

@@ -19,6 +19,7 @@ use crate::analysis::BuiltCase;
 use crate::case::{Case, ControllerKind};
 use crate::error::{PanelError, Result};
 use crate::experiment::{simulation_for, LMAX_SETTLE_TAU, SETTLED_TOLERANCE};
+use crate::run_control::RunControl;
 use crate::scan::par_map;
 
 /// An exponent above this (per tau) counts as chaotic: more than twice the largest |exponent|
@@ -271,16 +272,21 @@ pub fn characterise(
     })
 }
 
-/// [`characterise`] at each lambda (parallel natively), in order.
+/// [`characterise`] at each lambda (parallel natively), in order; each finished lambda is
+/// reported to `control`, which can stop the rest.
 pub fn characterise_each(
     built: &BuiltCase,
     case: &Case,
     lambdas: &[f64],
     options: &AttractorOptions,
+    control: &RunControl<Attractor>,
 ) -> Result<Vec<Attractor>> {
     options.validate()?;
     par_map(lambdas, &|&lambda| {
-        characterise(built, case, lambda, options)
+        control.check_cancelled()?;
+        let attractor = characterise(built, case, lambda, options)?;
+        control.report(attractor.clone());
+        Ok(attractor)
     })
 }
 
