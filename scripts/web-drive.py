@@ -104,16 +104,16 @@ class Browser:
         return self._read(deadline)
 
 
-# The keys --press can send: DOM key name and Windows virtual key code.
-KEYS = {"F11": 122, "F12": 123}
+# The keys --press can send: DOM key, DOM code and Windows virtual key code.
+KEYS = {"s": ("KeyS", 83), "F11": ("F11", 122)}
 
 
 def press(browser, session, key):
-    code = KEYS[key]
+    code, virtual = KEYS[key]
     for kind in ("rawKeyDown", "keyUp"):
         browser.send("Input.dispatchKeyEvent",
-                     {"type": kind, "key": key, "code": key, "windowsVirtualKeyCode": code,
-                      "nativeVirtualKeyCode": code}, session=session)
+                     {"type": kind, "key": key, "code": code, "windowsVirtualKeyCode": virtual,
+                      "nativeVirtualKeyCode": virtual}, session=session)
 
 
 def console_text(event):
@@ -134,6 +134,8 @@ def main():
     parser.add_argument("--chromium", default="chromium")
     parser.add_argument("--size", default="1280x800")
     args = parser.parse_args()
+    if args.press and not args.until:
+        parser.error("--press needs an --until to wait for first")
     width, height = (int(v) for v in args.size.split("x"))
 
     browser = Browser(args.chromium, width, height)

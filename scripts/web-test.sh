@@ -15,7 +15,8 @@
 #      progress and finds the same first unstable open-loop lambda as the command line;
 #   6. ?lesson=2 opens the built-in lesson's second step: the page title names it, the state
 #      hook holds its lambda, and the canvas is drawn;
-#   7. F12 there downloads the app's screenshot as a PNG (the Files panel's button too).
+#   7. S there (the browser's key for the app's screenshot: F12 is its developer tools')
+#      makes the page download a PNG (the log line of the download hook: size and type).
 # The browser runs on wall-clock time, driven over the DevTools protocol (scripts/web-drive.py).
 # Installs what it needs when missing: chromium and binaryen (scripts/install-system-deps.sh
 # --web); the site script adds the wasm32 target and wasm-bindgen-cli. Fails (exit 1) when a check fails.
@@ -55,9 +56,9 @@ python3 scripts/web-drive.py "$url" --timeout 400 --log "$out/chromium-start.log
 python3 scripts/web-drive.py "$site/index.html?view=loci" --timeout 400 \
   --log "$out/chromium-view.log" --until "panel-flutter view loci" || true
 # 6. The lesson, from the sub-path's bare address (`?lesson=2`, no index.html).
-# 7. F12 there: the app's screenshot downloads as a PNG.
+# 7. S there: the app's screenshot goes to the page's download hook as a PNG.
 python3 scripts/web-drive.py "$site/?lesson=2" --timeout 400 --log "$out/chromium-lesson.log" \
-  --state "$out/state-lesson.json" --until "panel-flutter first frame" --press F12 \
+  --state "$out/state-lesson.json" --until "panel-flutter first frame" --press s \
   --until "panel-flutter downloaded panel-flutter.png" \
   --screenshot "$out/chromium-lesson.png" || true
 
@@ -163,16 +164,16 @@ if lesson.get("data", {}).get("lambda") != "300":
     failures.append(f"?lesson=2: the app's state {lesson.get('data')} is not step 2's lambda = 300")
 check_drawn("chromium-lesson.png")
 
-# 7. The F12 screenshot: a PNG download.
+# 7. The screenshot (S): a PNG handed to the download hook.
 log = open(f"{out}/chromium-lesson.log", encoding="utf-8", errors="replace").read()
 m = re.search(r"panel-flutter downloaded panel-flutter.png \((\d+) bytes, ([^)]*)\)", log)
 if m:
     size, kind = int(m.group(1)), m.group(2)
-    print(f"F12 screenshot: {size} bytes, {kind}")
+    print(f"screenshot (S): {size} bytes, {kind}")
     if kind != "image/png" or size < 10000:
-        failures.append(f"the F12 screenshot is {size} bytes of {kind}, not a PNG of the window")
+        failures.append(f"the screenshot (S) is {size} bytes of {kind}, not a PNG of the window")
 else:
-    failures.append("F12 gave no PNG download")
+    failures.append("S gave no PNG download")
 
 log = open(f"{out}/chromium-start.log", encoding="utf-8", errors="replace").read()
 m = re.search(r"panel-flutter first frame at (\d+) ms", log)

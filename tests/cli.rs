@@ -1772,8 +1772,8 @@ fn a_design_basis_is_set_by_flag_set_or_case_file_and_bad_ones_are_named() {
 
 #[test]
 fn attractor_reports_the_open_loop_motion_and_names_bad_grids() {
-    // Below lambda_cr the note-basis panel comes to rest; at lambda 600 it is in a limit cycle
-    // (README: periodic, W/h about 1.35), whose largest Lyapunov exponent is 0.
+    // Below lambda_cr (234) the note-basis panel comes to rest; at lambda 600 it is in a limit
+    // cycle, whose largest Lyapunov exponent is 0 and whose peak is the one `simulate` reads.
     let csv = scratch("attractor.csv");
     let report = json(&[
         "attractor",
@@ -1798,7 +1798,22 @@ fn attractor_reports_the_open_loop_motion_and_names_bad_grids() {
         "exponent of a limit cycle {exponent}"
     );
     let envelope = rows[1]["envelope_w_over_h"][1].as_f64().unwrap();
-    assert!((envelope - 1.35).abs() < 0.05, "envelope {envelope}");
+    let simulated = json(&[
+        "simulate",
+        "--preset",
+        "paper-note-basis",
+        "--set",
+        "aero.lambda=600",
+        "--duration-tau",
+        "130",
+        "--json",
+    ])["lco_amplitude_w_over_h"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (envelope - simulated).abs() < 0.01 * simulated,
+        "envelope {envelope} against simulate's limit-cycle amplitude {simulated}"
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert!(
@@ -1843,7 +1858,7 @@ fn attractor_reports_the_open_loop_motion_and_names_bad_grids() {
             "--closed-loop-settle-tau",
             "10",
             "--window-tau",
-            "20",
+            "30",
             "--json",
         ];
         args.extend_from_slice(extra);
@@ -1891,8 +1906,19 @@ fn attractor_reports_the_open_loop_motion_and_names_bad_grids() {
         &["--lambda", "STEP"],
     );
     assert_fails_naming(
-        &["attractor", "--window-tau", "0"],
-        &["--window-tau", "> 0"],
+        &["attractor", "--window-tau", "20"],
+        &["--window-tau", "20", ">= 25"],
     );
-    assert_fails_naming(&["attractor", "--transient-tau=-1"], &["--transient-tau"]);
+    assert_fails_naming(
+        &["attractor", "--transient-tau=-1"],
+        &["--transient-tau", "-1", ">= 0"],
+    );
+    assert_fails_naming(
+        &["attractor", "--set", "simulation.integrator=\"adaptive\""],
+        &["simulation.integrator", "adaptive", "rk4"],
+    );
+    assert_fails_naming(
+        &["attractor", "--lambda", "0:1e300:1e-10"],
+        &["--lambda", "at most 2000"],
+    );
 }

@@ -453,15 +453,17 @@ fn lambda_grid(flag: &str, text: &str) -> Result<Vec<f64>> {
     if !(step.is_finite() && step > 0.0) {
         bail!("{flag} = {text:?}: STEP must be a finite number > 0");
     }
-    let count = ((to - from) / step + 1e-9).floor() as usize + 1;
-    if count > 2000 {
-        bail!("{flag} = {text:?}: {count} lambdas; at most 2000");
+    let steps = ((to - from) / step + 1e-9).floor();
+    if !(steps < 2000.0) {
+        bail!("{flag} = {text:?}: {} lambdas; at most 2000", steps + 1.0);
     }
+    let count = steps as usize + 1;
     Ok((0..count).map(|i| from + i as f64 * step).collect())
 }
 
-/// The open-loop motion against lambda: at rest, periodic, modulated or chaotic, with the
-/// largest Lyapunov exponent.
+/// The motion after the transient against lambda, open loop or closed by the case's
+/// controller: at rest, settling, periodic, modulated or chaotic, with the largest Lyapunov
+/// exponent.
 pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
     use panel_flutter_core::attractor::{characterise_each, AttractorOptions};
     let AttractorArgs {
@@ -502,7 +504,7 @@ pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(path) = csv {
         let mut text = format!(
-            "# {}, controller {}: the motion after the transient (attractor)\nlambda,character,lyapunov_exponent_per_tau,lyapunov_exponent_per_s,envelope_min_w_over_h,envelope_max_w_over_h,peak_min_w_over_h,peak_max_w_over_h\n",
+            "# {}, controller {}: the motion after the transient (attractor)\nlambda,character,lyapunov_exponent_per_tau,lyapunov_exponent_per_s,envelope_min_w_over_h,envelope_max_w_over_h,peak_min_w_over_h,peak_max_w_over_h,diverged\n",
             panel_flutter_core::explorer::case_title(&case),
             case.control.controller.name()
         );
@@ -512,15 +514,19 @@ pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
         };
         for r in &rows {
             text.push_str(&format!(
-                "{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{}\n",
                 r.lambda,
-                r.character.name(),
+                r.character.key(),
                 num(r.lyapunov_exponent_per_tau),
                 num(r.lyapunov_exponent_per_s),
                 num(Some(r.envelope_w_over_h[0])),
                 num(Some(r.envelope_w_over_h[1])),
                 num(Some(r.peaks_w_over_h[0])),
                 num(Some(r.peaks_w_over_h[1])),
+                r.diverged
+                    .as_deref()
+                    .unwrap_or("")
+                    .replace([',', '\n'], ";"),
             ));
         }
         write_atomically(&path, text.as_bytes())?;

@@ -163,8 +163,9 @@ enum Command {
     Simulate(experiments::SimulateArgs),
     /// Limit-cycle amplitude and frequency against lambda (parallel over lambda).
     Bifurcation(experiments::BifurcationArgs),
-    /// The open-loop motion against lambda (the one a controller is switched on in): at rest,
-    /// periodic, modulated or chaotic, with its largest Lyapunov exponent.
+    /// The motion after the transient against lambda: open loop (the one a controller is
+    /// switched on in) or closed by --controller: at rest, settling, periodic, modulated or
+    /// chaotic, with its largest Lyapunov exponent.
     Attractor(experiments::AttractorArgs),
     /// A study as shards for a batch engine (Slurm array, Kubernetes indexed job): `study run
     /// --shard K/N` computes one part, `study merge` puts the parts together.

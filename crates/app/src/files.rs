@@ -120,7 +120,7 @@ impl PanelApp {
     }
 
     /// The window as a PNG download once egui has drawn the next frame (the browser's
-    /// screenshot: the Files button and F12).
+    /// screenshot: the Files button and the S key).
     pub(crate) fn request_download_screenshot(&mut self, ctx: &egui::Context) {
         let slot: PendingPng = self.screenshot_png.clone();
         let ctx2 = ctx.clone();
@@ -162,7 +162,7 @@ impl PanelApp {
         ui.separator();
         ui.heading("Files");
         ui.horizontal(|ui| {
-            if ui.button("Screenshot (PNG, F12)").clicked() {
+            if ui.button("Screenshot (PNG, S)").clicked() {
                 self.request_download_screenshot(ctx);
             }
             if ui.button("Case (TOML)").clicked() {

@@ -704,7 +704,12 @@ impl PanelApp {
         self.lesson_keys(ctx);
         let (shot, pause, kick, reset, present, escape) = ctx.input(|i| {
             (
-                i.key_pressed(egui::Key::F12),
+                // F12 on the desktop; S in the browser, where F12 is the developer tools'.
+                if cfg!(target_arch = "wasm32") {
+                    i.key_pressed(egui::Key::S)
+                } else {
+                    i.key_pressed(egui::Key::F12)
+                },
                 i.key_pressed(egui::Key::Space),
                 i.key_pressed(egui::Key::K),
                 i.key_pressed(egui::Key::R),

@@ -6,17 +6,22 @@
 //! (at rest where it suppresses the flutter).
 //!
 //! The largest Lyapunov exponent is estimated in the standard way (Benettin et al. 1980): a
-//! twin of the run, displaced by `separation` in the modal state (eta, eta'), is stepped beside
-//! it and pulled back to that distance every `renormalise_tau`; the exponent is the mean
-//! logarithmic growth of the distance per tau, after `align_tau` (the time the displacement
-//! needs to turn into the most unstable direction). Linear dynamics give the largest real part
-//! of the state matrix; a periodic or quasi-periodic motion gives 0 (to the estimate's
-//! resolution, about 1/window); a chaotic one a positive number.
+//! twin of the run, displaced by `separation` in the modal state, is stepped beside it and
+//! pulled back to that distance every `renormalise_tau`; the exponent is the mean logarithmic
+//! growth of the distance per tau, after `align_tau` (the time the displacement needs to turn
+//! into the most unstable direction). The distance weighs each mode's coordinate by its
+//! in-vacuo frequency, sqrt(sum eta'_i^2 + omega_i^2 eta_i^2), so that an oscillation does not
+//! stretch it twice a period (with the plain (eta, eta') norm the estimate carries a bias of
+//! about 2/window). Linear dynamics give the largest real part of the state matrix; a
+//! periodic or quasi-periodic motion gives 0; a chaotic one a positive number. Only the
+//! plant's state is displaced: a sampled controller's held voltage and an observer's estimate
+//! are the run's own. It needs a fixed-step integrator: the adaptive one would choose other
+//! steps for the twin, whose truncation errors (about its tolerance) swamp the separation.
 
 use serde::Serialize;
 
 use crate::analysis::BuiltCase;
-use crate::case::{Case, ControllerKind};
+use crate::case::{Case, ControllerKind, IntegratorKind};
 use crate::error::{PanelError, Result};
 use crate::experiment::{simulation_for, LMAX_SETTLE_TAU, SETTLED_TOLERANCE};
 use crate::run_control::RunControl;
@@ -30,6 +35,9 @@ pub const CHAOTIC_EXPONENT_PER_TAU: f64 = 0.05;
 pub const AT_REST_W_OVER_H: f64 = 1e-4;
 /// The envelope is the peak |w/h| of each window of this length.
 pub const ENVELOPE_WINDOW_TAU: f64 = 5.0;
+/// The measurement holds at least this many envelope windows after the alignment (three: a
+/// rise or fall from window to window needs two steps).
+pub const MIN_ENVELOPE_WINDOWS: usize = 3;
 
 /// How the characterisation runs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -86,16 +94,23 @@ impl AttractorOptions {
                 "a finite number >= 0",
             ));
         }
-        positive("--window-tau", self.window_tau)?;
         positive("renormalise_tau", self.renormalise_tau)?;
         positive("separation", self.separation)?;
-        if !(self.align_tau >= 0.0 && self.align_tau + self.renormalise_tau <= self.window_tau) {
+        if !(self.align_tau.is_finite() && self.align_tau >= 0.0) {
             return Err(PanelError::field(
                 "align_tau",
                 self.align_tau,
+                "a finite number >= 0",
+            ));
+        }
+        let shortest = self.align_tau + MIN_ENVELOPE_WINDOWS as f64 * ENVELOPE_WINDOW_TAU;
+        if !(self.window_tau.is_finite() && self.window_tau >= shortest) {
+            return Err(PanelError::field(
+                "--window-tau",
+                self.window_tau,
                 format!(
-                    "a number >= 0 that leaves at least one renormalisation ({} tau) of the {} tau window",
-                    self.renormalise_tau, self.window_tau
+                    "a finite number >= {shortest} (the {} tau the twin aligns in and {MIN_ENVELOPE_WINDOWS} envelope windows of {ENVELOPE_WINDOW_TAU} tau)",
+                    self.align_tau
                 ),
             ));
         }
@@ -109,7 +124,8 @@ impl AttractorOptions {
 pub enum Character {
     /// No motion left (flat, or buckled and still).
     AtRest,
-    /// A limit cycle: the envelope is constant within `SETTLED_TOLERANCE`.
+    /// A limit cycle: the envelope (every window's peak) constant within `SETTLED_TOLERANCE`
+    /// and the exponent not chaotic.
     Periodic,
     /// Still growing or decaying: the envelope rises or falls from window to window (near
     /// lambda_cr, where the growth is slow, or a longer transient).
@@ -117,13 +133,26 @@ pub enum Character {
     /// Regular (exponent about 0) but its envelope varies up and down: a quasi-periodic motion
     /// or a periodic one with a period longer than the envelope's windows.
     Modulated,
-    /// The largest Lyapunov exponent is above `CHAOTIC_EXPONENT_PER_TAU`.
+    /// The largest Lyapunov exponent is above `CHAOTIC_EXPONENT_PER_TAU` (and the envelope
+    /// is not simply rising or falling).
     Chaotic,
-    /// The open loop left the physical range before or during the measurement.
+    /// The run left the physical range before or during the measurement.
     Diverged,
 }
 
 impl Character {
+    /// The name in JSON and CSV.
+    pub fn key(self) -> &'static str {
+        match self {
+            Character::AtRest => "at-rest",
+            Character::Settling => "settling",
+            Character::Periodic => "periodic",
+            Character::Modulated => "modulated",
+            Character::Chaotic => "chaotic",
+            Character::Diverged => "diverged",
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Character::AtRest => "at rest",
@@ -163,6 +192,13 @@ pub fn characterise(
     options: &AttractorOptions,
 ) -> Result<Attractor> {
     options.validate()?;
+    if case.simulation.integrator == IntegratorKind::Adaptive {
+        return Err(PanelError::field(
+            "simulation.integrator",
+            "\"adaptive\"",
+            "\"rk4\" or \"newmark\" for the Lyapunov exponent (the twin of an adaptive run takes other steps)",
+        ));
+    }
     let mut at = case.clone();
     at.aero.lambda = lambda;
     let mut sim = simulation_for(built, &at)?;
@@ -189,15 +225,28 @@ pub fn characterise(
         }
     }
     let mut twin = sim.clone();
-    let n = sim.eta().len();
-    // The displacement along (1, ..., 1): it has a component along every direction.
+    let weights: Vec<f64> = sim
+        .modal()
+        .omega2
+        .iter()
+        .map(|&w2| if w2 > 0.0 { w2.sqrt() } else { 1.0 })
+        .collect();
+    // The displacement has a component along every direction, each of the same weighted size.
+    let n = weights.len();
     let along = options.separation / ((2 * n) as f64).sqrt();
-    let displaced = |eta: &[f64]| eta.iter().map(|v| v + along).collect::<Vec<f64>>();
-    twin.set_modal_state(&displaced(sim.eta()), &displaced(sim.eta_dot()))?;
+    let eta: Vec<f64> = sim
+        .eta()
+        .iter()
+        .zip(&weights)
+        .map(|(v, w)| v + along / w)
+        .collect();
+    let rate: Vec<f64> = sim.eta_dot().iter().map(|v| v + along).collect();
+    twin.set_modal_state(&eta, &rate)?;
 
     let start = sim.tau();
     let end = start + options.window_tau;
     let mut next_renormalise = start + options.renormalise_tau;
+    let mut last_renormalised = start;
     let (mut log_growth, mut averaged_tau) = (0.0, 0.0);
     let mut envelope = Envelope::new(start);
     let (mut before, mut last) = (f64::NAN, sim.w_over_h());
@@ -220,7 +269,7 @@ pub fn characterise(
         (before, last) = (last, w);
         if sim.tau() + 0.5 * sim.dt() >= next_renormalise {
             next_renormalise += options.renormalise_tau;
-            let distance = distance(&sim, &twin);
+            let distance = distance(&sim, &twin, &weights);
             if !(distance.is_finite() && distance > 0.0) {
                 return Err(PanelError::Numerical {
                     stage: "Lyapunov exponent",
@@ -229,8 +278,9 @@ pub fn characterise(
             }
             if sim.tau() - start > options.align_tau + 0.5 * sim.dt() {
                 log_growth += (distance / options.separation).ln();
-                averaged_tau += options.renormalise_tau;
+                averaged_tau += sim.tau() - last_renormalised;
             }
+            last_renormalised = sim.tau();
             let pull = options.separation / distance;
             let back = |a: &[f64], b: &[f64]| -> Vec<f64> {
                 a.iter().zip(b).map(|(a, b)| a + pull * (b - a)).collect()
@@ -243,15 +293,23 @@ pub fn characterise(
         }
     }
     let exponent = log_growth / averaged_tau.max(f64::MIN_POSITIVE);
+    envelope.finish(sim.tau(), sim.dt());
     let envelope_range = envelope.range();
+    let chaotic = exponent > CHAOTIC_EXPONENT_PER_TAU;
+    let constant = envelope_range[1] - envelope_range[0] <= SETTLED_TOLERANCE * envelope_range[1];
+    // A motion still growing has a positive exponent too: settling is told apart first.
     let character = if 0.5 * (w_hi - w_lo) < AT_REST_W_OVER_H {
         Character::AtRest
-    } else if exponent > CHAOTIC_EXPONENT_PER_TAU {
-        Character::Chaotic
-    } else if envelope_range[1] - envelope_range[0] <= SETTLED_TOLERANCE * envelope_range[1] {
-        Character::Periodic
+    } else if constant {
+        if chaotic {
+            Character::Chaotic
+        } else {
+            Character::Periodic
+        }
     } else if envelope.monotonic() {
         Character::Settling
+    } else if chaotic {
+        Character::Chaotic
     } else {
         Character::Modulated
     };
@@ -290,14 +348,24 @@ pub fn characterise_each(
     })
 }
 
-fn distance(a: &crate::simulation::Simulation, b: &crate::simulation::Simulation) -> f64 {
-    a.eta()
+/// sqrt(sum (eta'_a - eta'_b)^2 + omega_i^2 (eta_a - eta_b)^2), omega_i = `weights[i]`.
+fn distance(
+    a: &crate::simulation::Simulation,
+    b: &crate::simulation::Simulation,
+    weights: &[f64],
+) -> f64 {
+    let displacement = a
+        .eta()
         .iter()
         .zip(b.eta())
-        .chain(a.eta_dot().iter().zip(b.eta_dot()))
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
+        .zip(weights)
+        .map(|((x, y), w)| (w * (x - y)).powi(2));
+    let rate = a
+        .eta_dot()
+        .iter()
+        .zip(b.eta_dot())
+        .map(|(x, y)| (x - y).powi(2));
+    displacement.chain(rate).sum::<f64>().sqrt()
 }
 
 /// The top of the parabola through three equally spaced samples whose middle one is highest.
@@ -333,6 +401,15 @@ impl Envelope {
             self.current = 0.0;
         }
         self.current = self.current.max(w.abs());
+    }
+
+    /// Closes the last window when the run ended within half a step of its end.
+    fn finish(&mut self, tau: f64, dt: f64) {
+        if tau + 0.5 * dt >= self.window_start + ENVELOPE_WINDOW_TAU {
+            self.peaks.push(self.current);
+            self.window_start += ENVELOPE_WINDOW_TAU;
+            self.current = 0.0;
+        }
     }
 
     fn range(&self) -> [f64; 2] {

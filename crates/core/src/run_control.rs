@@ -9,11 +9,19 @@ use crate::error::{PanelError, Result};
 /// What a long run reports its progress to (`P`: a scan's trial, a study's progress, a table's
 /// row) and is stopped by: once `cancel` is set it returns `PanelError::Cancelled` before its
 /// next unit of work (a trial, a cell, a run).
-#[derive(Clone, Copy)]
 pub struct RunControl<'a, P> {
     pub cancel: Option<&'a AtomicBool>,
     pub report: &'a (dyn Fn(P) + Sync),
 }
+
+// By hand: a derive would ask P to be Copy, but only references are copied.
+impl<P> Clone for RunControl<'_, P> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<P> Copy for RunControl<'_, P> {}
 
 impl<P: 'static> RunControl<'static, P> {
     /// Runs to the end and reports to nobody.

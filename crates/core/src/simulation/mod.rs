@@ -777,8 +777,10 @@ impl Simulation {
         self.refresh_acceleration();
     }
 
-    /// Puts the run at the modal state (eta, eta') without moving its time: the voltages and
-    /// the acceleration follow the new state (a twin displaced from a run, say).
+    /// Puts the plant at the modal state (eta, eta') without moving the run's time (a twin
+    /// displaced from a run, say): the acceleration and a continuous controller's voltages
+    /// follow the new state; a sampled controller's held voltage and an observer's estimate
+    /// stay as they were until the next sample.
     pub fn set_modal_state(&mut self, eta: &[f64], eta_dot: &[f64]) -> Result<()> {
         let n = self.state.eta.len();
         if eta.len() != n || eta_dot.len() != n {

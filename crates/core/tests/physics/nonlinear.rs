@@ -250,7 +250,8 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
 fn the_lyapunov_exponent_of_a_decaying_linear_motion_is_its_least_damped_rate() {
     // Closed form: a linear system's nearby trajectories separate at the largest real part of
     // its state matrix. Below lambda_cr, from a disturbance of 1e-6 h, the cubic terms are 1e-12
-    // of the linear ones.
+    // of the linear ones. 1 %: the estimate's finite-time error over 40 tau of averaging (0.3 %
+    // here, with the frequency-weighted distance).
     use panel_flutter_core::attractor::{characterise, AttractorOptions, Character};
     let b = iso(&["aero.ca=0.01", "simulation.initial_w_over_h=1e-6"]);
     let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
@@ -269,7 +270,7 @@ fn the_lyapunov_exponent_of_a_decaying_linear_motion_is_its_least_damped_rate() 
     let exponent = a.lyapunov_exponent_per_tau.unwrap();
     assert_eq!(a.character, Character::AtRest);
     assert!(
-        rel(exponent, rate) < 0.02,
+        rel(exponent, rate) < 0.01,
         "exponent {exponent} against the least-damped rate {rate}"
     );
 }
