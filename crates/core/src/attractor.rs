@@ -27,9 +27,9 @@ use crate::experiment::{simulation_for, LMAX_SETTLE_TAU, SETTLED_TOLERANCE};
 use crate::run_control::RunControl;
 use crate::scan::par_map;
 
-/// An exponent above this (per tau) counts as chaotic: more than twice the largest |exponent|
-/// the default 90 tau estimate gave on a periodic limit cycle (0.022, the note's basis, lambda
-/// 300 to 1500 in steps of 50).
+/// An exponent above this (per tau) counts as chaotic: more than three times the largest
+/// |exponent| the default 90 tau estimate gave on a limit cycle (0.015: the guide's table,
+/// six bases at 25 lambdas each).
 pub const CHAOTIC_EXPONENT_PER_TAU: f64 = 0.05;
 /// A motion whose half range of w/h is below this is at rest (flat or buckled).
 pub const AT_REST_W_OVER_H: f64 = 1e-4;
