@@ -454,7 +454,7 @@ fn lambda_grid(flag: &str, text: &str) -> Result<Vec<f64>> {
         bail!("{flag} = {text:?}: STEP must be a finite number > 0");
     }
     let steps = ((to - from) / step + 1e-9).floor();
-    if !(steps < 2000.0) {
+    if steps.is_nan() || steps >= 2000.0 {
         bail!("{flag} = {text:?}: {} lambdas; at most 2000", steps + 1.0);
     }
     let count = steps as usize + 1;
