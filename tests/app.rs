@@ -14,6 +14,7 @@ use panel_flutter_app::{AppSettings, PanelApp};
 use panel_flutter_core::analysis::BuiltCase;
 use panel_flutter_core::case::{Case, ControllerKind};
 use panel_flutter_core::experiment::{run, simulation_for, RunOptions};
+use panel_flutter_core::explorer::StudyKind;
 use panel_flutter_live::worker::{Command, ControllerSettings, Message, WorkerCore, WorkerThread};
 use panel_flutter_live::LivePlot;
 
@@ -559,19 +560,19 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     // Coarse grids, so that each study takes seconds.
     {
         let e = harness.state_mut().explorer_mut();
-        e.bifurcation.lambda_from = 0.0;
-        e.bifurcation.lambda_to = 600.0;
-        e.bifurcation.lambda_step = 100.0;
-        e.bifurcation.duration_tau = 60.0;
-        e.bifurcation.intervals = false;
-        e.bifurcation.controllers = vec![ControllerKind::None, ControllerKind::Lqr];
-        e.loci.lambda_step = 20.0;
-        e.map.controller = ControllerKind::Lqr;
-        e.map.v_max = vec![100.0, 250.0];
-        e.map.t0_ratio = vec![0.0, 0.5];
-        e.placement.controller = ControllerKind::Fl;
-        e.vmax.v_max = vec![100.0, 250.0];
-        e.vmax.controllers = vec![ControllerKind::Fl];
+        e.specs.bifurcation.lambda_from = 0.0;
+        e.specs.bifurcation.lambda_to = 600.0;
+        e.specs.bifurcation.lambda_step = 100.0;
+        e.specs.bifurcation.duration_tau = 60.0;
+        e.specs.bifurcation.intervals = false;
+        e.specs.bifurcation.controllers = vec![ControllerKind::None, ControllerKind::Lqr];
+        e.specs.loci.lambda_step = 20.0;
+        e.specs.map.controller = ControllerKind::Lqr;
+        e.specs.map.v_max = vec![100.0, 250.0];
+        e.specs.map.t0_ratio = vec![0.0, 0.5];
+        e.specs.placement.controller = ControllerKind::Fl;
+        e.specs.vmax.v_max = vec![100.0, 250.0];
+        e.specs.vmax.controllers = vec![ControllerKind::Fl];
     }
 
     // Opening a view starts its job; it reports progress and its result appears.
@@ -580,22 +581,22 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     assert!(harness
         .state()
         .jobs()
-        .get(Slot::Bifurcation)
+        .get(Slot::Study(StudyKind::Bifurcation))
         .is_some_and(|j| j.running));
     wait_for(&mut harness, "bifurcation progress", &|app| {
         app.jobs()
-            .get(Slot::Bifurcation)
+            .get(Slot::Study(StudyKind::Bifurcation))
             .is_some_and(|j| j.done > 0 && j.total == 28)
     });
     wait_for(
         &mut harness,
         "the bifurcation diagram",
-        &finished(Slot::Bifurcation),
+        &finished(Slot::Study(StudyKind::Bifurcation)),
     );
     let job = harness
         .state()
         .jobs()
-        .get(Slot::Bifurcation)
+        .get(Slot::Study(StudyKind::Bifurcation))
         .unwrap()
         .clone();
     assert!(job.error.is_none(), "{:?}", job.error);
@@ -674,18 +675,31 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     assert!(harness
         .state()
         .jobs()
-        .get(Slot::Map)
+        .get(Slot::Study(StudyKind::Map))
         .is_some_and(|j| j.running));
     harness.get_by_label("Cancel").click();
     harness.run_steps(2);
-    let job = harness.state().jobs().get(Slot::Map).unwrap();
+    let job = harness
+        .state()
+        .jobs()
+        .get(Slot::Study(StudyKind::Map))
+        .unwrap();
     assert!(!job.running && job.error == Some(panel_flutter_live::jobs::JobError::Cancelled));
-    harness.state_mut().explorer_mut().map.controller = ControllerKind::Fl;
+    harness.state_mut().explorer_mut().specs.map.controller = ControllerKind::Fl;
     harness.get_by_label("FL").click();
     harness.get_by_label("Run").click();
     harness.run_steps(2);
-    wait_for(&mut harness, "the map", &finished(Slot::Map));
-    let job = harness.state().jobs().get(Slot::Map).unwrap().clone();
+    wait_for(
+        &mut harness,
+        "the map",
+        &finished(Slot::Study(StudyKind::Map)),
+    );
+    let job = harness
+        .state()
+        .jobs()
+        .get(Slot::Study(StudyKind::Map))
+        .unwrap()
+        .clone();
     let Some(StudyResult::Map(m)) = &job.result else {
         panic!("no map: {:?}", job.error)
     };
@@ -694,11 +708,15 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
 
     // The loci, with their three loops.
     harness.get_by_label("Root loci").click();
-    wait_for(&mut harness, "the loci", &finished(Slot::Loci));
+    wait_for(
+        &mut harness,
+        "the loci",
+        &finished(Slot::Study(StudyKind::Loci)),
+    );
     let Some(StudyResult::Loci(l)) = harness
         .state()
         .jobs()
-        .get(Slot::Loci)
+        .get(Slot::Study(StudyKind::Loci))
         .unwrap()
         .result
         .clone()
@@ -709,11 +727,15 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
 
     // lambda_max against V_max: one point per voltage limit, FL's the same at both.
     harness.get_by_label("lambda_max vs V_max").click();
-    wait_for(&mut harness, "the V_max curve", &finished(Slot::Vmax));
+    wait_for(
+        &mut harness,
+        "the V_max curve",
+        &finished(Slot::Study(StudyKind::Vmax)),
+    );
     let Some(StudyResult::Vmax(v)) = harness
         .state()
         .jobs()
-        .get(Slot::Vmax)
+        .get(Slot::Study(StudyKind::Vmax))
         .unwrap()
         .result
         .clone()
@@ -764,9 +786,14 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     wait_for(
         &mut harness,
         "the placement study",
-        &finished(Slot::Placement),
+        &finished(Slot::Study(StudyKind::Placement)),
     );
-    let job = harness.state().jobs().get(Slot::Placement).unwrap().clone();
+    let job = harness
+        .state()
+        .jobs()
+        .get(Slot::Study(StudyKind::Placement))
+        .unwrap()
+        .clone();
     let Some(StudyResult::Placement(p)) = &job.result else {
         panic!("no placement: {:?}", job.error)
     };
@@ -804,12 +831,19 @@ fn the_explorer_runs_its_views_in_the_background_and_drives_the_live_view() {
     harness.get_by_label("Open study").click_accesskit();
     harness.run_steps(3);
     let app = harness.state();
-    assert_eq!(app.explorer().tab, panel_flutter_app::explorer::Tab::Loci);
+    assert_eq!(
+        app.explorer().tab,
+        panel_flutter_app::explorer::Tab::Study(StudyKind::Loci)
+    );
     let StudyOutcome::View(expected) = &file.outcome else {
         panic!("not a view")
     };
     assert_eq!(
-        app.jobs().get(Slot::Loci).unwrap().result.as_ref(),
+        app.jobs()
+            .get(Slot::Study(StudyKind::Loci))
+            .unwrap()
+            .result
+            .as_ref(),
         Some(expected)
     );
     assert_eq!(
@@ -917,7 +951,7 @@ fn a_lesson_steps_with_the_keys_a_clicker_sends() {
     at(&harness, last);
     assert_eq!(
         harness.state().explorer().tab,
-        panel_flutter_app::explorer::Tab::Loci
+        panel_flutter_app::explorer::Tab::Study(StudyKind::Loci)
     );
     harness.get_by_label("Close lesson").click();
     harness.run_steps(2);

@@ -80,17 +80,18 @@ pub(super) fn run_app(args: AppArgs) -> Result<()> {
         bail!("--json applies to --bench-frames only");
     }
     use panel_flutter_app::explorer::Tab;
+    use panel_flutter_core::explorer::StudyKind;
     let during = match bench_during.as_deref() {
         None => None,
         Some(_) if bench_frames.is_none() => bail!("--bench-during applies to --bench-frames only"),
-        Some(name) => Some(
-            Tab::ALL
-                .into_iter()
-                .find(|t| t.slot().is_some() && t.stem() == name)
-                .with_context(|| {
-                    format!("--bench-during = {name:?}: expected bifurcation, loci, vmax, map or placement")
-                })?,
-        ),
+        Some(name) => Some(Tab::Study(StudyKind::from_name(name).with_context(
+            || {
+                format!(
+                    "--bench-during = {name:?}: expected one of {}",
+                    StudyKind::ALL.map(StudyKind::name).join(", ")
+                )
+            },
+        )?)),
     };
     if bench_frames == Some(0) {
         bail!("--bench-frames = 0: expected an integer >= 1");

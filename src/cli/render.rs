@@ -1,6 +1,7 @@
 //! `render`: the panel after a run, or one of the explorer's views, drawn offscreen to a PNG.
 
 use super::*;
+use panel_flutter_core::explorer::StudyKind;
 
 /// What an explorer view computes: the flags `render --view` and `study run` share.
 #[derive(Args, Clone)]
@@ -33,7 +34,7 @@ pub(super) struct RenderArgs {
     case: CaseArgs,
     #[arg(long)]
     out: PathBuf,
-    /// panel (the default), bifurcation, loci, vmax, map, modes or placement; with --from, the
+    /// panel (the default), bifurcation, loci, vmax, map, placement or modes; with --from, the
     /// file's view.
     #[arg(long, value_enum)]
     view: Option<RenderView>,
@@ -194,7 +195,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         );
     }
     if csv.is_some() {
-        bail!("--csv: only the explorer views (--view bifurcation, loci, vmax, map, modes, placement) write a CSV");
+        bail!("--csv: only the explorer views (--view bifurcation, loci, vmax, map, placement, modes) write a CSV");
     }
     if let Some((flag, _)) = explorer_flags.iter().find(|(_, given)| *given) {
         bail!("{flag}: applies to the explorer views (--view bifurcation, loci, vmax, map), not to --view panel");
@@ -224,30 +225,43 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
     Ok(())
 }
 
-/// What `render` draws.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// What `render` draws: the panel, one of the explorer's studies, or the mode shapes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum RenderView {
     Panel,
-    Bifurcation,
-    Loci,
-    Vmax,
-    Map,
+    Study(StudyKind),
     Modes,
-    Placement,
 }
 
 impl RenderView {
+    const ALL: [RenderView; StudyKind::ALL.len() + 2] = {
+        let mut all = [RenderView::Panel; StudyKind::ALL.len() + 2];
+        let mut i = 0;
+        while i < StudyKind::ALL.len() {
+            all[i + 1] = RenderView::Study(StudyKind::ALL[i]);
+            i += 1;
+        }
+        all[StudyKind::ALL.len() + 1] = RenderView::Modes;
+        all
+    };
+
     /// The name --view takes.
     pub(super) fn name(self) -> &'static str {
         match self {
             RenderView::Panel => "panel",
-            RenderView::Bifurcation => "bifurcation",
-            RenderView::Loci => "loci",
-            RenderView::Vmax => "vmax",
-            RenderView::Map => "map",
+            RenderView::Study(kind) => kind.name(),
             RenderView::Modes => "modes",
-            RenderView::Placement => "placement",
         }
+    }
+}
+
+impl clap::ValueEnum for RenderView {
+    fn value_variants<'a>() -> &'a [Self] {
+        &RenderView::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
     }
 }
 
@@ -305,17 +319,14 @@ fn study_file_view(
         );
     }
     let found = file.spec.view_name();
-    let drawn = match found {
-        "bifurcation" => RenderView::Bifurcation,
-        "loci" => RenderView::Loci,
-        "vmax" => RenderView::Vmax,
-        "map" => RenderView::Map,
-        "placement" => RenderView::Placement,
-        other => bail!(
-            "{}: a {other} study, which has no picture; render draws the explorer views (bifurcation, loci, vmax, map, placement)",
-            path.display()
-        ),
+    let Some(kind) = StudyKind::from_name(found) else {
+        bail!(
+            "{}: a {found} study, which has no picture; render draws the explorer views ({})",
+            path.display(),
+            StudyKind::ALL.map(StudyKind::name).join(", ")
+        );
     };
+    let drawn = RenderView::Study(kind);
     if let Some(view) = view.filter(|v| *v != drawn) {
         bail!(
             "--view {}: {} holds a {found} study (give --view {found}, or leave --view out)",
@@ -397,7 +408,10 @@ pub(super) fn render_explorer_view(
                 eprintln!("wrote {} ({width} x {height})", out.display());
                 return Ok(());
             }
-            let study = explorer_study(view, options, controller)?;
+            let RenderView::Study(kind) = view else {
+                bail!("the {} view has no study to run", view.name());
+            };
+            let study = explorer_study(kind, options, controller)?;
             let bar = progress_bar(0, "study");
             let report = |p: ex::StudyProgress| {
                 bar.set_length(p.total as u64);
@@ -409,7 +423,7 @@ pub(super) fn render_explorer_view(
             (case, result)
         }
     };
-    let image = if view == RenderView::Placement {
+    let image = if view == RenderView::Study(StudyKind::Placement) {
         offscreen::render_placement(&case, &result, width, height)?
     } else {
         offscreen::render_result(&result, &loci, Some(case.aero.lambda), width, height)?
@@ -425,7 +439,7 @@ pub(super) fn render_explorer_view(
 /// The study an explorer view runs, from the view's flags. `controller` is the one named by
 /// --controller, else the case's, else None (each view's default).
 pub(super) fn explorer_study(
-    view: RenderView,
+    kind: StudyKind,
     options: &ViewOptions,
     controller: Option<ControllerKind>,
 ) -> Result<panel_flutter_core::explorer::Study> {
@@ -441,12 +455,13 @@ pub(super) fn explorer_study(
         .as_deref()
         .map(|t| parse_list("--v-max", t))
         .transpose()?;
-    if options.ca.is_some() && view != RenderView::Loci {
+    if options.ca.is_some() && kind != StudyKind::Loci {
         bail!("--ca: a setting of --view loci only (the case's damping is --set aero.ca=...)");
     }
-    Ok(match view {
-        RenderView::Bifurcation => {
-            let (from, to, step) = grid((0.0, 1500.0, 25.0))?;
+    Ok(match kind {
+        StudyKind::Bifurcation => {
+            let d = ex::BifurcationSpec::default();
+            let (from, to, step) = grid((d.lambda_from, d.lambda_to, d.lambda_step))?;
             Study::Bifurcation(ex::BifurcationSpec {
                 lambda_from: from,
                 lambda_to: to,
@@ -455,12 +470,13 @@ pub(super) fn explorer_study(
                 intervals: options.intervals,
                 controllers: match controller {
                     Some(k) => vec![k],
-                    None => ex::BifurcationSpec::default().controllers,
+                    None => d.controllers,
                 },
             })
         }
-        RenderView::Loci => {
-            let (from, to, step) = grid((0.0, 1200.0, 5.0))?;
+        StudyKind::Loci => {
+            let d = ex::LociSpec::default();
+            let (from, to, step) = grid((d.lambda_from, d.lambda_to, d.lambda_step))?;
             Study::Loci(ex::LociSpec {
                 lambda_from: from,
                 lambda_to: to,
@@ -468,7 +484,7 @@ pub(super) fn explorer_study(
                 ca: options.ca,
             })
         }
-        RenderView::Vmax => Study::Vmax(ex::VmaxSpec {
+        StudyKind::Vmax => Study::Vmax(ex::VmaxSpec {
             v_max: v_max.unwrap_or_else(|| ex::VmaxSpec::default().v_max),
             controllers: match controller {
                 Some(ControllerKind::None) => bail!("--controller none: vmax needs lqr or fl"),
@@ -476,7 +492,7 @@ pub(super) fn explorer_study(
                 None => ex::VmaxSpec::default().controllers,
             },
         }),
-        RenderView::Map => Study::Map(ex::MapSpec {
+        StudyKind::Map => Study::Map(ex::MapSpec {
             controller: controller.unwrap_or(ControllerKind::Lqr),
             v_max: v_max.unwrap_or_else(|| ex::MapSpec::default().v_max),
             t0_ratio: options
@@ -486,10 +502,9 @@ pub(super) fn explorer_study(
                 .transpose()?
                 .unwrap_or_else(|| ex::MapSpec::default().t0_ratio),
         }),
-        RenderView::Placement => Study::Placement(ex::PlacementSpec {
+        StudyKind::Placement => Study::Placement(ex::PlacementSpec {
             patch: 0,
             controller: controller.unwrap_or(ControllerKind::Lqr),
         }),
-        RenderView::Panel | RenderView::Modes => bail!("the {view:?} view has no study to run"),
     })
 }

@@ -1,9 +1,9 @@
 //! `study run` and `study merge`: a study as independent shards for a batch engine, and the
 //! parts put back together (see `panel_flutter_core::study`).
 
-use super::render::{explorer_study, view_controller, RenderView, StudyFlags, ViewOptions};
+use super::render::{explorer_study, view_controller, StudyFlags, ViewOptions};
 use super::*;
-use panel_flutter_core::explorer::{StudyControl, StudyProgress};
+use panel_flutter_core::explorer::{StudyControl, StudyKind, StudyProgress};
 use panel_flutter_core::study::{
     self as st, Shard, StudyFile, StudyJob, StudyPart, StudySpec, PART_FORMAT, STUDY_FORMAT,
 };
@@ -18,17 +18,45 @@ pub(super) enum StudyCommand {
 }
 
 /// What `study run` computes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum StudyView {
-    Bifurcation,
-    Loci,
-    Vmax,
-    Map,
-    Placement,
+    /// One of the explorer's views, as `render --view` draws it.
+    Explorer(StudyKind),
     /// The full lambda_max scan (`lambda-max`), its grid split into blocks.
     LambdaMax,
     /// lambda_max against the basis size (`convergence --closed-loop`), a basis per unit.
     Convergence,
+}
+
+impl StudyView {
+    const ALL: [StudyView; StudyKind::ALL.len() + 2] = {
+        let mut all = [StudyView::LambdaMax; StudyKind::ALL.len() + 2];
+        let mut i = 0;
+        while i < StudyKind::ALL.len() {
+            all[i] = StudyView::Explorer(StudyKind::ALL[i]);
+            i += 1;
+        }
+        all[StudyKind::ALL.len() + 1] = StudyView::Convergence;
+        all
+    };
+}
+
+impl clap::ValueEnum for StudyView {
+    fn value_variants<'a>() -> &'a [Self] {
+        &StudyView::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        use clap::builder::PossibleValue;
+        Some(match self {
+            StudyView::Explorer(kind) => PossibleValue::new(kind.name()),
+            StudyView::LambdaMax => PossibleValue::new("lambda-max")
+                .help("The full lambda_max scan (`lambda-max`), its grid split into blocks"),
+            StudyView::Convergence => PossibleValue::new("convergence").help(
+                "lambda_max against the basis size (`convergence --closed-loop`), a basis per unit",
+            ),
+        })
+    }
 }
 
 #[derive(Args)]
@@ -167,7 +195,7 @@ impl StudyRunArgs {
                 None => Ok(()),
             }
         };
-        let explorer = |view: RenderView| -> Result<StudySpec> {
+        let explorer = |kind: StudyKind| -> Result<StudySpec> {
             refuse(
                 &scan_flags,
                 "the explorer views (it is one of lambda-max and convergence)",
@@ -193,7 +221,7 @@ impl StudyRunArgs {
                 controller: self.controller.clone(),
             };
             let controller = view_controller(&options, &case)?;
-            let study = explorer_study(view, &options, controller)?;
+            let study = explorer_study(kind, &options, controller)?;
             Ok(StudySpec {
                 case,
                 job: StudyJob::View { study },
@@ -234,11 +262,7 @@ impl StudyRunArgs {
             ))
         };
         match self.view {
-            StudyView::Bifurcation => explorer(RenderView::Bifurcation),
-            StudyView::Loci => explorer(RenderView::Loci),
-            StudyView::Vmax => explorer(RenderView::Vmax),
-            StudyView::Map => explorer(RenderView::Map),
-            StudyView::Placement => explorer(RenderView::Placement),
+            StudyView::Explorer(kind) => explorer(kind),
             StudyView::LambdaMax => {
                 refuse(&convergence_flags, "lambda-max (it is one of convergence)")?;
                 let (case, scan) = scan_case()?;

@@ -103,14 +103,7 @@ impl StudySpec {
     /// The job's name as the command line writes it.
     pub fn view_name(&self) -> &'static str {
         match &self.job {
-            StudyJob::View { study } => match study {
-                Study::Bifurcation(_) => "bifurcation",
-                Study::Loci(_) => "loci",
-                Study::Vmax(_) => "vmax",
-                Study::Map(_) => "map",
-                Study::Placement(_) => "placement",
-                Study::LambdaMax { .. } => "lambda-readout",
-            },
+            StudyJob::View { study } => study.kind().map_or("lambda-readout", |k| k.name()),
             StudyJob::LambdaMax { .. } => "lambda-max",
             StudyJob::Convergence { .. } => "convergence",
         }

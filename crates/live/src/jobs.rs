@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use panel_flutter_core::analysis::BuiltCase;
 use panel_flutter_core::case::{Case, ControllerKind};
-use panel_flutter_core::explorer::{Study, StudyProgress, StudyResult};
+use panel_flutter_core::explorer::{Study, StudyKind, StudyProgress, StudyResult};
 
 pub type JobId = u64;
 
@@ -225,23 +225,18 @@ impl JobRunner {
 /// The app's job slots: one of each kind runs at a time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Slot {
-    Bifurcation,
-    Loci,
-    Vmax,
-    Map,
-    Placement,
+    Study(StudyKind),
     LambdaMax(ControllerKind),
 }
 
 impl Slot {
     pub fn of(study: &Study) -> Slot {
         match study {
-            Study::Bifurcation(_) => Slot::Bifurcation,
-            Study::Loci(_) => Slot::Loci,
-            Study::Vmax(_) => Slot::Vmax,
-            Study::Map(_) => Slot::Map,
-            Study::Placement(_) => Slot::Placement,
             Study::LambdaMax { controller } => Slot::LambdaMax(*controller),
+            // Every study but the readout has a kind: the default arm is never taken.
+            _ => study
+                .kind()
+                .map_or(Slot::LambdaMax(ControllerKind::None), Slot::Study),
         }
     }
 }

@@ -4,51 +4,47 @@
 use serde::{Deserialize, Serialize};
 
 use crate::jobs::Slot;
+use panel_flutter_core::explorer::StudyKind;
 
-/// The app's tabs: the live view and the explorer's views.
+/// The app's tabs: the live view, the explorer's studies (in [`StudyKind::ALL`]'s order) and
+/// the mode shapes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tab {
     Live,
-    Bifurcation,
-    Loci,
-    Vmax,
-    Map,
+    Study(StudyKind),
     Modes,
-    Placement,
 }
 
 impl Tab {
-    pub const ALL: [Tab; 7] = [
-        Tab::Live,
-        Tab::Bifurcation,
-        Tab::Loci,
-        Tab::Vmax,
-        Tab::Map,
-        Tab::Modes,
-        Tab::Placement,
-    ];
+    pub const ALL: [Tab; StudyKind::ALL.len() + 2] = {
+        let mut all = [Tab::Live; StudyKind::ALL.len() + 2];
+        let mut i = 0;
+        while i < StudyKind::ALL.len() {
+            all[i + 1] = Tab::Study(StudyKind::ALL[i]);
+            i += 1;
+        }
+        all[StudyKind::ALL.len() + 1] = Tab::Modes;
+        all
+    };
 
     pub fn label(self) -> &'static str {
         match self {
             Tab::Live => "Live",
-            Tab::Bifurcation => "Bifurcation",
-            Tab::Loci => "Root loci",
-            Tab::Vmax => "lambda_max vs V_max",
-            Tab::Map => "lambda_max map",
+            Tab::Study(kind) => kind.title(),
             Tab::Modes => "Mode shapes",
-            Tab::Placement => "Placement",
+        }
+    }
+
+    /// The study the tab shows, if it shows one.
+    pub fn study_kind(self) -> Option<StudyKind> {
+        match self {
+            Tab::Study(kind) => Some(kind),
+            Tab::Live | Tab::Modes => None,
         }
     }
 
     pub fn slot(self) -> Option<Slot> {
-        match self {
-            Tab::Bifurcation => Some(Slot::Bifurcation),
-            Tab::Loci => Some(Slot::Loci),
-            Tab::Vmax => Some(Slot::Vmax),
-            Tab::Map => Some(Slot::Map),
-            Tab::Placement => Some(Slot::Placement),
-            Tab::Live | Tab::Modes => None,
-        }
+        self.study_kind().map(Slot::Study)
     }
 
     /// The tab whose stem this is.
@@ -60,12 +56,8 @@ impl Tab {
     pub fn stem(self) -> &'static str {
         match self {
             Tab::Live => "live",
-            Tab::Bifurcation => "bifurcation",
-            Tab::Loci => "loci",
-            Tab::Vmax => "vmax",
-            Tab::Map => "map",
+            Tab::Study(kind) => kind.name(),
             Tab::Modes => "modes",
-            Tab::Placement => "placement",
         }
     }
 }

@@ -13,9 +13,7 @@ use eframe::egui;
 use super::jobs::{JobState, Slot};
 use super::PanelApp;
 use panel_flutter_core::case::{Case, ControllerKind};
-use panel_flutter_core::explorer::{
-    BifurcationSpec, LociSpec, MapSpec, PlacementSpec, Study, StudyResult, VmaxSpec,
-};
+use panel_flutter_core::explorer::{MapSpec, Study, StudyKind, StudyResult, StudySpecs};
 use views::{LociOptions, Pick};
 
 pub use panel_flutter_live::Tab;
@@ -26,16 +24,14 @@ type PendingExport = std::sync::Arc<std::sync::Mutex<Option<(String, egui::Color
 /// The explorer's settings and transient state (not saved between sessions).
 pub struct ExplorerState {
     pub tab: Tab,
-    pub bifurcation: BifurcationSpec,
-    pub loci: LociSpec,
-    pub vmax: VmaxSpec,
-    pub map: MapSpec,
-    pub placement: PlacementSpec,
+    /// Each study's settings, applied at its next Run.
+    pub specs: StudySpecs,
     pub loci_options: LociOptions,
     /// The mode animated in the 3-D view (Modes tab), index into the basis.
     pub animated_mode: Option<usize>,
-    /// The case (TOML) each slot's job ran on: a result on another case is marked stale.
-    job_cases: std::collections::HashMap<Slot, String>,
+    /// The case each slot's job ran on (without the live lambda, which every study sweeps or
+    /// searches): a result on another case is marked stale.
+    job_cases: std::collections::HashMap<Slot, Case>,
     pub(crate) drag: placement::DragState,
     /// Where the current view's plot lies on screen (for its PNG export).
     view_rect: Option<egui::Rect>,
@@ -46,11 +42,7 @@ impl Default for ExplorerState {
     fn default() -> Self {
         ExplorerState {
             tab: Tab::Live,
-            bifurcation: BifurcationSpec::default(),
-            loci: LociSpec::default(),
-            vmax: VmaxSpec::default(),
-            map: MapSpec::default(),
-            placement: PlacementSpec::default(),
+            specs: StudySpecs::default(),
             loci_options: LociOptions::default(),
             animated_mode: None,
             job_cases: Default::default(),
@@ -82,14 +74,7 @@ impl ExplorerState {
 
     /// The study a tab runs, with its current settings.
     pub fn study(&self, tab: Tab) -> Option<Study> {
-        Some(match tab {
-            Tab::Bifurcation => Study::Bifurcation(self.bifurcation.clone()),
-            Tab::Loci => Study::Loci(self.loci.clone()),
-            Tab::Vmax => Study::Vmax(self.vmax.clone()),
-            Tab::Map => Study::Map(self.map.clone()),
-            Tab::Placement => Study::Placement(self.placement.clone()),
-            Tab::Live | Tab::Modes => return None,
-        })
+        tab.study_kind().map(|kind| self.specs.study(kind))
     }
 }
 
@@ -137,32 +122,11 @@ impl PanelApp {
             );
             return;
         };
-        let tab = match study {
-            Study::Bifurcation(s) => {
-                self.explorer.bifurcation = s.clone();
-                Tab::Bifurcation
-            }
-            Study::Loci(s) => {
-                self.explorer.loci = s.clone();
-                Tab::Loci
-            }
-            Study::Vmax(s) => {
-                self.explorer.vmax = s.clone();
-                Tab::Vmax
-            }
-            Study::Map(s) => {
-                self.explorer.map = s.clone();
-                Tab::Map
-            }
-            Study::Placement(s) => {
-                self.explorer.placement = s.clone();
-                Tab::Placement
-            }
-            Study::LambdaMax { .. } => {
-                self.notice(format!("{name}: a lambda_max readout, not a view"), true);
-                return;
-            }
+        let Some(kind) = self.explorer.specs.set(study) else {
+            self.notice(format!("{name}: a lambda_max readout, not a view"), true);
+            return;
         };
+        let tab = Tab::Study(kind);
         let mut case = file.spec.case.clone();
         case.control.controller = ControllerKind::None;
         let mut controls = self.settings.controller.clone();
@@ -266,10 +230,10 @@ impl PanelApp {
 
 /// What a study's result depends on: the case without the live lambda (every study sweeps
 /// lambda or searches it).
-fn study_key(case: &Case) -> String {
+fn study_key(case: &Case) -> Case {
     let mut c = case.clone();
     c.aero.lambda = 0.0;
-    c.to_toml().unwrap_or_default()
+    c
 }
 
 /// The explorer's central area: the view on the left, the live panel on the right.
@@ -342,7 +306,7 @@ fn view_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, height: f32) {
     settings_ui(ui, app, tab);
     let job = app.jobs.get(slot).cloned();
     job_bar(ui, app, tab, slot, job.as_ref());
-    if tab == Tab::Placement {
+    if tab == Tab::Study(StudyKind::Placement) {
         placement::placement_ui(ui, app, job.as_ref());
         return;
     }
@@ -447,10 +411,11 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
 /// Each view's settings (the study's grid), applied at the next Run.
 fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
     let case_ca = app.settings.case.aero.ca;
+    let Some(kind) = tab.study_kind() else { return };
     let e = &mut app.explorer;
-    ui.horizontal_wrapped(|ui| match tab {
-        Tab::Bifurcation => {
-            let s = &mut e.bifurcation;
+    ui.horizontal_wrapped(|ui| match kind {
+        StudyKind::Bifurcation => {
+            let s = &mut e.specs.bifurcation;
             lambda_grid_ui(
                 ui,
                 [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
@@ -460,8 +425,8 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
             ui.add(egui::DragValue::new(&mut s.duration_tau).range(20.0..=2000.0));
             ui.checkbox(&mut s.intervals, "suppressible intervals");
         }
-        Tab::Loci => {
-            let s = &mut e.loci;
+        StudyKind::Loci => {
+            let s = &mut e.specs.loci;
             lambda_grid_ui(
                 ui,
                 [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
@@ -496,10 +461,11 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
             ui.radio_value(&mut o.complex_plane, false, "V-g");
             ui.radio_value(&mut o.complex_plane, true, "complex plane");
         }
-        Tab::Vmax => {
+        StudyKind::Vmax => {
             ui.label("V_max (V):");
             ui.label(
-                e.vmax
+                e.specs
+                    .vmax
                     .v_max
                     .iter()
                     .map(|v| format!("{v:.0}"))
@@ -507,19 +473,19 @@ fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
                     .join(", "),
             );
         }
-        Tab::Map => {
-            controller_choice_ui(ui, &mut e.map.controller);
-            let mut n = e.map.v_max.len();
+        StudyKind::Map => {
+            let map = &mut e.specs.map;
+            controller_choice_ui(ui, &mut map.controller);
+            let mut n = map.v_max.len();
             ui.label("cells per side");
             if ui.add(egui::DragValue::new(&mut n).range(2..=9)).changed() {
-                e.map = MapSpec::with_cells_per_side(e.map.controller, n);
+                *map = MapSpec::with_cells_per_side(map.controller, n);
             }
             ui.label("(coarse cells first; a click on a cell sets the live V_max and T0)");
         }
-        Tab::Placement => {
-            controller_choice_ui(ui, &mut e.placement.controller);
+        StudyKind::Placement => {
+            controller_choice_ui(ui, &mut e.specs.placement.controller);
         }
-        Tab::Live | Tab::Modes => {}
     });
 }
 

@@ -8,7 +8,7 @@ use eframe::egui;
 use super::{PanelApp, Tab};
 use crate::jobs::JobState;
 use panel_flutter_core::case::{Case, Patch};
-use panel_flutter_core::explorer::StudyResult;
+use panel_flutter_core::explorer::{StudyKind, StudyResult};
 
 /// A drag in progress: which patch, and whether the handle (resize) or the body (move).
 #[derive(Debug, Clone, Default)]
@@ -180,8 +180,8 @@ pub fn placement_ui(ui: &mut egui::Ui, app: &mut PanelApp, job: Option<&JobState
             .map_or("-".into(), |v| format!("{v:.2}")),
         info.and_then(|i| i.1)
             .map_or("-".into(), |v| format!("{v:.1}")),
-        super::views::controller_label(app.explorer.placement.controller),
-        app.lambda_max_of(app.explorer.placement.controller)
+        super::views::controller_label(app.explorer.specs.placement.controller),
+        app.lambda_max_of(app.explorer.specs.placement.controller)
             .and_then(|r| r.as_ref().ok())
             .map_or("-".into(), |b| format!("{:.0}", b[0]))
     ));
@@ -198,7 +198,7 @@ pub fn placement_ui(ui: &mut egui::Ui, app: &mut PanelApp, job: Option<&JobState
     app.explorer.drag = drag;
     if let Some((i, patch)) = released {
         app.settings.case.pzt.patches[i] = patch.clone();
-        app.explorer.placement.patch = i;
+        app.explorer.specs.placement.patch = i;
         app.notice(
             format!(
                 "patch {} moved to x {:.0}-{:.0} mm, y {:.0}-{:.0} mm: rebuilding",
@@ -211,7 +211,7 @@ pub fn placement_ui(ui: &mut egui::Ui, app: &mut PanelApp, job: Option<&JobState
             false,
         );
         app.rebuild();
-        app.start_study(Tab::Placement);
+        app.start_study(Tab::Study(StudyKind::Placement));
     }
     if let Some(StudyResult::Placement(p)) = job.and_then(|j| j.result.as_ref()) {
         super::views::placement_table(ui, p);
