@@ -171,6 +171,16 @@ impl BuiltCase {
     pub fn is_model_of(&self, case: &Case) -> bool {
         self.spec == case.model_spec()
     }
+
+    /// `case` may run on this model: it describes the same model, at any operating point
+    /// (lambda, T0), with any controller and simulation settings. Every function that takes a
+    /// built model beside a case meets this check through `experiment::simulation_for`.
+    pub fn check_case(&self, case: &Case) -> Result<()> {
+        match self.spec.differing_section(&case.model_spec()) {
+            Some(section) => Err(PanelError::ModelMismatch { section }),
+            None => Ok(()),
+        }
+    }
 }
 
 pub fn analyze(built: &BuiltCase) -> Result<AnalysisReport> {

@@ -641,6 +641,38 @@ pub struct ModelSpec {
     pub design_basis: (ModeSelection, usize),
 }
 
+impl ModelSpec {
+    /// The first case section in which `other` describes another model than this one, leaving
+    /// `basis_t0` aside: the T0 a coalescence basis was chosen at is the model's, while a run
+    /// on it may sit at another T0 (the lambda_max map's rows do). None: the same model.
+    pub fn differing_section(&self, other: &ModelSpec) -> Option<&'static str> {
+        let sections = [
+            ("plate", self.plate == other.plate),
+            ("plies", self.plies == other.plies),
+            ("materials", self.materials == other.materials),
+            ("pzt", self.pzt == other.pzt),
+            ("boundary", self.boundary == other.boundary),
+            ("aero.ca", self.ca == other.ca),
+            (
+                "thermal.distribution",
+                self.temperature_shape == other.temperature_shape,
+            ),
+            ("mesh", self.mesh == other.mesh),
+            ("modes", self.modes == other.modes),
+            ("observation", self.observation == other.observation),
+            ("sensors", self.sensors == other.sensors),
+            (
+                "control.design_basis",
+                self.design_basis == other.design_basis,
+            ),
+        ];
+        sections
+            .into_iter()
+            .find(|(_, same)| !same)
+            .map(|(section, _)| section)
+    }
+}
+
 pub const PRESET_NAMES: [&str; 4] = ["paper", "paper-note-basis", "paper-6ch", "isotropic-square"];
 
 /// Modes of the default panel's basis (coalescence selection); see [`Case::paper`].

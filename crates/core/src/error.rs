@@ -42,6 +42,11 @@ pub enum PanelError {
     #[error("study: {0}")]
     Study(String),
 
+    /// A case given beside a model built from another one (a front end that did not rebuild,
+    /// or an internal misuse): which section of the case differs.
+    #[error("the case does not describe the built model: its `{section}` differs (rebuild the model from the case)")]
+    ModelMismatch { section: &'static str },
+
     /// A background study was stopped by its user.
     #[error("cancelled")]
     Cancelled,

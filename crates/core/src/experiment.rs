@@ -141,6 +141,7 @@ impl RunOptions {
 /// Builds the simulation of a case, with its controller installed (it acts from tau = 0 in
 /// `run` unless a switch-on time is given).
 pub fn simulation_for(built: &BuiltCase, case: &Case) -> Result<Simulation> {
+    built.check_case(case)?;
     let mut sim = Simulation::with_design_model(
         built.modal.clone(),
         built.design.as_ref(),
@@ -1261,6 +1262,41 @@ mod tests {
         assert!(
             (peak - crest).abs() < 3e-5 * crest,
             "peak {peak}, crest {crest}"
+        );
+    }
+
+    /// A case runs on a built model when only its operating point, controller and simulation
+    /// settings differ (T0 too, where the basis was chosen at another T0); another mesh, modes
+    /// or sensor is another model, and the error names the section.
+    #[test]
+    fn a_case_of_another_model_is_refused_by_name() {
+        let case = Case::paper();
+        let built = BuiltCase::build(&case).unwrap();
+        let mut run = case.clone();
+        run.aero.lambda = 700.0;
+        run.thermal.t0 = 5.0;
+        run.control.controller = crate::case::ControllerKind::Lqr;
+        run.simulation.dt_tau = 1e-3;
+        assert!(simulation_for(&built, &run).is_ok());
+        let refused = |change: &dyn Fn(&mut Case)| {
+            let mut other = case.clone();
+            change(&mut other);
+            match simulation_for(&built, &other) {
+                Err(PanelError::ModelMismatch { section }) => section,
+                Err(e) => panic!("another error: {e}"),
+                Ok(_) => panic!("accepted"),
+            }
+        };
+        assert_eq!(refused(&|c| c.mesh.nx = 8), "mesh");
+        assert_eq!(refused(&|c| c.modes.count = 6), "modes");
+        assert_eq!(refused(&|c| c.aero.ca = 0.0), "aero.ca");
+        assert_eq!(
+            refused(&|c| c.sensors.push(crate::case::Sensor::Displacement {
+                x_over_a: 0.75,
+                y_over_b: 0.5,
+                noise: 1e-3,
+            })),
+            "sensors"
         );
     }
 }
