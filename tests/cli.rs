@@ -1556,6 +1556,26 @@ fn study_shards_merge_into_the_unsharded_run() {
         &["map-1.json", "study merge"],
     );
 
+    // Every study of the core's list is a view of `study run` and of `render`, by its name.
+    let (_, render_help, _) = panel(&["render", "--help"]);
+    let render_views = render_help
+        .split("[possible values: ")
+        .nth(1)
+        .and_then(|rest| rest.split(']').next())
+        .unwrap_or_default()
+        .split(", ")
+        .collect::<Vec<_>>();
+    for kind in panel_flutter_core::explorer::StudyKind::ALL {
+        let name = kind.name();
+        let (ok, out, err) = panel(&["study", "run", "--view", name, "--dry-run", "--count-only"]);
+        assert!(ok, "study run --view {name}: {err}");
+        assert!(out.starts_with(&format!("{name} study ")), "{out}");
+        assert!(
+            render_views.contains(&name),
+            "render --view: {render_views:?}"
+        );
+    }
+
     // The controller named by the flag, by --set and by a case file: one spec, one hash.
     let hash = |extra: &[&str]| {
         let mut args = vec![
