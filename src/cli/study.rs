@@ -36,6 +36,7 @@ impl StudyView {
             all[i] = StudyView::Explorer(StudyKind::ALL[i]);
             i += 1;
         }
+        all[StudyKind::ALL.len()] = StudyView::LambdaMax;
         all[StudyKind::ALL.len() + 1] = StudyView::Convergence;
         all
     };

@@ -411,7 +411,13 @@ impl PanelApp {
                     }
                 }
                 Message::LambdaMaxSearch { controller, case } => {
-                    let built = self.model.as_ref().map(|m| m.built.clone());
+                    // After a rebuild that failed, the model in hand is the previous case's:
+                    // the job then builds its own and reports the real error.
+                    let built = self
+                        .model
+                        .as_ref()
+                        .filter(|m| m.built.check_case(&case).is_ok())
+                        .map(|m| m.built.clone());
                     self.jobs.start(
                         panel_flutter_core::explorer::Study::LambdaMax { controller },
                         &case,

@@ -173,8 +173,10 @@ impl BuiltCase {
     }
 
     /// `case` may run on this model: it describes the same model, at any operating point
-    /// (lambda, T0), with any controller and simulation settings. Every function that takes a
-    /// built model beside a case meets this check through `experiment::simulation_for`.
+    /// (lambda, T0), with any controller and simulation settings. Checked where a built model
+    /// and a case meet: `experiment::simulation_for` (every simulation), the lambda_max scans
+    /// (`lambda_max_range`) and the explorer's studies (`StudyPlan::new`), so that a misuse is
+    /// one error, not a note on every point of a study.
     pub fn check_case(&self, case: &Case) -> Result<()> {
         match self.spec.differing_section(&case.model_spec()) {
             Some(section) => Err(PanelError::ModelMismatch { section }),

@@ -646,25 +646,38 @@ impl ModelSpec {
     /// `basis_t0` aside: the T0 a coalescence basis was chosen at is the model's, while a run
     /// on it may sit at another T0 (the lambda_max map's rows do). None: the same model.
     pub fn differing_section(&self, other: &ModelSpec) -> Option<&'static str> {
+        // Destructured, so that a field added to the model specification is compared here too.
+        let ModelSpec {
+            plate,
+            plies,
+            materials,
+            pzt,
+            boundary,
+            ca,
+            temperature_shape,
+            basis_t0: _,
+            mesh,
+            modes,
+            observation,
+            sensors,
+            design_basis,
+        } = self;
         let sections = [
-            ("plate", self.plate == other.plate),
-            ("plies", self.plies == other.plies),
-            ("materials", self.materials == other.materials),
-            ("pzt", self.pzt == other.pzt),
-            ("boundary", self.boundary == other.boundary),
-            ("aero.ca", self.ca == other.ca),
+            ("plate", *plate == other.plate),
+            ("plies", *plies == other.plies),
+            ("materials", *materials == other.materials),
+            ("pzt", *pzt == other.pzt),
+            ("boundary", *boundary == other.boundary),
+            ("aero.ca", *ca == other.ca),
             (
                 "thermal.distribution",
-                self.temperature_shape == other.temperature_shape,
+                *temperature_shape == other.temperature_shape,
             ),
-            ("mesh", self.mesh == other.mesh),
-            ("modes", self.modes == other.modes),
-            ("observation", self.observation == other.observation),
-            ("sensors", self.sensors == other.sensors),
-            (
-                "control.design_basis",
-                self.design_basis == other.design_basis,
-            ),
+            ("mesh", *mesh == other.mesh),
+            ("modes", *modes == other.modes),
+            ("observation", *observation == other.observation),
+            ("sensors", *sensors == other.sensors),
+            ("control.design_basis", *design_basis == other.design_basis),
         ];
         sections
             .into_iter()

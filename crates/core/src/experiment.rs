@@ -985,6 +985,7 @@ pub fn lambda_max_range(
     case: &Case,
     options: &LambdaMaxOptions,
 ) -> Result<(f64, ScanRange)> {
+    built.check_case(case)?;
     if case.control.controller == crate::case::ControllerKind::None {
         return Err(PanelError::field(
             "control.controller",
@@ -1288,6 +1289,18 @@ mod tests {
             }
         };
         assert_eq!(refused(&|c| c.mesh.nx = 8), "mesh");
+        // The scans and the explorer's studies refuse it once, up front.
+        let mut coarse = run.clone();
+        coarse.mesh.nx = 8;
+        assert!(matches!(
+            lambda_max_range(&built, &coarse, &LambdaMaxOptions::default()),
+            Err(PanelError::ModelMismatch { section: "mesh" })
+        ));
+        let loci = crate::explorer::Study::Loci(crate::explorer::LociSpec::default());
+        assert!(matches!(
+            crate::explorer::StudyPlan::new(&built, &coarse, &loci),
+            Err(PanelError::ModelMismatch { section: "mesh" })
+        ));
         assert_eq!(refused(&|c| c.modes.count = 6), "modes");
         assert_eq!(refused(&|c| c.aero.ca = 0.0), "aero.ca");
         assert_eq!(

@@ -231,12 +231,11 @@ pub enum Slot {
 
 impl Slot {
     pub fn of(study: &Study) -> Slot {
-        match study {
-            Study::LambdaMax { controller } => Slot::LambdaMax(*controller),
-            // Every study but the readout has a kind: the default arm is never taken.
-            _ => study
-                .kind()
-                .map_or(Slot::LambdaMax(ControllerKind::None), Slot::Study),
+        match (study.kind(), study) {
+            (Some(kind), _) => Slot::Study(kind),
+            (None, Study::LambdaMax { controller }) => Slot::LambdaMax(*controller),
+            // Every study but the readout has a kind: this arm is never taken.
+            (None, _) => Slot::LambdaMax(ControllerKind::None),
         }
     }
 }

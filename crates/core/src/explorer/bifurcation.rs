@@ -113,9 +113,7 @@ impl BifurcationDiagram {
             })
             .collect()
     }
-}
 
-impl BifurcationDiagram {
     /// The diagram as CSV: a row per point of each sweep, the intervals as comments.
     pub fn to_csv(&self) -> String {
         let mut out = String::new();

@@ -85,9 +85,7 @@ impl Loci {
             .find(|&k| set.roots.iter().any(|b| b[k][0] > 1e-9))
             .map(|k| self.lambdas[k])
     }
-}
 
-impl Loci {
     /// The loci as CSV: a row per root of each loop and branch at each lambda.
     pub fn to_csv(&self) -> String {
         let mut out = String::new();

@@ -78,9 +78,7 @@ impl LambdaMaxMap {
             .min_by_key(|&(r, c, _)| r.abs_diff(row).pow(2) + c.abs_diff(column).pow(2))
             .map(|(_, _, c)| c)
     }
-}
 
-impl LambdaMaxMap {
     /// The map as CSV: a row per computed cell.
     pub fn to_csv(&self) -> String {
         let mut out = String::new();

@@ -410,8 +410,10 @@ macro_rules! each_study {
 }
 
 impl<'a> StudyPlan<'a> {
-    /// Checks the study's settings and lays out its units.
+    /// Checks the study's settings (and that `case` describes `built`'s model) and lays out
+    /// its units.
     pub fn new(built: &'a BuiltCase, case: &'a Case, study: &'a Study) -> Result<StudyPlan<'a>> {
+        built.check_case(case)?;
         fn planned<S: ExplorerStudy>(
             spec: &S,
             built: &BuiltCase,

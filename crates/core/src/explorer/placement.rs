@@ -74,9 +74,7 @@ impl Placement {
             format!("no one-element move raises lambda_max above {base:.0} by more than 1 %")
         })
     }
-}
 
-impl Placement {
     /// The candidates as CSV: a row per patch.
     pub fn to_csv(&self) -> String {
         let mut out = String::new();
@@ -118,6 +116,7 @@ impl ExplorerStudy for PlacementSpec {
         };
         let mut candidates = vec![("current".to_string(), patch.clone())];
         candidates.extend(placement_moves(case, &patch));
+        // No lambda_cr of the base case: each candidate is its own model, with its own.
         Ok((None, PlacementLayout { candidates }))
     }
 
