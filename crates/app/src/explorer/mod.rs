@@ -320,16 +320,8 @@ fn view_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, height: f32) {
     let live = Some(app.settings.case.aero.lambda);
     let plot_h = (height - 150.0).max(150.0);
     let before = ui.cursor().min;
-    let pick = match &result {
-        StudyResult::Bifurcation(d) => views::bifurcation_plot(ui, d, live, plot_h),
-        StudyResult::Loci(l) => {
-            let options = app.explorer.loci_options;
-            views::loci_plots(ui, l, &options, live, plot_h)
-        }
-        StudyResult::Vmax(v) => views::vmax_plot(ui, v, plot_h),
-        StudyResult::Map(m) => views::map_plot(ui, m, plot_h),
-        _ => None,
-    };
+    let options = app.explorer.loci_options;
+    let pick = views::result_view(ui, &result, &options, live, plot_h);
     let after = ui.min_rect().max;
     app.explorer.view_rect = Some(egui::Rect::from_min_max(before, after));
     if let Some(p) = pick {

@@ -24,33 +24,8 @@ pub fn render_result(
     let headless = Headless::new()?;
     let ppp = pixels_per_point(width);
     let plot_h = height as f32 / ppp - 70.0;
-    ui_image(&headless, width, height, ppp, |ui| match result {
-        StudyResult::Bifurcation(d) => {
-            views::bifurcation_plot(ui, d, live_lambda, plot_h);
-        }
-        StudyResult::Loci(l) => {
-            views::loci_plots(ui, l, loci, live_lambda, plot_h);
-        }
-        StudyResult::Vmax(v) => {
-            views::vmax_plot(ui, v, plot_h);
-        }
-        StudyResult::Map(m) => {
-            views::map_plot(ui, m, plot_h);
-        }
-        StudyResult::Placement(p) => views::placement_table(ui, p),
-        StudyResult::LambdaMax {
-            controller,
-            bracket,
-        } => {
-            ui.label(format!(
-                "lambda_max of {}: {}",
-                views::controller_label(*controller),
-                match bracket {
-                    Ok([lo, hi]) => format!("[{lo:.1}, {hi:.1}]"),
-                    Err(e) => e.clone(),
-                }
-            ));
-        }
+    ui_image(&headless, width, height, ppp, |ui| {
+        views::result_view(ui, result, loci, live_lambda, plot_h);
     })
 }
 

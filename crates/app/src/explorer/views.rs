@@ -8,8 +8,44 @@ use egui_plot::{
 
 use panel_flutter_core::case::ControllerKind;
 use panel_flutter_core::explorer::{
-    damping_ratio, BifurcationDiagram, Direction, LambdaMaxMap, Loci, Placement, VmaxCurves,
+    damping_ratio, BifurcationDiagram, Direction, LambdaMaxMap, Loci, Placement, StudyResult,
+    VmaxCurves,
 };
+
+/// A study's result drawn as its view, the same in the app's tab and offscreen (`render
+/// --view`); a click on the plot comes back as a pick. `height` is the plot's, in points.
+pub fn result_view(
+    ui: &mut egui::Ui,
+    result: &StudyResult,
+    loci: &LociOptions,
+    live_lambda: Option<f64>,
+    height: f32,
+) -> Option<Pick> {
+    match result {
+        StudyResult::Bifurcation(d) => bifurcation_plot(ui, d, live_lambda, height),
+        StudyResult::Loci(l) => loci_plots(ui, l, loci, live_lambda, height),
+        StudyResult::Vmax(v) => vmax_plot(ui, v, height),
+        StudyResult::Map(m) => map_plot(ui, m, height),
+        StudyResult::Placement(p) => {
+            placement_table(ui, p);
+            None
+        }
+        StudyResult::LambdaMax {
+            controller,
+            bracket,
+        } => {
+            ui.label(format!(
+                "lambda_max of {}: {}",
+                controller_label(*controller),
+                match bracket {
+                    Ok([lo, hi]) => format!("[{lo:.1}, {hi:.1}]"),
+                    Err(e) => e.clone(),
+                }
+            ));
+            None
+        }
+    }
+}
 
 /// What a click on a plot asks of the live simulation.
 #[derive(Debug, Clone, Copy, PartialEq)]
