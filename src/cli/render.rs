@@ -195,7 +195,10 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
         );
     }
     if csv.is_some() {
-        bail!("--csv: only the explorer views (--view bifurcation, loci, vmax, map, placement, modes) write a CSV");
+        bail!(
+            "--csv: only the explorer views (--view {}, modes) write a CSV",
+            StudyKind::ALL.map(StudyKind::name).join(", ")
+        );
     }
     if let Some((flag, _)) = explorer_flags.iter().find(|(_, given)| *given) {
         bail!("{flag}: applies to the explorer views (--view bifurcation, loci, vmax, map), not to --view panel");

@@ -115,8 +115,9 @@ impl PanelApp {
         else {
             self.notice(
                 format!(
-                    "{name}: a {} study, which the explorer does not draw (it shows bifurcation, loci, vmax, map and placement)",
-                    file.spec.view_name()
+                    "{name}: a {} study, which the explorer does not draw (it shows {})",
+                    file.spec.view_name(),
+                    StudyKind::ALL.map(StudyKind::name).join(", ")
                 ),
                 true,
             );
@@ -135,9 +136,9 @@ impl PanelApp {
         controls.v_max = case.v_max();
         controls.omega_n_scale = 1.0;
         self.apply_controller_settings(controls);
-        if let Some(slot) = tab.slot() {
-            self.explorer.job_cases.insert(slot, study_key(&case));
-        }
+        self.explorer
+            .job_cases
+            .insert(Slot::Study(kind), study_key(case.clone()));
         self.pending_t0 = Some(case.thermal.t0);
         self.settings.case = case;
         self.jobs.insert_finished(study.clone(), result, name);
@@ -165,7 +166,9 @@ impl PanelApp {
             .as_ref()
             .filter(|m| m.built.is_model_of(&case))
             .map(|m| m.built.clone());
-        self.explorer.job_cases.insert(slot, study_key(&case));
+        self.explorer
+            .job_cases
+            .insert(slot, study_key(case.clone()));
         self.jobs.start(study, &case, built);
     }
 
@@ -230,10 +233,9 @@ impl PanelApp {
 
 /// What a study's result depends on: the case without the live lambda (every study sweeps
 /// lambda or searches it).
-fn study_key(case: &Case) -> Case {
-    let mut c = case.clone();
-    c.aero.lambda = 0.0;
-    c
+fn study_key(mut case: Case) -> Case {
+    case.aero.lambda = 0.0;
+    case
 }
 
 /// The explorer's central area: the view on the left, the live panel on the right.
@@ -380,7 +382,7 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
                 (Some(e), false, None) => format!("{e} after {seconds:.1} s"),
                 (None, false, None) => format!("done in {seconds:.1} s"),
             });
-            let current = study_key(&app.study_case());
+            let current = study_key(app.study_case());
             if app.explorer.job_cases.get(&slot) != Some(&current) {
                 ui.colored_label(
                     egui::Color32::from_rgb(190, 100, 0),
