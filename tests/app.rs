@@ -311,7 +311,7 @@ fn the_worker_handles_every_command_keeps_up_and_reports_divergence() {
     let mut at_802 = Case::paper();
     at_802.aero.lambda = 802.0;
     let built = BuiltCase::build(&at_802).unwrap();
-    let sim = simulation_for(&built, &at_802).unwrap();
+    let sim = simulation_for(&built, &at_802.run_spec()).unwrap();
     let one_step_s = sim.dt() / (0.005 * built.model.omega0);
     assert!(
         lag < one_step_s,
@@ -376,7 +376,7 @@ fn entity_counts(path: &std::path::Path) -> std::collections::BTreeMap<String, u
 fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     let case = Case::paper();
     let built = BuiltCase::build(&case).unwrap();
-    let mut sim = simulation_for(&built, &case).unwrap();
+    let mut sim = simulation_for(&built, &case.run_spec()).unwrap();
     let (rows, _) = run(
         &mut sim,
         &RunOptions {
@@ -413,7 +413,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
     let built = BuiltCase::build(&case).unwrap();
     let mut case = case;
     case.control.controller = ControllerKind::Lqr;
-    let mut sim = simulation_for(&built, &case).unwrap();
+    let mut sim = simulation_for(&built, &case.run_spec()).unwrap();
     let (rows, _) = run(&mut sim, &RunOptions::new(1.0), |_| {}).unwrap();
     let path = scratch("six.rrd");
     panel_flutter_record::record_run(&built, &rows, &path, ControllerKind::Lqr, None).unwrap();

@@ -76,8 +76,12 @@ pub(super) fn run_lambda_max(args: LambdaMaxArgs) -> Result<()> {
         ));
         bar.tick();
     };
-    let mut result =
-        experiment::lambda_max(&built, &case, &options, &RunControl::reporting(&report))?;
+    let mut result = experiment::lambda_max(
+        &built,
+        &case.run_spec(),
+        &options,
+        &RunControl::reporting(&report),
+    )?;
     bar.finish_and_clear();
     result
         .warnings
@@ -229,7 +233,7 @@ pub(super) fn run_simulate(args: SimulateArgs) -> Result<()> {
         bail!("--switch-on-tau needs a controller (--controller lqr or fl)");
     }
     let built = BuiltCase::build(&case)?;
-    let mut sim = experiment::simulation_for(&built, &case)?;
+    let mut sim = experiment::simulation_for(&built, &case.run_spec())?;
     warn_if_slow(&sim, duration_tau);
     let omega0 = built.model.omega0;
     let expected_rows = (duration_tau / sim.dt() / csv_every.max(1) as f64) as usize + 1;
@@ -495,7 +499,7 @@ pub(super) fn run_attractor(args: AttractorArgs) -> Result<()> {
     };
     let rows = characterise_each(
         &built,
-        &case,
+        &case.run_spec(),
         &lambdas,
         &options,
         &RunControl::reporting(&report),

@@ -205,7 +205,7 @@ pub(super) fn run_render(args: RenderArgs) -> Result<()> {
     }
     let case = case.resolve_with_controller(controller.as_deref())?;
     let built = BuiltCase::build(&case)?;
-    let mut sim = experiment::simulation_for(&built, &case)?;
+    let mut sim = experiment::simulation_for(&built, &case.run_spec())?;
     if case.control.controller != ControllerKind::None {
         sim.switch_controller(true);
     }

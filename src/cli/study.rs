@@ -460,7 +460,8 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
         }
         (StudyJob::LambdaMax { scan }, Some(built)) => {
             let options = scan.options();
-            let (_, range) = experiment::lambda_max_range(built, case, &options)?;
+            let run = case.run_spec();
+            let (_, range) = experiment::lambda_max_range(built, &run, &options)?;
             // The middle of this shard's block: a trial there, its neighbour after it, and the
             // bisection between them when they differ. A trial that is decided early (far
             // above lambda_max) is cheaper than one near it, so the middle is a fair sample.
@@ -470,7 +471,7 @@ fn dry_run(spec: &StudySpec, shard: Shard, calibrate: bool) -> Result<()> {
             let t = std::time::Instant::now();
             let block = experiment::lambda_max_block(
                 built,
-                case,
+                &run,
                 &options,
                 mid..mid + 1,
                 &RunControl::silent(),

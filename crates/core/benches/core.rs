@@ -70,6 +70,7 @@ fn integrate(c: &mut Criterion) {
         let mut case = Case::paper_note_basis();
         case.simulation.integrator = integrator;
         let built = BuiltCase::build(&case).expect("build");
+        let run = case.run_spec();
         // Settle into the limit cycle first (setup, not timed), then time one second of
         // physical time from there.
         let one_second_tau = built.model.omega0;
@@ -78,7 +79,7 @@ fn integrate(c: &mut Criterion) {
             |b| {
                 b.iter_batched(
                     || {
-                        let mut sim = simulation_for(&built, &case).expect("sim");
+                        let mut sim = simulation_for(&built, &run).expect("sim");
                         sim.advance_to(60.0).expect("settle");
                         sim
                     },
@@ -98,11 +99,12 @@ fn integrate(c: &mut Criterion) {
             c
         };
         let built_iso = BuiltCase::build(&iso).expect("build");
+        let run_iso = iso.run_spec();
         group.bench_function(
             format!("isotropic square, lambda 800, tau 0..100, {integrator:?}"),
             |b| {
                 b.iter(|| {
-                    let mut sim = simulation_for(&built_iso, &iso).expect("sim");
+                    let mut sim = simulation_for(&built_iso, &run_iso).expect("sim");
                     sim.advance_to(100.0).expect("run");
                     black_box(sim.w_over_h())
                 })
@@ -119,6 +121,7 @@ fn lambda_max_search(c: &mut Criterion) {
         let mut case = Case::paper_note_basis();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
+        let run = case.run_spec();
         // The full-interval scan of `lambda-max`: lambda_cr to 1500 at 1 % of lambda_cr.
         let options = panel_flutter_core::experiment::LambdaMaxOptions::default();
         group.bench_function(
@@ -128,7 +131,7 @@ fn lambda_max_search(c: &mut Criterion) {
                     black_box(
                         panel_flutter_core::experiment::lambda_max(
                             &built,
-                            &case,
+                            &run,
                             &options,
                             &panel_flutter_core::run_control::RunControl::silent(),
                         )
@@ -150,13 +153,14 @@ fn lambda_max_search(c: &mut Criterion) {
         case.modes.selection = selection;
         case.modes.count = count;
         let built = BuiltCase::build(&case).expect("build");
+        let run = case.run_spec();
         group.bench_function(
             format!("one lambda-max trial at lambda 600, LQR, {count} {selection:?} modes"),
             |b| {
                 b.iter(|| {
                     black_box(
                         panel_flutter_core::experiment::note_experiment(
-                            &built, &case, 600.0, 1, false,
+                            &built, &run, 600.0, 1, false,
                         )
                         .expect("trial")
                         .suppressed_fraction,
@@ -177,11 +181,12 @@ fn suppressed_against_open_loop(c: &mut Criterion) {
         let mut case = Case::paper_note_basis();
         case.control.controller = kind;
         let built = BuiltCase::build(&case).expect("build");
+        let run = case.run_spec();
         group.bench_function(
             format!("1000 tau at lambda 900, {kind:?} from the start"),
             |b| {
                 b.iter(|| {
-                    let mut sim = simulation_for(&built, &case).expect("sim");
+                    let mut sim = simulation_for(&built, &run).expect("sim");
                     sim.switch_controller(true);
                     sim.advance_to(1000.0).expect("run");
                     black_box(sim.w_over_h())

@@ -21,7 +21,7 @@
 use serde::Serialize;
 
 use crate::analysis::BuiltCase;
-use crate::case::{Case, ControllerKind, IntegratorKind};
+use crate::case::{ControllerKind, IntegratorKind, RunSpec};
 use crate::error::{PanelError, Result};
 use crate::experiment::{simulation_for, LMAX_SETTLE_TAU, SETTLED_TOLERANCE};
 use crate::run_control::RunControl;
@@ -183,26 +183,24 @@ pub struct Attractor {
     pub diverged: Option<String>,
 }
 
-/// The motion of `case` at `lambda`: open loop, or closed by the case's controller after
-/// the open-loop transient.
+/// The motion of a run at `lambda`: open loop, or closed by the run's controller after the
+/// open-loop transient.
 pub fn characterise(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     lambda: f64,
     options: &AttractorOptions,
 ) -> Result<Attractor> {
     options.validate()?;
-    if case.simulation.integrator == IntegratorKind::Adaptive {
+    if run.simulation.integrator == IntegratorKind::Adaptive {
         return Err(PanelError::field(
             "simulation.integrator",
             "\"adaptive\"",
             "\"rk4\" or \"newmark\" for the Lyapunov exponent (the twin of an adaptive run takes other steps)",
         ));
     }
-    let mut at = case.clone();
-    at.aero.lambda = lambda;
-    let mut sim = simulation_for(built, &at)?;
-    let controller = at.control.controller.name().to_string();
+    let mut sim = simulation_for(built, &run.at_lambda(lambda))?;
+    let controller = run.control.controller.name().to_string();
     let diverged = |lambda: f64, reason: String| Attractor {
         lambda,
         controller: controller.clone(),
@@ -217,7 +215,7 @@ pub fn characterise(
         Err(PanelError::Diverged { reason, .. }) => return Ok(diverged(lambda, reason)),
         other => other?,
     }
-    if at.control.controller != ControllerKind::None {
+    if run.control.controller != ControllerKind::None {
         sim.switch_controller(true);
         match sim.advance_to(options.transient_tau + options.closed_loop_settle_tau) {
             Err(PanelError::Diverged { reason, .. }) => return Ok(diverged(lambda, reason)),
@@ -334,7 +332,7 @@ pub fn characterise(
 /// reported to `control`, which can stop the rest.
 pub fn characterise_each(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     lambdas: &[f64],
     options: &AttractorOptions,
     control: &RunControl<Attractor>,
@@ -342,7 +340,7 @@ pub fn characterise_each(
     options.validate()?;
     par_map(lambdas, &|&lambda| {
         control.check_cancelled()?;
-        let attractor = characterise(built, case, lambda, options)?;
+        let attractor = characterise(built, run, lambda, options)?;
         control.report(attractor.clone());
         Ok(attractor)
     })

@@ -686,6 +686,88 @@ impl ModelSpec {
     }
 }
 
+/// Where a built model is run: the operating point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatingPoint {
+    /// Nondimensional dynamic pressure lambda = rho_a V^2 a^3 / (beta D110).
+    pub lambda: f64,
+    /// Amplitude of the temperature rise T0, C (the shape is the model's).
+    pub t0: f64,
+}
+
+/// How the loop is closed on a built model: the case's `control` section without its design
+/// basis (which decides the built model: [`ModelSpec::design_basis`]), and the actuator's
+/// voltage limit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlSpec {
+    pub controller: ControllerKind,
+    /// LQR weight on V^2 (V in volts, tau units).
+    pub r: f64,
+    /// Damping ratio of the feedback-linearisation target dynamics.
+    pub zeta: f64,
+    /// FL target frequencies in units of omega0, one per design mode; empty: the open-loop ones.
+    pub omega_n: Vec<f64>,
+    /// Open-loop time (tau) before the controller is switched on.
+    pub switch_on_tau: f64,
+    /// 0: continuous control; above 0: sampled at this rate (Hz) with a zero-order hold.
+    pub sample_rate_hz: f64,
+    pub design_error: DesignError,
+    pub observer: ObserverKind,
+    /// Modal acceleration noise intensity the observers assume (tau units).
+    pub process_noise: f64,
+    /// The voltage limit V_max (V) the controllers saturate at.
+    pub v_max: f64,
+}
+
+impl ControlSpec {
+    /// The same control with another controller.
+    pub fn with_controller(&self, controller: ControllerKind) -> ControlSpec {
+        ControlSpec {
+            controller,
+            ..self.clone()
+        }
+    }
+}
+
+/// Everything a run on a built model needs besides the model: the operating point, the
+/// control and the simulation settings. It holds nothing of the model, so any run
+/// specification may run on any built model; together with a [`ModelSpec`] it is the case.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    pub point: OperatingPoint,
+    pub control: ControlSpec,
+    pub simulation: SimulationSettings,
+}
+
+impl RunSpec {
+    /// The same run at another lambda.
+    pub fn at_lambda(&self, lambda: f64) -> RunSpec {
+        let mut run = self.clone();
+        run.point.lambda = lambda;
+        run
+    }
+
+    /// The same run at another operating point.
+    pub fn at(&self, point: OperatingPoint) -> RunSpec {
+        RunSpec {
+            point,
+            ..self.clone()
+        }
+    }
+
+    /// The same run with another controller at another lambda.
+    pub fn with_controller_at(&self, controller: ControllerKind, lambda: f64) -> RunSpec {
+        RunSpec {
+            point: OperatingPoint {
+                lambda,
+                t0: self.point.t0,
+            },
+            control: self.control.with_controller(controller),
+            simulation: self.simulation.clone(),
+        }
+    }
+}
+
 pub const PRESET_NAMES: [&str; 4] = ["paper", "paper-note-basis", "paper-6ch", "isotropic-square"];
 
 /// Modes of the default panel's basis (coalescence selection); see [`Case::paper`].
@@ -763,6 +845,81 @@ impl Case {
             sensors: self.sensors.clone(),
             design_basis: self.design_basis_resolved(),
         }
+    }
+
+    /// The operating point of the case (lambda, T0).
+    pub fn operating_point(&self) -> OperatingPoint {
+        OperatingPoint {
+            lambda: self.aero.lambda,
+            t0: self.thermal.t0,
+        }
+    }
+
+    /// The control of the case: its `control` section but the design basis, and V_max.
+    pub fn control_spec(&self) -> ControlSpec {
+        // Destructured, so that a field added to the control section is placed here too.
+        let Control {
+            controller,
+            r,
+            zeta,
+            omega_n,
+            switch_on_tau,
+            sample_rate_hz,
+            design_error,
+            observer,
+            process_noise,
+            design_basis: _,
+        } = &self.control;
+        ControlSpec {
+            controller: *controller,
+            r: *r,
+            zeta: *zeta,
+            omega_n: omega_n.clone(),
+            switch_on_tau: *switch_on_tau,
+            sample_rate_hz: *sample_rate_hz,
+            design_error: *design_error,
+            observer: *observer,
+            process_noise: *process_noise,
+            v_max: self.v_max(),
+        }
+    }
+
+    /// What a run of the case needs besides its model.
+    pub fn run_spec(&self) -> RunSpec {
+        RunSpec {
+            point: self.operating_point(),
+            control: self.control_spec(),
+            simulation: self.simulation.clone(),
+        }
+    }
+
+    /// Applies a run specification to the case: its operating point, control and simulation
+    /// settings (the model sections and the design basis stay).
+    pub fn set_run_spec(&mut self, run: &RunSpec) {
+        let RunSpec {
+            point,
+            control,
+            simulation,
+        } = run;
+        self.aero.lambda = point.lambda;
+        self.thermal.t0 = point.t0;
+        self.control = Control {
+            controller: control.controller,
+            r: control.r,
+            zeta: control.zeta,
+            omega_n: control.omega_n.clone(),
+            switch_on_tau: control.switch_on_tau,
+            sample_rate_hz: control.sample_rate_hz,
+            design_error: control.design_error,
+            observer: control.observer,
+            process_noise: control.process_noise,
+            design_basis: self.control.design_basis,
+        };
+        // Only when it differs: E_max = V_max / h_p and back need not round-trip exactly.
+        if control.v_max != self.v_max() {
+            self.set_v_max(control.v_max);
+        }
+        self.simulation = simulation.clone();
     }
 
     /// The controller's design basis, (selection, count), with the plant's filled in.

@@ -140,7 +140,7 @@ pub fn convergence_row(
             last,
         });
     };
-    let result = lambda_max(&built, &c, options, &control.nested(&trial))?;
+    let result = lambda_max(&built, &c.run_spec(), options, &control.nested(&trial))?;
     let row = ConvergenceRow {
         selection: selection.name().into(),
         count,

@@ -463,13 +463,13 @@ impl Controller for FeedbackLinearisation {
 }
 
 /// Builds the case's controller, or None for open loop.
-pub fn controller_for(case: &crate::case::Case) -> Option<Box<dyn Controller>> {
-    match case.control.controller {
+pub fn controller_for(control: &crate::case::ControlSpec) -> Option<Box<dyn Controller>> {
+    match control.controller {
         crate::case::ControllerKind::None => None,
-        crate::case::ControllerKind::Lqr => Some(Box::new(Lqr::new(case.control.r))),
+        crate::case::ControllerKind::Lqr => Some(Box::new(Lqr::new(control.r))),
         crate::case::ControllerKind::Fl => Some(Box::new(FeedbackLinearisation::new(
-            case.control.zeta,
-            case.control.omega_n.clone(),
+            control.zeta,
+            control.omega_n.clone(),
         ))),
     }
 }

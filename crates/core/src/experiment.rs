@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 use crate::analysis::BuiltCase;
-use crate::case::Case;
+use crate::case::{Case, RunSpec};
 use crate::control::controller_for;
 use crate::error::{PanelError, Result};
 use crate::run_control::RunControl;
@@ -138,16 +138,16 @@ impl RunOptions {
     }
 }
 
-/// Builds the simulation of a case, with its controller installed (it acts from tau = 0 in
-/// `run` unless a switch-on time is given).
-pub fn simulation_for(built: &BuiltCase, case: &Case) -> Result<Simulation> {
-    built.check_case(case)?;
+/// Builds the simulation of a run on a built model, with its controller installed (it acts
+/// from tau = 0 in `run` unless a switch-on time is given). A case's run is
+/// `simulation_for(&built, &case.run_spec())`.
+pub fn simulation_for(built: &BuiltCase, run: &RunSpec) -> Result<Simulation> {
     let mut sim = Simulation::with_design_model(
         built.modal.clone(),
         built.design.as_ref(),
-        &SimulationOptions::from_case(case),
+        &SimulationOptions::from_run(run),
     )?;
-    sim.set_controller(controller_for(case))?;
+    sim.set_controller(controller_for(&run.control))?;
     Ok(sim)
 }
 
@@ -735,7 +735,7 @@ pub struct NoteExperiment {
 /// [`NoteExperiment`]); `with_demand` also follows one open-loop period for the demand.
 pub fn note_experiment(
     built: &BuiltCase,
-    case: &Case,
+    spec: &RunSpec,
     lambda: f64,
     phases: usize,
     with_demand: bool,
@@ -743,13 +743,11 @@ pub fn note_experiment(
     if phases == 0 {
         return Err(PanelError::field("--phases", 0, "an integer >= 1"));
     }
-    let mut c = case.clone();
-    c.aero.lambda = lambda;
-    let mut sim = simulation_for(built, &c)?;
+    let mut sim = simulation_for(built, &spec.at_lambda(lambda))?;
     let has_controller = sim.has_controller();
     let linear_growth_rate = sim.linear_growth_rate()?;
     let warnings = warnings(&mut sim);
-    let controller = c.control.controller.name().to_string();
+    let controller = spec.control.controller.name().to_string();
     let channels = sim.voltages().len();
     // Open loop to the settled limit cycle, keeping its last stretch for the period.
     let mut taus = Vec::new();
@@ -968,25 +966,24 @@ pub struct LambdaMax {
 /// trial is reported to `control`, which can stop the scan before its next trial.
 pub fn lambda_max(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     options: &LambdaMaxOptions,
     control: &RunControl<TrialPoint>,
 ) -> Result<LambdaMax> {
-    let (lambda_cr, range) = lambda_max_range(built, case, options)?;
+    let (lambda_cr, range) = lambda_max_range(built, run, options)?;
     let result = scan(range, options.first_interval_only, |lambda| {
-        lambda_max_trial(built, case, options, lambda, control)
+        lambda_max_trial(built, run, options, lambda, control)
     })?;
-    lambda_max_from_scan(built, case, options, lambda_cr, result)
+    lambda_max_from_scan(built, run, options, lambda_cr, result)
 }
 
 /// lambda_cr and the scan grid of a lambda_max search (checks the controller and the options).
 pub fn lambda_max_range(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     options: &LambdaMaxOptions,
 ) -> Result<(f64, ScanRange)> {
-    built.check_case(case)?;
-    if case.control.controller == crate::case::ControllerKind::None {
+    if run.control.controller == crate::case::ControllerKind::None {
         return Err(PanelError::field(
             "control.controller",
             "none",
@@ -996,7 +993,7 @@ pub fn lambda_max_range(
     if options.phases == 0 {
         return Err(PanelError::field("--phases", 0, "an integer >= 1"));
     }
-    let lambda_cr = crate::flutter::flutter_boundary(&built.modal, case.thermal.t0)?
+    let lambda_cr = crate::flutter::flutter_boundary(&built.modal, run.point.t0)?
         .ok_or_else(|| {
             PanelError::Model("the panel does not flutter: no lambda_max to search".into())
         })?
@@ -1018,7 +1015,7 @@ pub fn lambda_max_range(
 /// one shard of the full scan (see `scan::scan_block`; `first_interval_only` does not split).
 pub fn lambda_max_block(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     options: &LambdaMaxOptions,
     block: std::ops::Range<usize>,
     control: &RunControl<TrialPoint>,
@@ -1030,21 +1027,21 @@ pub fn lambda_max_block(
             "false: a scan that stops at its first failure cannot be split into blocks",
         ));
     }
-    let (_, range) = lambda_max_range(built, case, options)?;
+    let (_, range) = lambda_max_range(built, run, options)?;
     scan_block(range, block, |lambda| {
-        lambda_max_trial(built, case, options, lambda, control)
+        lambda_max_trial(built, run, options, lambda, control)
     })
 }
 
 fn lambda_max_trial(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     options: &LambdaMaxOptions,
     lambda: f64,
     control: &RunControl<TrialPoint>,
 ) -> Result<(bool, TrialPoint)> {
     control.check_cancelled()?;
-    let e = note_experiment(built, case, lambda, options.phases, false)?;
+    let e = note_experiment(built, run, lambda, options.phases, false)?;
     let point = TrialPoint {
         lambda,
         suppressed: e.suppressed_fraction >= 1.0,
@@ -1060,7 +1057,7 @@ fn lambda_max_trial(
 /// The search's answer from its scan (run whole, or assembled from blocks).
 pub fn lambda_max_from_scan(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     options: &LambdaMaxOptions,
     lambda_cr: f64,
     result: ScanResult<TrialPoint>,
@@ -1089,10 +1086,8 @@ pub fn lambda_max_from_scan(
             "lambda just above lambda_cr = {lambda_cr:.2} is not suppressed, so there is no lambda_max; suppressible intervals further up are listed"
         )),
     };
-    let controller = case.control.controller.name().to_string();
-    let mut top = case.clone();
-    top.aero.lambda = options.lambda_to;
-    let mut sim = simulation_for(built, &top)?;
+    let controller = run.control.controller.name().to_string();
+    let mut sim = simulation_for(built, &run.at_lambda(options.lambda_to))?;
     let warnings = warnings(&mut sim);
     Ok(LambdaMax {
         controller,
@@ -1107,7 +1102,7 @@ pub fn lambda_max_from_scan(
         lambda_to: options.lambda_to,
         tolerance: options.tolerance,
         phases: options.phases,
-        v_max_v: case.v_max(),
+        v_max_v: run.control.v_max,
         message: if options.first_interval_only && lambda_max.is_some() {
             message.or(Some(
                 "the scan stopped at the first unsuppressed lambda; higher intervals were not searched".into(),
@@ -1205,10 +1200,13 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         } else {
             &[ControllerKind::Lqr, ControllerKind::Fl]
         };
+        let variant_run = variant.run_spec();
         for &kind in kinds {
-            let mut c = variant.clone();
-            c.control.controller = kind;
-            let e = note_experiment(&built, &c, lambda, phases, true)?;
+            let run = RunSpec {
+                control: variant_run.control.with_controller(kind),
+                ..variant_run.clone()
+            };
+            let e = note_experiment(&built, &run, lambda, phases, true)?;
             rows.push(CompareRow {
                 controller: e.controller.clone(),
                 channels: built.modal.channels(),
@@ -1266,9 +1264,12 @@ mod tests {
         );
     }
 
-    /// A case runs on a built model when only its operating point, controller and simulation
-    /// settings differ (T0 too, where the basis was chosen at another T0); another mesh, modes
-    /// or sensor is another model, and the error names the section.
+    /// A run specification holds no model: a case runs on a built model through its operating
+    /// point, control and simulation settings, and applying a case's run to another case of
+    /// the same model gives that case. Where a case itself meets a built model (the
+    /// explorer's studies, a study file's shards) only those sections and T0 (where the basis
+    /// was chosen at another T0) may differ; another mesh, modes or sensor is another model,
+    /// and the error names the section.
     #[test]
     fn a_case_of_another_model_is_refused_by_name() {
         let case = Case::paper();
@@ -1278,24 +1279,27 @@ mod tests {
         run.thermal.t0 = 5.0;
         run.control.controller = crate::case::ControllerKind::Lqr;
         run.simulation.dt_tau = 1e-3;
-        assert!(simulation_for(&built, &run).is_ok());
+        run.set_v_max(150.0);
+        assert!(built.check_case(&run).is_ok());
+        assert!(simulation_for(&built, &run.run_spec()).is_ok());
+        let mut applied = case.clone();
+        applied.set_run_spec(&run.run_spec());
+        assert_eq!(applied, run);
+        applied.set_run_spec(&case.run_spec());
+        assert_eq!(applied, case);
         let refused = |change: &dyn Fn(&mut Case)| {
             let mut other = case.clone();
             change(&mut other);
-            match simulation_for(&built, &other) {
+            match built.check_case(&other) {
                 Err(PanelError::ModelMismatch { section }) => section,
                 Err(e) => panic!("another error: {e}"),
-                Ok(_) => panic!("accepted"),
+                Ok(()) => panic!("accepted"),
             }
         };
         assert_eq!(refused(&|c| c.mesh.nx = 8), "mesh");
-        // The scans and the explorer's studies refuse it once, up front.
+        // The explorer's studies refuse it once, up front.
         let mut coarse = run.clone();
         coarse.mesh.nx = 8;
-        assert!(matches!(
-            lambda_max_range(&built, &coarse, &LambdaMaxOptions::default()),
-            Err(PanelError::ModelMismatch { section: "mesh" })
-        ));
         let loci = crate::explorer::Study::Loci(crate::explorer::LociSpec::default());
         assert!(matches!(
             crate::explorer::StudyPlan::new(&built, &coarse, &loci),

@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 use crate::analysis::BuiltCase;
-use crate::case::{Case, IntegratorKind};
+use crate::case::{Case, IntegratorKind, RunSpec};
 use crate::error::{PanelError, Result};
 use crate::experiment::{integrator_name, run_summary, simulation_for};
 
@@ -48,8 +48,8 @@ pub struct IntegratorComparison {
     pub rows: Vec<IntegratorRow>,
 }
 
-fn measure(built: &BuiltCase, case: &Case, duration_tau: f64) -> Result<(IntegratorRow, f64)> {
-    let mut sim = simulation_for(built, case)?;
+fn measure(built: &BuiltCase, run: &RunSpec, duration_tau: f64) -> Result<(IntegratorRow, f64)> {
+    let mut sim = simulation_for(built, run)?;
     let started = web_time::Instant::now();
     let summary = run_summary(&mut sim, duration_tau)?;
     let wall_s = started.elapsed().as_secs_f64();
@@ -63,10 +63,10 @@ fn measure(built: &BuiltCase, case: &Case, duration_tau: f64) -> Result<(Integra
     }
     let adaptive = sim.adaptive_stats();
     let row = IntegratorRow {
-        integrator: integrator_name(case.simulation.integrator).into(),
+        integrator: integrator_name(run.simulation.integrator).into(),
         setting: String::new(),
         dt_tau: sim.dt(),
-        rtol: adaptive.map(|_| case.simulation.rtol),
+        rtol: adaptive.map(|_| run.simulation.rtol),
         steps: adaptive.map_or(sim.steps(), |a| a.accepted + a.rejected),
         force_evaluations: sim.force_evaluations(),
         wall_s,
@@ -90,12 +90,13 @@ pub fn compare_integrators(
         return Err(PanelError::field("--target", target, "a number > 0"));
     }
     let built = BuiltCase::build(case)?;
-    let mut reference_case = case.clone();
-    reference_case.simulation.integrator = IntegratorKind::Adaptive;
-    reference_case.simulation.rtol = REFERENCE_RTOL;
-    reference_case.simulation.dt_tau = 0.0;
+    let run = case.run_spec();
+    let mut reference_run = run.clone();
+    reference_run.simulation.integrator = IntegratorKind::Adaptive;
+    reference_run.simulation.rtol = REFERENCE_RTOL;
+    reference_run.simulation.dt_tau = 0.0;
     progress("reference");
-    let (_, reference) = measure(&built, &reference_case, duration_tau)?;
+    let (_, reference) = measure(&built, &reference_run, duration_tau)?;
     let mut rows = Vec::new();
     for kind in [
         IntegratorKind::Newmark,
@@ -103,7 +104,7 @@ pub fn compare_integrators(
         IntegratorKind::Adaptive,
     ] {
         let name = integrator_name(kind);
-        let mut trial = case.clone();
+        let mut trial = run.clone();
         trial.simulation.integrator = kind;
         trial.simulation.dt_tau = 0.0;
         trial.simulation.rtol = crate::case::DEFAULT_RTOL;
@@ -120,7 +121,7 @@ pub fn compare_integrators(
         if done {
             continue;
         }
-        let settings: Vec<(String, Case)> = match kind {
+        let settings: Vec<(String, RunSpec)> = match kind {
             IntegratorKind::Adaptive => RTOL_LADDER
                 .iter()
                 .map(|&rtol| {

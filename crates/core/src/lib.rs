@@ -14,16 +14,17 @@
 //! use panel_flutter_core::experiment::simulation_for;
 //! use panel_flutter_core::flutter::flutter_boundary;
 //!
-//! let mut case = Case::paper_note_basis(); // the note's plate in its 6-mode streamwise basis
+//! let case = Case::paper_note_basis(); // the note's plate in its 6-mode streamwise basis
 //! let built = BuiltCase::build(&case)?; // finite elements, then the modal reduction
 //! let lambda_cr = flutter_boundary(&built.modal, case.thermal.t0)?
 //!     .expect("the paper panel flutters")
 //!     .lambda_cr;
 //! assert!((lambda_cr - 235.0).abs() < 5.0, "lambda_cr = {lambda_cr}"); // README: 234-236
 //!
-//! // Above lambda_cr, a small disturbance grows into flutter (tau = omega0 t).
-//! case.aero.lambda = 1.5 * lambda_cr;
-//! let mut sim = simulation_for(&built, &case)?;
+//! // Above lambda_cr, a small disturbance grows into flutter (tau = omega0 t). The run is
+//! // the case's operating point, control and simulation settings on the built model.
+//! let run = case.run_spec().at_lambda(1.5 * lambda_cr);
+//! let mut sim = simulation_for(&built, &run)?;
 //! sim.perturb(1e-3); // w/h at the observation point
 //! let mut late_peak: f64 = 0.0;
 //! while sim.tau() < 100.0 {

@@ -229,7 +229,8 @@ pub fn shard_units(
     let total = match &spec.job {
         StudyJob::View { study } => StudyPlan::new(built, &spec.case, study)?.unit_count(),
         StudyJob::LambdaMax { scan } => {
-            let (_, range) = lambda_max_range(built, &spec.case, &scan.options())?;
+            built.check_case(&spec.case)?;
+            let (_, range) = lambda_max_range(built, &spec.case.run_spec(), &scan.options())?;
             range.grid().len()
         }
         StudyJob::Convergence { counts, .. } => counts.len(),
@@ -294,7 +295,8 @@ pub fn run_unsharded(spec: &StudySpec, control: &StudyControl) -> Result<StudyFi
         StudyJob::LambdaMax { scan } => {
             let built = BuiltCase::build(case)?;
             let options = scan.options();
-            let mut result = lambda_max(&built, case, &options, &control.nested(&|_| {}))?;
+            let mut result =
+                lambda_max(&built, &case.run_spec(), &options, &control.nested(&|_| {}))?;
             add_basis_warning(&built, &mut result)?;
             StudyOutcome::LambdaMax(result)
         }
@@ -412,6 +414,7 @@ pub fn run_shard(
         }
         (StudyJob::LambdaMax { scan }, Some(built)) => {
             let options = scan.options();
+            let run = case.run_spec();
             let owned =
                 units_owned.first().copied().unwrap_or(0)..units_owned.last().map_or(0, |l| l + 1);
             let mut next = owned.start;
@@ -425,7 +428,7 @@ pub fn run_shard(
                 let points = LAMBDA_MAX_CHECKPOINT_POINTS.max(2 * crate::scan::worker_count());
                 let end = (next + points).min(owned.end);
                 let block =
-                    lambda_max_block(built, case, &options, next..end, &control.nested(&|_| {}))?;
+                    lambda_max_block(built, &run, &options, next..end, &control.nested(&|_| {}))?;
                 if let PartUnits::LambdaMax { blocks } = &mut part.results {
                     blocks.push(block);
                 }
@@ -574,7 +577,8 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
         StudyJob::LambdaMax { scan } => {
             let built = BuiltCase::build(case)?;
             let options = scan.options();
-            let (lambda_cr, range) = lambda_max_range(&built, case, &options)?;
+            let run = case.run_spec();
+            let (lambda_cr, range) = lambda_max_range(&built, &run, &options)?;
             let mut blocks = Vec::new();
             for (name, p) in parts {
                 let PartUnits::LambdaMax { blocks: found } = &p.results else {
@@ -583,7 +587,7 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
                 blocks.extend(found.iter().cloned());
             }
             let result = assemble_scan(range, blocks)?;
-            let mut answer = lambda_max_from_scan(&built, case, &options, lambda_cr, result)?;
+            let mut answer = lambda_max_from_scan(&built, &run, &options, lambda_cr, result)?;
             add_basis_warning(&built, &mut answer)?;
             StudyOutcome::LambdaMax(answer)
         }

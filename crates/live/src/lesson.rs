@@ -398,7 +398,7 @@ mod tests {
                             &controls,
                             Some(built.design_modal()),
                         );
-                        quick_lambda_max(&built, &c, &RunControl::silent())
+                        quick_lambda_max(&built, &c.run_spec(), &RunControl::silent())
                             .unwrap()
                             .lambda_max
                             .unwrap()

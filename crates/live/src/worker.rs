@@ -291,12 +291,12 @@ impl WorkerCore {
 
     fn restart(&mut self) {
         let Some(info) = &self.info else { return };
-        let mut case = self.case.clone();
-        case.set_v_max(self.controller.v_max);
+        let mut run = self.case.run_spec();
+        run.control.v_max = self.controller.v_max;
         match Simulation::with_design_model(
             info.built.modal.clone(),
             info.built.design.as_ref(),
-            &SimulationOptions::from_case(&case),
+            &SimulationOptions::from_run(&run),
         ) {
             Ok(sim) => {
                 self.sim = Some(sim);
@@ -319,11 +319,11 @@ impl WorkerCore {
     }
 
     fn apply_controller(&mut self) {
-        let case = self.design_case();
+        let control = self.design_case().control_spec();
         let Some(sim) = self.sim.as_mut() else { return };
         let result = sim
             .set_v_max(self.controller.v_max)
-            .and_then(|_| sim.set_controller(controller_for(&case)));
+            .and_then(|_| sim.set_controller(controller_for(&control)));
         match result {
             Ok(()) => {
                 // The note's experiment: with control.switch_on_tau set, open loop until then.

@@ -5,11 +5,11 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    case_title, controller_case, lambda_grid, mismatch, opt, unit_out_of_range, ExplorerStudy,
+    case_title, controller_run, lambda_grid, mismatch, opt, unit_out_of_range, ExplorerStudy,
     PlanInputs, StudyControl, StudyResult, UnitResult,
 };
 use crate::analysis::BuiltCase;
-use crate::case::{Case, ControllerKind};
+use crate::case::{Case, ControllerKind, RunSpec};
 use crate::error::{PanelError, Result};
 use crate::experiment::{run_summary, simulation_for, LambdaMaxOptions, LMAX_SETTLE_TAU};
 
@@ -217,11 +217,11 @@ impl ExplorerStudy for BifurcationSpec {
         control: &StudyControl,
         partial: &dyn Fn(&UnitResult, usize),
     ) -> Result<UnitResult> {
-        let (built, case) = (inputs.built, inputs.case);
+        let (built, run) = (inputs.built, &inputs.run);
         if let Some(&(controller, direction)) = layout.sweeps.get(index) {
             let branch = sweep(
                 built,
-                case,
+                run,
                 self,
                 &layout.lambdas,
                 controller,
@@ -235,7 +235,7 @@ impl ExplorerStudy for BifurcationSpec {
                 .intervals
                 .get(index - layout.sweeps.len())
                 .ok_or_else(|| unit_out_of_range(index, self.unit_count(layout)))?;
-            suppressible_intervals(built, case, self, inputs.lambda_cr, controller, control)
+            suppressible_intervals(built, run, self, inputs.lambda_cr, controller, control)
                 .map(UnitResult::Intervals)
         }
     }
@@ -366,7 +366,7 @@ fn mark_jumps(points: &[BranchPoint], other: &[BranchPoint], direction: Directio
 #[allow(clippy::too_many_arguments)]
 fn sweep(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     spec: &BifurcationSpec,
     lambdas: &[f64],
     controller: ControllerKind,
@@ -374,7 +374,7 @@ fn sweep(
     control: &StudyControl,
     partial: &dyn Fn(&UnitResult, usize),
 ) -> Result<Branch> {
-    let nudge = case.simulation.initial_w_over_h;
+    let nudge = run.simulation.initial_w_over_h;
     let floor = (2.0 * nudge.abs()).max(1e-4);
     let ordered: Vec<f64> = match direction {
         Direction::Up => lambdas.to_vec(),
@@ -382,14 +382,14 @@ fn sweep(
     };
     let start = |lambda: f64| -> Result<crate::simulation::Simulation> {
         match direction {
-            Direction::Up => simulation_for(built, &controller_case(case, controller, lambda)),
+            Direction::Up => simulation_for(built, &controller_run(run, controller, lambda)),
             Direction::Down => {
                 let mut open =
-                    simulation_for(built, &controller_case(case, ControllerKind::None, lambda))?;
+                    simulation_for(built, &controller_run(run, ControllerKind::None, lambda))?;
                 run_summary(&mut open, LMAX_SETTLE_TAU)?;
-                open.set_controller(crate::control::controller_for(&controller_case(
-                    case, controller, lambda,
-                )))?;
+                open.set_controller(crate::control::controller_for(
+                    &controller_run(run, controller, lambda).control,
+                ))?;
                 Ok(open)
             }
         }
@@ -440,20 +440,20 @@ fn sweep(
 /// The bifurcation view's suppressible intervals of one controller (its lambda_max scan).
 fn suppressible_intervals(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     spec: &BifurcationSpec,
     lambda_cr: Option<f64>,
     controller: ControllerKind,
     control: &StudyControl,
 ) -> Result<SuppressibleIntervals> {
-    let c = controller_case(case, controller, case.aero.lambda);
+    let r = controller_run(run, controller, run.point.lambda);
     let options = LambdaMaxOptions {
         resolution_of_lambda_cr: 0.05,
         tolerance: 0.01,
         lambda_to: spec.lambda_to.max(lambda_cr.unwrap_or(0.0)),
         ..Default::default()
     };
-    match crate::experiment::lambda_max(built, &c, &options, &control.nested(&|_| {})) {
+    match crate::experiment::lambda_max(built, &r, &options, &control.nested(&|_| {})) {
         Ok(r) => Ok(SuppressibleIntervals {
             controller,
             lambda_max: r.lambda_max,

@@ -8,7 +8,7 @@ use super::{
     StudyResult, UnitResult,
 };
 use crate::analysis::BuiltCase;
-use crate::case::Case;
+use crate::case::{Case, RunSpec};
 use crate::error::{PanelError, Result};
 use crate::modal::ModalModel;
 
@@ -150,7 +150,7 @@ impl ExplorerStudy for LociSpec {
             .lambdas
             .get(index)
             .ok_or_else(|| unit_out_of_range(index, self.unit_count(layout)))?;
-        loci_roots(&self.modal(&inputs.built.modal), inputs.case, lambda)
+        loci_roots(&self.modal(&inputs.built.modal), &inputs.run, lambda)
             .map(|loops| UnitResult::LociRoots { lambda, loops })
     }
 
@@ -264,13 +264,13 @@ fn loci_names(modal: &ModalModel) -> Vec<&'static str> {
 }
 
 /// Each loop's upper roots at one lambda, by frequency.
-fn loci_roots(modal: &ModalModel, case: &Case, lambda: f64) -> Result<Vec<Vec<[f64; 2]>>> {
-    let t0 = case.thermal.t0;
+fn loci_roots(modal: &ModalModel, run: &RunSpec, lambda: f64) -> Result<Vec<Vec<[f64; 2]>>> {
+    let (t0, control) = (run.point.t0, &run.control);
     let mut matrices = vec![modal.state_matrix(lambda, t0)];
     if modal.channels() > 0 {
         use crate::control::Controller;
-        let omega_n = crate::control::fl_target_frequencies(modal, &case.control.omega_n);
-        let mut lqr = crate::control::Lqr::new(case.control.r);
+        let omega_n = crate::control::fl_target_frequencies(modal, &control.omega_n);
+        let mut lqr = crate::control::Lqr::new(control.r);
         lqr.design(modal, lambda, t0)?;
         let (a, b) = crate::control::linear_design_model(modal, lambda, t0);
         matrices.push(a - b * &lqr.gain);
@@ -278,7 +278,7 @@ fn loci_roots(modal: &ModalModel, case: &Case, lambda: f64) -> Result<Vec<Vec<[f
             modal,
             lambda,
             t0,
-            case.control.zeta,
+            control.zeta,
             &omega_n,
         ));
     }

@@ -3,9 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    case_title, check_values, coarse_to_fine, controller_case, csv_text, lambda_max_point,
-    mismatch, opt, unit_out_of_range, ExplorerStudy, PlanInputs, StudyControl, StudyResult,
-    UnitResult,
+    case_title, check_values, coarse_to_fine, controller_run, csv_text, lambda_max_point, mismatch,
+    opt, unit_out_of_range, ExplorerStudy, PlanInputs, StudyControl, StudyResult, UnitResult,
 };
 use crate::analysis::BuiltCase;
 use crate::case::{Case, ControllerKind};
@@ -159,17 +158,17 @@ impl ExplorerStudy for MapSpec {
         control: &StudyControl,
         _partial: &dyn Fn(&UnitResult, usize),
     ) -> Result<UnitResult> {
-        let (built, case) = (inputs.built, inputs.case);
+        let (built, run) = (inputs.built, &inputs.run);
         let &(row, column) = layout
             .cells
             .get(index)
             .ok_or_else(|| unit_out_of_range(index, self.unit_count(layout)))?;
-        let mut c = controller_case(case, self.controller, case.aero.lambda);
-        c.set_v_max(self.v_max[column]);
-        c.thermal.t0 = self.t0_ratio[row] * layout.t0_cr;
+        let mut r = controller_run(run, self.controller, run.point.lambda);
+        r.control.v_max = self.v_max[column];
+        r.point.t0 = self.t0_ratio[row] * layout.t0_cr;
         let lambda_cr =
-            crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?.map(|f| f.lambda_cr);
-        let (lambda_max, _, note) = lambda_max_point(built, &c, control)?;
+            crate::flutter::flutter_boundary(&built.modal, r.point.t0)?.map(|f| f.lambda_cr);
+        let (lambda_max, _, note) = lambda_max_point(built, &r, control)?;
         Ok(UnitResult::MapCell {
             row,
             column,

@@ -40,7 +40,7 @@ use std::sync::atomic::Ordering;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::BuiltCase;
-use crate::case::{Case, ControllerKind};
+use crate::case::{Case, ControllerKind, RunSpec};
 use crate::error::{PanelError, Result};
 use crate::experiment::{LambdaMax, LambdaMaxOptions, TrialPoint};
 use crate::run_control::RunControl;
@@ -231,7 +231,7 @@ pub fn case_title(case: &Case) -> String {
 /// (5 % of lambda_cr) that stops at the first unsuppressed lambda, bisected to 1 %.
 pub fn quick_lambda_max(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     control: &RunControl<TrialPoint>,
 ) -> Result<LambdaMax> {
     let options = LambdaMaxOptions {
@@ -240,7 +240,7 @@ pub fn quick_lambda_max(
         first_interval_only: true,
         ..Default::default()
     };
-    crate::experiment::lambda_max(built, case, &options, control)
+    crate::experiment::lambda_max(built, run, &options, control)
 }
 
 /// Runs a study on a case to the end (or until cancelled: `PanelError::Cancelled`).
@@ -363,7 +363,10 @@ trait ExplorerStudy {
 /// What every unit of a plan shares.
 struct PlanInputs<'a> {
     built: &'a BuiltCase,
+    /// The study's base case: its title, and the model that the placement study varies.
     case: &'a Case,
+    /// The base case's run on `built`, which the other studies vary.
+    run: RunSpec,
     lambda_cr: Option<f64>,
 }
 
@@ -438,6 +441,7 @@ impl<'a> StudyPlan<'a> {
             inputs: PlanInputs {
                 built,
                 case,
+                run: case.run_spec(),
                 lambda_cr,
             },
             kind,
@@ -479,14 +483,16 @@ impl<'a> StudyPlan<'a> {
         controller: ControllerKind,
         control: &StudyControl,
     ) -> Result<UnitResult> {
-        let mut c = self.inputs.case.clone();
-        c.control.controller = controller;
+        let run = RunSpec {
+            control: self.inputs.run.control.with_controller(controller),
+            ..self.inputs.run.clone()
+        };
         let trials = std::sync::atomic::AtomicUsize::new(0);
         let trial = |_: TrialPoint| {
             let done = trials.fetch_add(1, Ordering::Relaxed) + 1;
             control.progress(done, 0, None);
         };
-        let bracket = match quick_lambda_max(self.inputs.built, &c, &control.nested(&trial)) {
+        let bracket = match quick_lambda_max(self.inputs.built, &run, &control.nested(&trial)) {
             Ok(r) => r
                 .bracket
                 .ok_or_else(|| r.message.unwrap_or_else(|| "no lambda_max".into())),
@@ -568,12 +574,11 @@ fn lambda_grid(from: f64, to: f64, step: f64) -> Result<Vec<f64>> {
     Ok((0..=count).map(|i| from + i as f64 * step).collect())
 }
 
-fn controller_case(case: &Case, controller: ControllerKind, lambda: f64) -> Case {
-    let mut c = case.clone();
-    c.control.controller = controller;
-    c.control.switch_on_tau = 0.0;
-    c.aero.lambda = lambda;
-    c
+/// The run with `controller` acting from the start, at `lambda`.
+fn controller_run(run: &RunSpec, controller: ControllerKind, lambda: f64) -> RunSpec {
+    let mut r = run.with_controller_at(controller, lambda);
+    r.control.switch_on_tau = 0.0;
+    r
 }
 
 /// A unit that is not what the study has in its place.
@@ -600,10 +605,10 @@ type QuickLambdaMax = (Option<f64>, Option<[f64; 2]>, Option<String>);
 
 fn lambda_max_point(
     built: &BuiltCase,
-    case: &Case,
+    run: &RunSpec,
     control: &StudyControl,
 ) -> Result<QuickLambdaMax> {
-    match quick_lambda_max(built, case, &control.nested(&|_| {})) {
+    match quick_lambda_max(built, run, &control.nested(&|_| {})) {
         // The quick search always stops at the first failure: that caveat is not news here.
         Ok(r) => Ok((
             r.lambda_max,

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    case_title, controller_case, csv_text, lambda_max_point, lambda_max_text, mismatch, opt,
+    case_title, controller_run, csv_text, lambda_max_point, lambda_max_text, mismatch, opt,
     unit_out_of_range, ExplorerStudy, PlanInputs, StudyControl, StudyResult, UnitResult,
 };
 use crate::analysis::BuiltCase;
@@ -221,14 +221,17 @@ fn placement_candidate(
     candidate: &Patch,
     control: &StudyControl,
 ) -> Result<PlacementCandidate> {
-    let mut c = controller_case(case, spec.controller, case.aero.lambda);
+    let mut c = case.clone();
     c.pzt.patches[spec.patch] = candidate.clone();
+    let run = controller_run(&c.run_spec(), spec.controller, c.aero.lambda);
+    // The candidate case is validated with the run's control, as it will run.
+    c.set_run_spec(&run);
     Ok(match c.validate().and_then(|_| BuiltCase::build(&c)) {
         Ok(built) => {
             let t0_cr = built.model.critical_temperature()?;
             let lambda_cr =
                 crate::flutter::flutter_boundary(&built.modal, c.thermal.t0)?.map(|f| f.lambda_cr);
-            let (lambda_max, _, note) = lambda_max_point(&built, &c, control)?;
+            let (lambda_max, _, note) = lambda_max_point(&built, &run, control)?;
             PlacementCandidate {
                 label: label.to_string(),
                 patch: candidate.clone(),

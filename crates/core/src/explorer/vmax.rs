@@ -3,9 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    case_title, check_values, coarse_to_fine, controller_case, csv_text, lambda_max_point,
-    mismatch, opt, unit_out_of_range, ExplorerStudy, PlanInputs, StudyControl, StudyResult,
-    UnitResult,
+    case_title, check_values, coarse_to_fine, controller_run, csv_text, lambda_max_point, mismatch,
+    opt, unit_out_of_range, ExplorerStudy, PlanInputs, StudyControl, StudyResult, UnitResult,
 };
 use crate::analysis::BuiltCase;
 use crate::case::{Case, ControllerKind};
@@ -104,15 +103,15 @@ impl ExplorerStudy for VmaxSpec {
         control: &StudyControl,
         _partial: &dyn Fn(&UnitResult, usize),
     ) -> Result<UnitResult> {
-        let case = inputs.case;
         let &(curve, i) = layout
             .points
             .get(index)
             .ok_or_else(|| unit_out_of_range(index, self.unit_count(layout)))?;
         let v = self.v_max[i];
-        let mut c = controller_case(case, self.controllers[curve], case.aero.lambda);
-        c.set_v_max(v);
-        let (lambda_max, bracket, note) = lambda_max_point(inputs.built, &c, control)?;
+        let run = &inputs.run;
+        let mut r = controller_run(run, self.controllers[curve], run.point.lambda);
+        r.control.v_max = v;
+        let (lambda_max, bracket, note) = lambda_max_point(inputs.built, &r, control)?;
         Ok(UnitResult::VmaxPoint {
             curve,
             point: VmaxPoint {

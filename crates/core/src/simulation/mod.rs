@@ -150,21 +150,27 @@ pub struct SimulationOptions {
 }
 
 impl SimulationOptions {
-    pub fn from_case(case: &crate::case::Case) -> SimulationOptions {
+    /// The options of a run specification.
+    pub fn from_run(run: &crate::case::RunSpec) -> SimulationOptions {
+        let crate::case::RunSpec {
+            point,
+            control,
+            simulation,
+        } = run;
         SimulationOptions {
-            integrator: case.simulation.integrator,
-            dt_tau: case.simulation.dt_tau,
-            lambda: case.aero.lambda,
-            t0: case.thermal.t0,
-            initial_w_over_h: case.simulation.initial_w_over_h,
-            divergence_w_over_h: case.simulation.divergence_w_over_h,
-            v_max: case.v_max(),
-            sample_rate_hz: case.control.sample_rate_hz,
-            rtol: case.simulation.rtol,
-            design_error: case.control.design_error,
-            observer: case.control.observer,
-            process_noise: case.control.process_noise,
-            seed: case.simulation.seed,
+            integrator: simulation.integrator,
+            dt_tau: simulation.dt_tau,
+            lambda: point.lambda,
+            t0: point.t0,
+            initial_w_over_h: simulation.initial_w_over_h,
+            divergence_w_over_h: simulation.divergence_w_over_h,
+            v_max: control.v_max,
+            sample_rate_hz: control.sample_rate_hz,
+            rtol: simulation.rtol,
+            design_error: control.design_error,
+            observer: control.observer,
+            process_noise: control.process_noise,
+            seed: simulation.seed,
         }
     }
 }

@@ -132,7 +132,7 @@ fn the_actuator_never_receives_more_than_v_max() {
                 "actuator.e_max=2e5",
             ],
         );
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let (rows, s) = run(
             &mut sim,
             &RunOptions {
@@ -167,7 +167,7 @@ fn the_actuator_never_receives_more_than_v_max() {
                 "aero.lambda=900",
             ],
         );
-        let mut sim = simulation_for(&b6, &c).unwrap();
+        let mut sim = simulation_for(&b6, &c.run_spec()).unwrap();
         let (rows, s) = run(
             &mut sim,
             &RunOptions {
@@ -203,7 +203,7 @@ fn the_same_case_gives_bit_identical_results() {
     let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let go = || {
         let b = BuiltCase::build(&c).unwrap();
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let (rows, _) = run(
             &mut sim,
             &RunOptions {
@@ -285,7 +285,7 @@ fn feedback_linearisation_suppresses_on_two_separate_intervals_of_lambda() {
         resolution: Some(8.0),
         ..Default::default()
     };
-    let r = lambda_max(&b, &c, &options, &RunControl::silent()).unwrap();
+    let r = lambda_max(&b, &c.run_spec(), &options, &RunControl::silent()).unwrap();
     assert_eq!(r.intervals.len(), 2, "{:?}", r.intervals);
     let lmax = r.lambda_max.expect("FL suppresses just above lambda_cr");
     assert_eq!(r.intervals[0][0], r.lambda_cr);
@@ -445,7 +445,7 @@ fn feedback_linearisations_second_interval_belongs_to_the_six_mode_basis() {
         resolution: Some(8.0),
         ..Default::default()
     };
-    let r = lambda_max(&b8, &c8, &options, &RunControl::silent()).unwrap();
+    let r = lambda_max(&b8, &c8.run_spec(), &options, &RunControl::silent()).unwrap();
     assert!(
         r.intervals.iter().all(|i| i[1] < 1.02 * lambda_cr8),
         "8 modes, nonlinear: {:?}",
@@ -499,7 +499,7 @@ fn a_sample_and_hold_destabilises_a_feedback_linearisation_loop_stable_in_contin
         ];
         o.extend(extra.iter().map(|s| s.to_string()));
         let c = Case::paper_note_basis().with_overrides(&o).unwrap();
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let (_, s) = run(
             &mut sim,
             &RunOptions {
@@ -539,7 +539,7 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
             o.push(format!("control.sample_rate_hz={}", b.modal.omega0 / dt));
         }
         let c = Case::paper_note_basis().with_overrides(&o).unwrap();
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         sim.switch_controller(true);
         sim.advance_to(0.5).unwrap();
         sim.w_over_h()
@@ -560,14 +560,14 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
 fn lqr_peak_voltage_depends_on_where_in_the_limit_cycle_it_comes_on() {
     let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
-    let e = note_experiment(&b, &c, 900.0, 8, true).unwrap();
+    let e = note_experiment(&b, &c.run_spec(), 900.0, 8, true).unwrap();
     assert_eq!(e.trials.len(), 8);
     assert!(e.trials.iter().all(|t| t.suppressed), "{:?}", e.trials);
     // The phases span one period of the open-loop limit cycle, whose frequency an independent
     // open-loop run reads from its mean crossings.
     let mut open = case(Case::paper_note_basis(), &[]);
     open.control.controller = panel_flutter_core::case::ControllerKind::None;
-    let mut sim = simulation_for(&b, &open).unwrap();
+    let mut sim = simulation_for(&b, &open.run_spec()).unwrap();
     let s = run_summary(&mut sim, 100.0).unwrap();
     let period = 2.0 * PI / s.lco_omega_over_omega0.unwrap();
     assert!(
@@ -646,7 +646,7 @@ fn a_suppressed_run_never_reaches_subnormal_numbers() {
     // a normal number at every step.
     let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
-    let mut sim = simulation_for(&b, &c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
     sim.switch_controller(true);
     let mut subnormal = 0u64;
     while sim.tau() < 1000.0 {
@@ -668,7 +668,7 @@ mod design_basis {
 
     fn controlled_run(case: &Case, duration_tau: f64) -> (Vec<f64>, experiment::RunSummary) {
         let built = BuiltCase::build(case).unwrap();
-        let mut sim = simulation_for(&built, case).unwrap();
+        let mut sim = simulation_for(&built, &case.run_spec()).unwrap();
         let (rows, summary) = run(&mut sim, &RunOptions::new(duration_tau), |_| {}).unwrap();
         (rows.iter().map(|r| r.w_over_h).collect(), summary)
     }

@@ -123,7 +123,7 @@ fn coinciding_modes_give_a_mesh_independent_basis_matching_galerkin() {
             ],
         );
         let b = BuiltCase::build(&c).unwrap();
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let s = run_summary(&mut sim, 150.0).unwrap();
         assert!(
             s.settled && s.lco_amplitude_w_over_h > 0.1,

@@ -23,7 +23,7 @@ fn single_mode_duffing_coefficient_and_frequency_ratio() {
         let mut c = b.model.case.clone();
         c.simulation.integrator = integrator;
         c.simulation.initial_w_over_h = 1.0;
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let (rows, _) = run(
             &mut sim,
             &RunOptions {
@@ -55,7 +55,7 @@ fn isotropic_limit_cycle_at_lambda_800_matches_the_reference() {
         "aero.lambda=800",
     ]);
     let c = b.model.case.clone();
-    let mut sim = simulation_for(&b, &c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
     let s = run_summary(&mut sim, 100.0).unwrap();
     assert!(s.settled);
     assert!(
@@ -74,7 +74,7 @@ fn perturbations_decay_below_the_flutter_boundary_and_grow_above_it() {
     for (factor, grows) in [(0.9, false), (1.1, true)] {
         let mut c = b.model.case.clone();
         c.aero.lambda = factor * lcr;
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let s = run_summary(&mut sim, 200.0).unwrap();
         let start = c.simulation.initial_w_over_h;
         if grows {
@@ -108,7 +108,7 @@ fn undamped_nonlinear_motion_conserves_energy_over_1000_periods() {
         // 20 steps per period of the fastest mode (the cubic terms feed all of them).
         let fastest = b.modal.omega2.max().sqrt();
         c.simulation.dt_tau = 2.0 * PI / fastest / 20.0;
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let e0 = sim.energy();
         let mut drift = 0.0f64;
         for k in 1..=10 {
@@ -126,7 +126,7 @@ fn both_integrators_converge_to_the_same_limit_cycle() {
         let mut c = b.model.case.clone();
         c.simulation.integrator = integrator;
         c.simulation.dt_tau = dt;
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         run_summary(&mut sim, 60.0).unwrap().lco_amplitude_w_over_h
     };
     let coarse =
@@ -152,10 +152,10 @@ fn the_adaptive_integrator_meets_its_tolerance_and_agrees_with_rk4_and_newmark()
         let mut c = Case::paper_note_basis();
         c.simulation.integrator = integrator;
         c.simulation.rtol = rtol;
-        let mut sim = simulation_for(&built, &c).unwrap();
+        let mut sim = simulation_for(&built, &c.run_spec()).unwrap();
         if dt_factor != 1.0 {
             c.simulation.dt_tau = sim.dt() * dt_factor;
-            sim = simulation_for(&built, &c).unwrap();
+            sim = simulation_for(&built, &c.run_spec()).unwrap();
         }
         run_summary(&mut sim, 400.0).unwrap().lco_amplitude_w_over_h
     };
@@ -187,7 +187,7 @@ fn the_adaptive_integrator_meets_its_tolerance_and_agrees_with_rk4_and_newmark()
         c.simulation.integrator = IntegratorKind::Adaptive;
         c.control.controller = panel_flutter_core::case::ControllerKind::Lqr;
         c.control.sample_rate_hz = rate;
-        let mut sim = simulation_for(&built, &c).unwrap();
+        let mut sim = simulation_for(&built, &c.run_spec()).unwrap();
         let options = RunOptions {
             record_every: usize::MAX,
             stop_when_decided: true,
@@ -212,7 +212,7 @@ fn a_diverging_run_stops_with_a_typed_error() {
         "simulation.divergence_w_over_h=0.5",
     ]);
     let c = b.model.case.clone();
-    let mut sim = simulation_for(&b, &c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
     match sim.advance_to(100.0) {
         Err(PanelError::Diverged { tau, reason, .. }) => {
             assert!(tau > 0.0 && tau < 100.0);
@@ -221,7 +221,7 @@ fn a_diverging_run_stops_with_a_typed_error() {
         other => panic!("expected a divergence, got {other:?}"),
     }
     // The experiment layer keeps what ran and says why it stopped.
-    let mut sim = simulation_for(&b, &c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
     let (_, s) = run(
         &mut sim,
         &RunOptions {
@@ -241,7 +241,7 @@ fn the_default_panel_flutters_in_a_limit_cycle_at_lambda_900() {
     let b = BuiltCase::build(&Case::paper_note_basis()).unwrap();
     let lcr = flutter_boundary(&b.modal, 0.0).unwrap().unwrap().lambda_cr;
     assert!(lcr < 900.0, "the note: lambda_cr < 900, got {lcr}");
-    let mut sim = simulation_for(&b, &b.model.case).unwrap();
+    let mut sim = simulation_for(&b, &b.model.case.run_spec()).unwrap();
     let s = run_summary(&mut sim, 100.0).unwrap();
     assert!(s.settled && s.lco_amplitude_w_over_h > 0.5, "{s:?}");
 }
@@ -266,7 +266,7 @@ fn the_lyapunov_exponent_of_a_decaying_linear_motion_is_its_least_damped_rate() 
         align_tau: 20.0,
         ..AttractorOptions::default()
     };
-    let a = characterise(&b, &b.model.case, lambda, &options).unwrap();
+    let a = characterise(&b, &b.model.case.run_spec(), lambda, &options).unwrap();
     let exponent = a.lyapunov_exponent_per_tau.unwrap();
     assert_eq!(a.character, Character::AtRest);
     assert!(
@@ -282,7 +282,13 @@ fn the_isotropic_limit_cycle_is_periodic_with_a_zero_lyapunov_exponent() {
     // decays); the estimate over 90 tau resolves it to about 0.02 (README).
     use panel_flutter_core::attractor::{characterise, AttractorOptions, Character};
     let b = iso(&["mesh.nx=24", "mesh.ny=12", "aero.ca=0.01"]);
-    let a = characterise(&b, &b.model.case, 800.0, &AttractorOptions::default()).unwrap();
+    let a = characterise(
+        &b,
+        &b.model.case.run_spec(),
+        800.0,
+        &AttractorOptions::default(),
+    )
+    .unwrap();
     let exponent = a.lyapunov_exponent_per_tau.unwrap();
     assert_eq!(a.character, Character::Periodic, "{a:?}");
     assert!(exponent.abs() < 0.03, "exponent {exponent}");

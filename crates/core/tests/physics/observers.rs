@@ -25,7 +25,7 @@ fn the_kalman_estimation_error_on_the_linear_model_decays_at_the_rate_of_its_pol
     );
     let mut built = BuiltCase::build(&c).unwrap();
     built.modal.cubic = panel_flutter_core::modal::CubicTensor::zero(built.modal.n);
-    let mut sim = simulation_for(&built, &c).unwrap();
+    let mut sim = simulation_for(&built, &c.run_spec()).unwrap();
     let slowest = sim
         .observer()
         .and_then(|o| o.linear_poles())
@@ -79,7 +79,7 @@ fn the_kalman_estimation_error_on_the_linear_model_decays_at_the_rate_of_its_pol
 fn an_extended_kalman_filter_lets_lqr_suppress_the_lambda_900_limit_cycle() {
     let c = observed_case("ekf", &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
-    let mut sim = simulation_for(&b, &c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
     let (_, s) = run(
         &mut sim,
         &RunOptions {
@@ -110,7 +110,7 @@ fn seeded_sensor_noise_gives_bit_identical_reruns() {
             ],
         );
         let b = BuiltCase::build(&c).unwrap();
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let (rows, _) = run(
             &mut sim,
             &RunOptions {

@@ -98,7 +98,7 @@ fn an_unsymmetric_lay_up_conserves_energy_without_aerodynamics() {
                 2.0 * PI / fastest / steps_per_fastest_period
             )],
         );
-        let mut sim = simulation_for(&b, &c).unwrap();
+        let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
         let e0 = sim.energy();
         sim.advance_to(200.0 * period).unwrap();
         (sim.energy() - e0).abs() / e0
@@ -186,7 +186,7 @@ fn a_pzt_layer_on_one_face_pushes_in_plane_like_a_uniform_temperature() {
         ],
     );
     let b1 = BuiltCase::build(&one).unwrap();
-    let mut sim = simulation_for(&b1, &one).unwrap();
+    let mut sim = simulation_for(&b1, &one.run_spec()).unwrap();
     let (_, s) = run(
         &mut sim,
         &RunOptions {
@@ -215,7 +215,7 @@ fn a_design_error_changes_the_law_and_not_the_plant() {
         c.aero.lambda = lambda;
         c.control.controller = panel_flutter_core::case::ControllerKind::Lqr;
         c.control.r = r;
-        let mut sim = simulation_for(&built, &c).unwrap();
+        let mut sim = simulation_for(&built, &c.run_spec()).unwrap();
         let closed = sim.closed_loop_matrix().unwrap();
         // B G: the closed loop less the true open loop.
         closed - built.modal.state_matrix(lambda, 0.0)
