@@ -1,6 +1,6 @@
 //! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
-//! controls. The simulation runs in `panel-flutter-live`'s worker; this crate only draws and
-//! sends commands.
+//! controls. The simulation, its lambda_max readout and the background jobs run in
+//! `panel-flutter-live`'s live run; this crate only draws and sends commands.
 
 pub mod controls;
 pub mod explorer;
@@ -25,6 +25,7 @@ use eframe::egui;
 
 use panel_flutter_core::atomic_file;
 use panel_flutter_core::case::{ControllerKind, DesignSelection, ModeSelection};
+use panel_flutter_live::run::LiveRun;
 use panel_flutter_scene::{OrbitCamera, SurfaceSampler};
 use worker::{Command, ControllerSettings, HistoryPoint, Message, ModelInfo, Snapshot};
 
@@ -36,35 +37,6 @@ pub const SOFTWARE_VIEW_SCALE: f32 = 0.75;
 /// History kept for the plots.
 const HISTORY_CAPACITY: usize = 60_000;
 
-enum Backend {
-    #[cfg(not(target_arch = "wasm32"))]
-    Thread(worker::WorkerThread),
-    /// The web build: the worker runs inside the frame, in time slices.
-    #[allow(dead_code)]
-    Inline(Box<worker::WorkerCore>, Vec<Command>),
-}
-
-impl Backend {
-    fn send(&mut self, command: Command) {
-        match self {
-            #[cfg(not(target_arch = "wasm32"))]
-            Backend::Thread(t) => t.send(command),
-            Backend::Inline(_, queue) => queue.push(command),
-        }
-    }
-
-    fn messages(&mut self, wall_dt: f64) -> Vec<Message> {
-        match self {
-            #[cfg(not(target_arch = "wasm32"))]
-            Backend::Thread(t) => t.messages(),
-            Backend::Inline(core, queue) => {
-                core.tick(std::mem::take(queue), wall_dt);
-                core.take_messages()
-            }
-        }
-    }
-}
-
 /// Status line entries.
 #[derive(Debug, Clone)]
 struct Notice {
@@ -74,12 +46,12 @@ struct Notice {
 
 pub struct PanelApp {
     pub settings: AppSettings,
-    backend: Backend,
+    /// The live run: the worker, its lambda_max readout and every background job.
+    pub(crate) live: LiveRun,
     model: Option<ModelInfo>,
     sampler: Option<Arc<SurfaceSampler>>,
     history: VecDeque<HistoryPoint>,
     latest: Option<Snapshot>,
-    lambda_max: [Option<Result<[f64; 2], String>>; 2],
     building: Option<String>,
     diverged: Option<String>,
     notices: VecDeque<Notice>,
@@ -89,8 +61,6 @@ pub struct PanelApp {
     screenshot_png: files::PendingPng,
     /// The page's download and file-picker hooks (the web build).
     web_files: Option<files::WebFiles>,
-    /// Background jobs: the lambda_max readout's searches and the explorer's studies.
-    pub(crate) jobs: jobs::Jobs,
     /// The explorer's tabs, settings and results.
     pub(crate) explorer: explorer::ExplorerState,
     render_available: bool,
@@ -171,42 +141,24 @@ impl PanelApp {
         let mut case = settings.case.clone();
         case.control.controller = ControllerKind::None;
         #[cfg(not(target_arch = "wasm32"))]
-        let backend = {
+        let live = {
             let ctx = cc.egui_ctx.clone();
-            match worker::WorkerThread::spawn(
-                case.clone(),
-                settings.controller.clone(),
-                settings.playback,
-                move || ctx.request_repaint(),
-            ) {
-                Ok(t) => Backend::Thread(t),
-                Err(_) => Backend::Inline(
-                    Box::new(worker::WorkerCore::new(
-                        case,
-                        settings.controller.clone(),
-                        settings.playback,
-                    )),
-                    Vec::new(),
-                ),
-            }
-        };
-        #[cfg(target_arch = "wasm32")]
-        let backend = Backend::Inline(
-            Box::new(worker::WorkerCore::new(
+            LiveRun::spawn(
                 case,
                 settings.controller.clone(),
                 settings.playback,
-            )),
-            Vec::new(),
-        );
+                move || ctx.request_repaint(),
+            )
+        };
+        #[cfg(target_arch = "wasm32")]
+        let live = LiveRun::inline(case, settings.controller.clone(), settings.playback);
         PanelApp {
             settings,
-            backend,
+            live,
             model: None,
             sampler: None,
             history: VecDeque::with_capacity(HISTORY_CAPACITY),
             latest: None,
-            lambda_max: [None, None],
             building: None,
             diverged: None,
             notices: VecDeque::new(),
@@ -214,7 +166,6 @@ impl PanelApp {
             screenshot_result: Arc::new(Mutex::new(None)),
             screenshot_png: Arc::new(Mutex::new(None)),
             web_files: None,
-            jobs: jobs::Jobs::default(),
             explorer,
             render_available,
             software_adapter,
@@ -266,14 +217,16 @@ impl PanelApp {
     fn bench_frame(&mut self, ctx: &egui::Context) {
         // Measured once the background lambda_max searches of the start are done: the
         // steady state a class sees (during them the frames are slower; see the README).
-        let searches_done = self.lambda_max.iter().all(Option::is_some);
+        let searches_done = [ControllerKind::Lqr, ControllerKind::Fl]
+            .iter()
+            .all(|&kind| self.live.lambda_max_of(kind).is_some());
         let mut live = self.latest.as_ref().is_some_and(|s| !s.paused) && searches_done;
         let size = ctx.content_rect().size() * ctx.pixels_per_point();
         let size = [size.x as u32, size.y as u32];
         let lag = self.latest.as_ref().map(|s| s.lag_s);
         if let (Some(tab), true) = (self.bench_during, live) {
             let slot = tab.slot();
-            let job = slot.and_then(|s| self.jobs.get(s)).map(|j| j.running);
+            let job = slot.and_then(|s| self.live.jobs.get(s)).map(|j| j.running);
             match job {
                 None => {
                     self.explorer.tab = tab;
@@ -327,7 +280,7 @@ impl PanelApp {
 
     /// Installs the page's way of running background jobs (the web build: Web Workers).
     pub fn set_web_jobs(&mut self, web: jobs::WebJobs) {
-        self.jobs.runner.set_web(web);
+        self.live.jobs.runner.set_web(web);
     }
 
     /// The explorer's state (tab, results), for the tests.
@@ -342,19 +295,16 @@ impl PanelApp {
 
     /// The background jobs and their state, for the tests.
     pub fn jobs(&self) -> &jobs::Jobs {
-        &self.jobs
+        &self.live.jobs
     }
 
     /// lambda_max bracket of a controller, when known.
     pub fn lambda_max_of(&self, kind: ControllerKind) -> Option<&Result<[f64; 2], String>> {
-        match kind {
-            ControllerKind::None => None,
-            _ => self.lambda_max[lambda_max_slot(kind)].as_ref(),
-        }
+        self.live.lambda_max_of(kind)
     }
 
     fn pump(&mut self) {
-        for m in self.backend.messages(self.frame_dt) {
+        for m in self.live.poll(self.frame_dt) {
             match m {
                 Message::Building(text) => self.building = Some(text),
                 Message::ModelReady(info) => {
@@ -365,7 +315,6 @@ impl PanelApp {
                         96,
                     )));
                     self.history.clear();
-                    self.lambda_max = [None, None];
                     self.diverged = None;
                     let t_cr = info.t0_cr;
                     self.notice(
@@ -404,26 +353,8 @@ impl PanelApp {
                         ..s
                     });
                 }
-                Message::LambdaMaxPending => {
-                    self.lambda_max = [None, None];
-                    for kind in [ControllerKind::Lqr, ControllerKind::Fl] {
-                        self.jobs.cancel(jobs::Slot::LambdaMax(kind));
-                    }
-                }
-                Message::LambdaMaxSearch { controller, case } => {
-                    // After a rebuild that failed, the model in hand is the previous case's:
-                    // the job then builds its own and reports the real error.
-                    let built = self
-                        .model
-                        .as_ref()
-                        .filter(|m| m.built.check_case(&case).is_ok())
-                        .map(|m| m.built.clone());
-                    self.jobs.start(
-                        panel_flutter_core::explorer::Study::LambdaMax { controller },
-                        &case,
-                        built,
-                    );
-                }
+                // The live run has scheduled (or cancelled) its readout's searches.
+                Message::LambdaMaxPending | Message::LambdaMaxSearch { .. } => {}
                 Message::Diverged(text) => {
                     self.notice(text.clone(), true);
                     self.diverged = Some(text);
@@ -456,33 +387,17 @@ impl PanelApp {
             None => {}
         }
         self.poll_web_files();
-        for slot in self.jobs.pump() {
-            let Some(job) = self.jobs.get(slot) else {
-                continue;
-            };
-            match (&job.result, &job.error) {
-                (
-                    Some(panel_flutter_core::explorer::StudyResult::LambdaMax {
-                        controller,
-                        bracket,
-                    }),
-                    _,
-                ) => self.lambda_max[lambda_max_slot(*controller)] = Some(bracket.clone()),
-                (_, Some(e)) if *e != jobs::JobError::Cancelled => {
-                    if let jobs::Slot::LambdaMax(kind) = slot {
-                        self.lambda_max[lambda_max_slot(kind)] = Some(Err(e.to_string()));
-                    } else {
-                        let text = format!("{slot:?} study failed: {e}");
-                        self.notice(text, true);
-                    }
+        for slot in self.live.pump_jobs() {
+            if let Some(e) = self.live.jobs.get(slot).and_then(|j| j.error.clone()) {
+                if e != jobs::JobError::Cancelled {
+                    self.notice(format!("{slot:?} study failed: {e}"), true);
                 }
-                _ => {}
             }
         }
     }
 
     fn send(&mut self, c: Command) {
-        self.backend.send(c);
+        self.live.send(c);
     }
 
     fn send_t0(&mut self) {
@@ -590,14 +505,6 @@ pub fn regime_colour(regime: &str) -> egui::Color32 {
     }
 }
 
-/// The slot of a controller in `lambda_max` (LQR 0, FL 1; none shares FL's, never read).
-fn lambda_max_slot(kind: ControllerKind) -> usize {
-    match kind {
-        ControllerKind::Lqr => 0,
-        _ => 1,
-    }
-}
-
 /// Where lambda stands against lambda_cr and the controller's lambda_max.
 pub fn regime_text(
     lambda: f64,
@@ -639,7 +546,7 @@ impl eframe::App for PanelApp {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
-        if self.jobs.any_running() {
+        if self.live.jobs.any_running() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
         }
         if self.frame_bench.is_some() {
@@ -695,10 +602,7 @@ impl eframe::App for PanelApp {
 
     fn on_exit(&mut self) {
         // Stops the worker, which finishes (flushes) any Rerun recording.
-        #[cfg(not(target_arch = "wasm32"))]
-        if let Backend::Thread(t) = &mut self.backend {
-            t.shutdown();
-        }
+        self.live.shutdown();
     }
 }
 

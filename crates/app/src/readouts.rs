@@ -37,7 +37,7 @@ impl PanelApp {
                 Some(Ok([lo, _])) => format!("lambda_max = {lo:.0}"),
                 Some(Err(_)) => "lambda_max = n/a".into(),
                 None if kind == ControllerKind::None => "lambda_max: choose a controller".into(),
-                None => match self.jobs.get(jobs::Slot::LambdaMax(kind)) {
+                None => match self.live.jobs.get(jobs::Slot::LambdaMax(kind)) {
                     Some(job) if job.running && job.done > 0 => {
                         format!("lambda_max = ... (trial {})", job.done)
                     }

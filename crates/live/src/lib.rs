@@ -1,10 +1,12 @@
-//! The headless live run: the simulation worker that owns the live case ([`worker`]), the
-//! background jobs (the lambda_max readout, the explorer's studies) with one progress/cancel
-//! mechanism ([`jobs`]), the app's settings ([`AppSettings`]), its tabs by name ([`Tab`]) and
-//! share links ([`share`]) and lessons ([`lesson`]). No UI crate: the app draws what this crate computes.
+//! The headless live run ([`run::LiveRun`]): the simulation worker that owns the live case
+//! ([`worker`]) and schedules its lambda_max readout, the background jobs (the readout's
+//! searches, the explorer's studies) with one progress/cancel mechanism ([`jobs`]), the app's
+//! settings ([`AppSettings`]), its tabs by name ([`Tab`]), share links ([`share`]) and lessons
+//! ([`lesson`]). No UI crate: the app draws what this crate computes.
 
 pub mod jobs;
 pub mod lesson;
+pub mod run;
 pub mod settings;
 pub mod share;
 pub mod tab;

@@ -84,7 +84,7 @@ pub fn tab_bar(ui: &mut egui::Ui, app: &mut PanelApp) {
         for tab in Tab::ALL {
             let running = tab
                 .slot()
-                .and_then(|s| app.jobs.get(s))
+                .and_then(|s| app.live.jobs.get(s))
                 .is_some_and(|j| j.running);
             let text = if running {
                 format!("{} ...", tab.label())
@@ -141,7 +141,7 @@ impl PanelApp {
             .insert(Slot::Study(kind), study_key(case.clone()));
         self.pending_t0 = Some(case.thermal.t0);
         self.settings.case = case;
-        self.jobs.insert_finished(study.clone(), result, name);
+        self.live.jobs.insert_finished(study.clone(), result, name);
         self.explorer.tab = tab;
         self.notice(
             format!(
@@ -169,7 +169,7 @@ impl PanelApp {
         self.explorer
             .job_cases
             .insert(slot, study_key(case.clone()));
-        self.jobs.start(study, &case, built);
+        self.live.jobs.start(study, &case, built);
     }
 
     /// Sets the live simulation to a picked point of a diagram.
@@ -244,7 +244,7 @@ pub fn explorer_ui(ui: &mut egui::Ui, app: &mut PanelApp) {
     let tab = app.explorer.tab;
     // A view's study starts by itself the first time the view opens (its slot stays filled).
     if let Some(slot) = tab.slot() {
-        if app.model().is_some() && app.jobs.get(slot).is_none() {
+        if app.model().is_some() && app.live.jobs.get(slot).is_none() {
             app.start_study(tab);
         }
     }
@@ -306,7 +306,7 @@ fn view_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, height: f32) {
     }
     let Some(slot) = tab.slot() else { return };
     settings_ui(ui, app, tab);
-    let job = app.jobs.get(slot).cloned();
+    let job = app.live.jobs.get(slot).cloned();
     job_bar(ui, app, tab, slot, job.as_ref());
     if tab == Tab::Study(StudyKind::Placement) {
         placement::placement_ui(ui, app, job.as_ref());
@@ -353,7 +353,7 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
         let running = job.is_some_and(|j| j.running);
         if running {
             if ui.button("Cancel").clicked() {
-                app.jobs.cancel(slot);
+                app.live.jobs.cancel(slot);
             }
         } else if ui
             .add_enabled(app.model().is_some(), egui::Button::new("Run"))
