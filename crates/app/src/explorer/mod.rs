@@ -6,6 +6,7 @@
 
 pub mod offscreen;
 pub mod placement;
+pub mod study_ui;
 pub mod views;
 
 use eframe::egui;
@@ -13,7 +14,7 @@ use eframe::egui;
 use super::jobs::{JobState, Slot};
 use super::PanelApp;
 use panel_flutter_core::case::{Case, ControllerKind};
-use panel_flutter_core::explorer::{MapSpec, Study, StudyKind, StudyResult, StudySpecs};
+use panel_flutter_core::explorer::{Study, StudyKind, StudyResult, StudySpecs};
 use views::{LociOptions, Pick};
 
 pub use panel_flutter_live::Tab;
@@ -404,104 +405,13 @@ fn job_bar(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab, slot: Slot, job: Opt
 
 /// Each view's settings (the study's grid), applied at the next Run.
 fn settings_ui(ui: &mut egui::Ui, app: &mut PanelApp, tab: Tab) {
-    let case_ca = app.settings.case.aero.ca;
     let Some(kind) = tab.study_kind() else { return };
     let e = &mut app.explorer;
-    ui.horizontal_wrapped(|ui| match kind {
-        StudyKind::Bifurcation => {
-            let s = &mut e.specs.bifurcation;
-            lambda_grid_ui(
-                ui,
-                [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
-                1.0..=500.0,
-            );
-            ui.label("tau per lambda");
-            ui.add(egui::DragValue::new(&mut s.duration_tau).range(20.0..=2000.0));
-            ui.checkbox(&mut s.intervals, "suppressible intervals");
-        }
-        StudyKind::Loci => {
-            let s = &mut e.specs.loci;
-            lambda_grid_ui(
-                ui,
-                [&mut s.lambda_from, &mut s.lambda_to, &mut s.lambda_step],
-                0.5..=200.0,
-            );
-            // The damping's share of the boundary: with the patch's mass far from uniform even
-            // a small c_a moves it (the guide's "Aerodynamic damping").
-            let mut own_ca = s.ca.is_some();
-            if ui
-                .checkbox(&mut own_ca, "c_a")
-                .on_hover_text(
-                    "the aerodynamic damping coefficient of the loci (off: the case's aero.ca)",
-                )
-                .changed()
-            {
-                s.ca = own_ca.then_some(case_ca);
-            }
-            match &mut s.ca {
-                Some(ca) => {
-                    ui.add(egui::DragValue::new(ca).range(0.0..=1.0).speed(0.001));
-                }
-                None => {
-                    ui.weak(format!("{case_ca} (the case's)"));
-                }
-            }
-            let o = &mut e.loci_options;
-            ui.separator();
-            ui.checkbox(&mut o.loops[0], "open loop");
-            ui.checkbox(&mut o.loops[1], "LQR");
-            ui.checkbox(&mut o.loops[2], "FL (linearised)");
-            ui.separator();
-            ui.radio_value(&mut o.complex_plane, false, "V-g");
-            ui.radio_value(&mut o.complex_plane, true, "complex plane");
-        }
-        StudyKind::Vmax => {
-            ui.label("V_max (V):");
-            ui.label(
-                e.specs
-                    .vmax
-                    .v_max
-                    .iter()
-                    .map(|v| format!("{v:.0}"))
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            );
-        }
-        StudyKind::Map => {
-            let map = &mut e.specs.map;
-            controller_choice_ui(ui, &mut map.controller);
-            let mut n = map.v_max.len();
-            ui.label("cells per side");
-            if ui.add(egui::DragValue::new(&mut n).range(2..=9)).changed() {
-                *map = MapSpec::with_cells_per_side(map.controller, n);
-            }
-            ui.label("(coarse cells first; a click on a cell sets the live V_max and T0)");
-        }
-        StudyKind::Placement => {
-            controller_choice_ui(ui, &mut e.specs.placement.controller);
-        }
-    });
-}
-
-/// A lambda grid's from, to and step (the step within `step_range`).
-fn lambda_grid_ui(
-    ui: &mut egui::Ui,
-    [from, to, step]: [&mut f64; 3],
-    step_range: std::ops::RangeInclusive<f64>,
-) {
-    ui.label("lambda");
-    ui.add(egui::DragValue::new(from).range(0.0..=5000.0));
-    ui.label("to");
-    ui.add(egui::DragValue::new(to).range(0.0..=5000.0));
-    ui.label("step");
-    ui.add(egui::DragValue::new(step).range(step_range));
-}
-
-/// LQR or FL for a study that runs one controller.
-fn controller_choice_ui(ui: &mut egui::Ui, controller: &mut ControllerKind) {
-    ui.label("controller");
-    ui.radio_value(controller, ControllerKind::Lqr, "LQR");
-    ui.radio_value(controller, ControllerKind::Fl, "FL");
+    let mut context = study_ui::SettingsContext {
+        case_ca: app.settings.case.aero.ca,
+        loci_options: &mut e.loci_options,
+    };
+    study_ui::settings_ui(ui, &mut e.specs, kind, &mut context);
 }
 
 /// The mode table: frequency, half-waves, share of the recent response; a click animates it.

@@ -21,15 +21,21 @@ pub fn result_view(
     live_lambda: Option<f64>,
     height: f32,
 ) -> Option<Pick> {
+    use super::study_ui::StudyUi;
+    use panel_flutter_core::explorer::{
+        BifurcationSpec, LociSpec, MapSpec, PlacementSpec, VmaxSpec,
+    };
+    let context = super::study_ui::ViewContext {
+        loci_options: loci,
+        live_lambda,
+        height,
+    };
     match result {
-        StudyResult::Bifurcation(d) => bifurcation_plot(ui, d, live_lambda, height),
-        StudyResult::Loci(l) => loci_plots(ui, l, loci, live_lambda, height),
-        StudyResult::Vmax(v) => vmax_plot(ui, v, height),
-        StudyResult::Map(m) => map_plot(ui, m, height),
-        StudyResult::Placement(p) => {
-            placement_table(ui, p);
-            None
-        }
+        StudyResult::Bifurcation(d) => BifurcationSpec::view(ui, d, &context),
+        StudyResult::Loci(l) => LociSpec::view(ui, l, &context),
+        StudyResult::Vmax(v) => VmaxSpec::view(ui, v, &context),
+        StudyResult::Map(m) => MapSpec::view(ui, m, &context),
+        StudyResult::Placement(p) => PlacementSpec::view(ui, p, &context),
         StudyResult::LambdaMax {
             controller,
             bracket,
