@@ -254,10 +254,22 @@ mod entry {
                     .map_err(|e| e.to_string())
             });
         STUDY_PROGRESS.with(|p| *p.borrow_mut() = None);
-        match result {
-            Ok(r) => serde_json::json!({ "ok": r }).to_string(),
-            Err(e) => serde_json::json!({ "err": e }).to_string(),
-        }
+        let reply = match result {
+            Ok(r) => JobReply::Ok(r),
+            Err(e) => JobReply::Err(e),
+        };
+        serde_json::to_string(&reply)
+            .unwrap_or_else(|_| r#"{"err": "the result could not be written as JSON"}"#.into())
+    }
+
+    /// What a job's Web Worker returns, as JSON: `{"ok": StudyResult}` or `{"err": "why"}`.
+    /// Typed, so that the result goes through the same JSON code as the progress reports (a
+    /// `serde_json::Value` in between cost the module about 10 KB).
+    #[derive(serde::Serialize, serde::Deserialize)]
+    #[serde(rename_all = "lowercase")]
+    enum JobReply {
+        Ok(panel_flutter_core::explorer::StudyResult),
+        Err(String),
     }
 
     /// One job in its Web Worker, with the handler of its messages.
@@ -355,15 +367,12 @@ mod entry {
             return Some(JobEvent::Progress { id, progress });
         }
         let text = get("result")?;
-        let value: serde_json::Value = serde_json::from_str(&text).ok()?;
-        let result = match (value.get("ok"), value.get("err")) {
-            (Some(ok), _) => {
-                serde_json::from_value(ok.clone()).map_err(|e| JobError::Failed(e.to_string()))
-            }
-            (None, Some(err)) => Err(JobError::Failed(
-                err.as_str().unwrap_or("the study failed").to_string(),
-            )),
-            (None, None) => Err(JobError::Failed("the study failed".into())),
+        let result = match serde_json::from_str::<JobReply>(&text) {
+            Ok(JobReply::Ok(result)) => Ok(result),
+            Ok(JobReply::Err(why)) => Err(JobError::Failed(why)),
+            Err(e) => Err(JobError::Failed(format!(
+                "the study's result did not read: {e}"
+            ))),
         };
         Some(JobEvent::Finished { id, result })
     }
