@@ -173,10 +173,11 @@ impl BuiltCase {
     }
 
     /// `case` may run on this model: it describes the same model, at any operating point
-    /// (lambda, T0), with any controller and simulation settings. Checked where a built model
-    /// and a case meet: `experiment::simulation_for` (every simulation), the lambda_max scans
-    /// (`lambda_max_range`) and the explorer's studies (`StudyPlan::new`), so that a misuse is
-    /// one error, not a note on every point of a study.
+    /// (lambda, T0), with any controller and simulation settings. Checked where a whole case
+    /// meets a built model: the explorer's studies (`StudyPlan::new`), a study file's shards
+    /// (`study::shard_units`) and the live run's readout (`live::run`), so that a misuse is one
+    /// error, not a note on every point of a study. A run alone (`RunSpec`) holds no model and
+    /// needs no check.
     pub fn check_case(&self, case: &Case) -> Result<()> {
         match self.spec.differing_section(&case.model_spec()) {
             Some(section) => Err(PanelError::ModelMismatch { section }),

@@ -747,10 +747,10 @@ impl RunSpec {
         run
     }
 
-    /// The same run at another operating point.
-    pub fn at(&self, point: OperatingPoint) -> RunSpec {
+    /// The same run with another controller.
+    pub fn with_controller(&self, controller: ControllerKind) -> RunSpec {
         RunSpec {
-            point,
+            control: self.control.with_controller(controller),
             ..self.clone()
         }
     }
@@ -1139,6 +1139,14 @@ impl Case {
     /// Total PZT layer thickness check aside, V_max = E_max h_p.
     pub fn v_max(&self) -> f64 {
         self.actuator.e_max * self.pzt.thickness
+    }
+
+    /// The voltage limit the case holds after `set_v_max(v_max)`: it stores the field limit
+    /// E_max = V_max / h_p, and V_max / h_p * h_p need not be V_max to the last bit. A study
+    /// that varies V_max on a run uses it, so that its runs are the ones of the cases it
+    /// stands for.
+    pub fn stored_v_max(&self, v_max: f64) -> f64 {
+        v_max / self.pzt.thickness * self.pzt.thickness
     }
 
     /// Sets the voltage limit (the actuator's field limit times the PZT thickness).

@@ -1202,11 +1202,13 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
         };
         let variant_run = variant.run_spec();
         for &kind in kinds {
-            let run = RunSpec {
-                control: variant_run.control.with_controller(kind),
-                ..variant_run.clone()
-            };
-            let e = note_experiment(&built, &run, lambda, phases, true)?;
+            let e = note_experiment(
+                &built,
+                &variant_run.with_controller(kind),
+                lambda,
+                phases,
+                true,
+            )?;
             rows.push(CompareRow {
                 controller: e.controller.clone(),
                 channels: built.modal.channels(),

@@ -167,15 +167,6 @@ impl LiveRun {
             t.shutdown();
         }
     }
-
-    /// The worker runs on its own thread.
-    pub fn on_thread(&self) -> bool {
-        #[cfg(not(target_arch = "wasm32"))]
-        if let Backend::Thread(_) = self.backend {
-            return true;
-        }
-        false
-    }
 }
 
 /// The readout's index of a controller (LQR 0, FL 1).

@@ -142,8 +142,8 @@ pub enum Message {
     Snapshot(Snapshot),
     /// The settings changed: earlier lambda_max results no longer hold.
     LambdaMaxPending,
-    /// lambda_max of this controller should be searched at these settings (the app starts a
-    /// background job, see [`crate::jobs`]).
+    /// lambda_max of this controller should be searched at these settings (the live run starts
+    /// a background job, see [`crate::run`]).
     LambdaMaxSearch {
         controller: ControllerKind,
         case: Box<Case>,
@@ -338,9 +338,8 @@ impl WorkerCore {
         }
     }
 
-    /// Asks the app for lambda_max of both controllers at the current settings (a background
-    /// job each).
-    /// Starts the search once the settings have been still for `LAMBDA_MAX_DEBOUNCE_S`, so
+    /// Asks for lambda_max of both controllers at the current settings (the live run starts a
+    /// background job each) once the settings have been still for `LAMBDA_MAX_DEBOUNCE_S`, so
     /// dragging a slider does not start one search per frame.
     fn schedule_lambda_max(&mut self) {
         self.lambda_max_due = Some(web_time_now() + LAMBDA_MAX_DEBOUNCE_S);

@@ -164,7 +164,7 @@ impl ExplorerStudy for MapSpec {
             .get(index)
             .ok_or_else(|| unit_out_of_range(index, self.unit_count(layout)))?;
         let mut r = controller_run(run, self.controller, run.point.lambda);
-        r.control.v_max = self.v_max[column];
+        r.control.v_max = inputs.case.stored_v_max(self.v_max[column]);
         r.point.t0 = self.t0_ratio[row] * layout.t0_cr;
         let lambda_cr =
             crate::flutter::flutter_boundary(&built.modal, r.point.t0)?.map(|f| f.lambda_cr);

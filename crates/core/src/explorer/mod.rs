@@ -483,10 +483,7 @@ impl<'a> StudyPlan<'a> {
         controller: ControllerKind,
         control: &StudyControl,
     ) -> Result<UnitResult> {
-        let run = RunSpec {
-            control: self.inputs.run.control.with_controller(controller),
-            ..self.inputs.run.clone()
-        };
+        let run = self.inputs.run.with_controller(controller);
         let trials = std::sync::atomic::AtomicUsize::new(0);
         let trial = |_: TrialPoint| {
             let done = trials.fetch_add(1, Ordering::Relaxed) + 1;

@@ -110,7 +110,7 @@ impl ExplorerStudy for VmaxSpec {
         let v = self.v_max[i];
         let run = &inputs.run;
         let mut r = controller_run(run, self.controllers[curve], run.point.lambda);
-        r.control.v_max = v;
+        r.control.v_max = inputs.case.stored_v_max(v);
         let (lambda_max, bracket, note) = lambda_max_point(inputs.built, &r, control)?;
         Ok(UnitResult::VmaxPoint {
             curve,
