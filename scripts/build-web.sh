@@ -12,8 +12,9 @@ module=target/wasm32-unknown-unknown/web/panel_flutter_web.wasm
 if command -v wasm-opt >/dev/null; then
   # Before wasm-bindgen, not after: Debian's binaryen 108 breaks the externref table that
   # wasm-bindgen adds ("WebAssembly.Table.set(): Argument 1 is invalid for table").
-  # --flatten --rereloop first (the control flow rebuilt before the size passes): 0.5 % smaller
-  # gzipped, about 10 s more. --converge repeats the passes until the module stops shrinking:
+  # --flatten --rereloop first (the control flow rebuilt before the size passes), then -Oz twice
+  # as measured (with --converge the second is probably redundant): 0.5 % smaller gzipped, about
+  # 10 s more. --converge repeats the passes until the module stops shrinking:
   # 0.2 % smaller, about a minute more.
   wasm-opt --flatten --rereloop -Oz -Oz --converge --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext \
     --enable-mutable-globals --enable-reference-types --enable-multivalue --enable-simd \
