@@ -152,10 +152,17 @@ impl PanelApp {
                     .suffix(" w/h"),
             );
         });
-        ui.checkbox(
-            &mut self.settings.view.multisampling,
-            "anti-aliasing (4x multisampling)",
-        );
+        if self.software_adapter {
+            ui.checkbox(
+                &mut self.settings.view.multisampling_in_software,
+                "anti-aliasing (4x multisampling; slow without a GPU)",
+            );
+        } else {
+            ui.checkbox(
+                &mut self.settings.view.multisampling,
+                "anti-aliasing (4x multisampling)",
+            );
+        }
         if self.software_adapter
             && ui
                 .checkbox(

@@ -131,6 +131,24 @@ impl PanelApp {
             cc.egui_ctx
                 .tessellation_options_mut(|t| t.feathering = false);
         }
+        if software_adapter {
+            // A software rasteriser pays for every triangle: a widget's corner of egui's
+            // default radius, 6 points, takes 9 vertices (about 120 triangles a widget with
+            // its anti-aliased rim), one of 4 points takes 5 (about 60); the sliders, buttons
+            // and fields of the control panel drew 6 300 triangles, more than the live plots.
+            cc.egui_ctx.all_styles_mut(|style| {
+                let widgets = &mut style.visuals.widgets;
+                for visuals in [
+                    &mut widgets.noninteractive,
+                    &mut widgets.inactive,
+                    &mut widgets.hovered,
+                    &mut widgets.active,
+                    &mut widgets.open,
+                ] {
+                    visuals.corner_radius = egui::CornerRadius::same(4);
+                }
+            });
+        }
         let adapter = cc.wgpu_render_state.as_ref().map_or_else(
             || "none".to_string(),
             |rs| {
@@ -692,6 +710,15 @@ impl PanelApp {
 
     pub(crate) fn render_available(&self) -> bool {
         self.render_available
+    }
+
+    /// Whether the 3-D view is multisampled: the view setting for the adapter at hand.
+    pub(crate) fn multisample_view(&self) -> bool {
+        if self.software_adapter {
+            self.settings.view.multisampling_in_software
+        } else {
+            self.settings.view.multisampling
+        }
     }
 
     /// Pixels of the 3-D view's own image per screen pixel, per direction: on a software

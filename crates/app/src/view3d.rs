@@ -252,7 +252,7 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
                     geometry,
                     uniforms: u,
                     size_px,
-                    multisampling: view.multisampling,
+                    multisampling: app.multisample_view(),
                 },
             ));
             ui.painter().text(

@@ -152,6 +152,10 @@ pub struct ViewSettings {
     pub contour_spacing: f32,
     /// 4x multisampling (anti-aliased edges) where the adapter supports it.
     pub multisampling: bool,
+    /// The same on a software rasteriser (no graphics card), where it is off unless asked
+    /// for: there it cost about a fifth of the default view's frame (the process's CPU time
+    /// per frame, lavapipe at 1280 x 800, 2026-12-21).
+    pub multisampling_in_software: bool,
     /// On a software rasteriser, switch egui's anti-aliasing of lines and shapes off: a
     /// quarter of the frame time saved, at the price of jagged, broken steep plot lines.
     pub plain_lines_in_software: bool,
@@ -166,6 +170,7 @@ impl Default for ViewSettings {
             contours: false,
             contour_spacing: 0.25,
             multisampling: true,
+            multisampling_in_software: false,
             plain_lines_in_software: false,
         }
     }
