@@ -133,7 +133,7 @@ impl PanelApp {
         }
         if software_adapter {
             // A software rasteriser pays for every triangle: a widget's corner of egui's
-            // default radius, 6 points, takes 9 vertices (about 120 triangles a widget with
+            // default radius for interactive widgets, 6 points, takes 9 vertices (about 120 triangles a widget with
             // its anti-aliased rim), one of 4 points takes 5 (about 60); the sliders, buttons
             // and fields of the control panel drew 6 300 triangles, more than the live plots.
             cc.egui_ctx.all_styles_mut(|style| {
@@ -705,6 +705,7 @@ impl PanelApp {
             &self.settings,
             self.latest.as_ref().map_or(0, |s| s.eta.len()),
             self.lesson.as_ref().and_then(|run| run.step().plot),
+            self.software_adapter,
         );
     }
 

@@ -1,9 +1,11 @@
 //! Live time histories (egui_plot): w/h at the observation point, the actuator voltage with
 //! the +-V_max limits, the modal amplitudes and the phase portrait. The history is a bounded
-//! ring buffer. Each history is drawn as its envelope, the min and max of every two pixel
-//! columns joined into a band of at least the line's width ([`Envelope`]): one quad per
-//! bucket and no anti-aliasing fringe, because a software rasteriser pays for every triangle
-//! (egui's own line, a band with an anti-aliased outline, costs three times as many).
+//! ring buffer, decimated to a bucket every two points of the plot's width. With a graphics
+//! card the histories are egui_plot's anti-aliased lines. On a software rasteriser, which pays
+//! for every triangle, each is drawn as its envelope ([`Envelope`]: the bucket minima and
+//! maxima joined into a band at least the line's width tall, one plain quad a bucket) and the
+//! phase portrait as plain quads ([`PlainCurve`]): egui_plot's line, a band with an
+//! anti-aliased outline, takes three times the triangles.
 
 use std::collections::VecDeque;
 
@@ -44,27 +46,50 @@ pub fn decimate(points: &[[f64; 2]], buckets: usize) -> Vec<[f64; 2]> {
 }
 
 /// The min and max of `f` over each of `buckets` equal slices of `window`, at the slice's
-/// middle tau: `[tau, min, max]`, in order.
+/// middle tau: `[tau, min, max]`, in order. Each slice's range also takes in the previous
+/// slice's last value, so that neighbouring bands overlap and a jump between two slices stays
+/// drawn, as a polyline would draw it. Non-finite values are left out (a slice of them only is
+/// dropped, and the band joins its neighbours across it).
 pub fn envelope(
     window: &[&HistoryPoint],
     buckets: usize,
     f: &dyn Fn(&HistoryPoint) -> f64,
 ) -> Vec<[f64; 3]> {
     let per = window.len().div_ceil(buckets.max(1)).max(1);
+    let mut previous: Option<f64> = None;
     window
         .chunks(per)
         .filter_map(|chunk| {
-            let (lo, hi) = chunk
-                .iter()
-                .map(|p| f(p))
-                .filter(|v| v.is_finite())
+            let finite = chunk.iter().map(|p| f(p)).filter(|v| v.is_finite());
+            let (lo, hi) = finite
+                .clone()
+                .chain(previous)
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
                     (lo.min(v), hi.max(v))
                 });
+            previous = finite.last().or(previous);
             let (first, last) = (chunk.first()?, chunk.last()?);
             (lo <= hi).then_some([0.5 * (first.tau + last.tau), lo, hi])
         })
         .collect()
+}
+
+/// Half the drawn width of a plain item, doubled where the legend highlights it.
+fn half_width(highlighted: bool, width: f32) -> f32 {
+    if highlighted {
+        width
+    } else {
+        0.5 * width
+    }
+}
+
+/// The bounds of `points`, for a plot item.
+fn bounds_of(points: &[PlotPoint]) -> PlotBounds {
+    let mut bounds = PlotBounds::NOTHING;
+    for p in points {
+        bounds.extend_with(p);
+    }
+    bounds
 }
 
 /// A time history drawn as the band between its bucket minima and maxima, at least `width`
@@ -81,39 +106,24 @@ struct Envelope {
 }
 
 impl Envelope {
-    fn new(name: impl Into<String>, buckets: Vec<[f64; 3]>) -> Self {
+    fn new(name: String, buckets: Vec<[f64; 3]>, colour: egui::Color32, width: f32) -> Self {
         let points = buckets
             .iter()
             .flat_map(|&[t, lo, hi]| [PlotPoint::new(t, lo), PlotPoint::new(t, hi)])
             .collect();
         Envelope {
-            base: PlotItemBase::new(name.into()),
+            base: PlotItemBase::new(name),
             buckets,
             points,
-            colour: egui::Color32::GRAY,
-            width: 1.0,
+            colour,
+            width,
         }
-    }
-
-    fn color(mut self, colour: egui::Color32) -> Self {
-        self.colour = colour;
-        self
-    }
-
-    fn width(mut self, width: f32) -> Self {
-        self.width = width;
-        self
     }
 }
 
 impl PlotItem for Envelope {
     fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
-        let half = 0.5
-            * if self.highlighted() {
-                2.0 * self.width
-            } else {
-                self.width
-            };
+        let half = half_width(self.highlighted(), self.width);
         let mut mesh = egui::Mesh::default();
         for (i, &[t, lo, hi]) in self.buckets.iter().enumerate() {
             let top = transform.position_from_point(&PlotPoint::new(t, hi));
@@ -127,7 +137,7 @@ impl PlotItem for Envelope {
                 mesh.add_triangle(k - 1, k, k + 1);
             }
         }
-        if !mesh.is_empty() {
+        if !mesh.indices.is_empty() {
             shapes.push(egui::Shape::mesh(mesh));
         }
     }
@@ -143,11 +153,7 @@ impl PlotItem for Envelope {
     }
 
     fn bounds(&self) -> PlotBounds {
-        let mut bounds = PlotBounds::NOTHING;
-        for p in &self.points {
-            bounds.extend_with(p);
-        }
-        bounds
+        bounds_of(&self.points)
     }
 
     fn base(&self) -> &PlotItemBase {
@@ -169,14 +175,9 @@ struct PlainCurve {
 }
 
 impl PlainCurve {
-    fn new(
-        name: impl Into<String>,
-        points: &[[f64; 2]],
-        colour: egui::Color32,
-        width: f32,
-    ) -> Self {
+    fn new(name: String, points: &[[f64; 2]], colour: egui::Color32, width: f32) -> Self {
         PlainCurve {
-            base: PlotItemBase::new(name.into()),
+            base: PlotItemBase::new(name),
             points: points.iter().map(|&[x, y]| PlotPoint::new(x, y)).collect(),
             colour,
             width,
@@ -186,12 +187,7 @@ impl PlainCurve {
 
 impl PlotItem for PlainCurve {
     fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
-        let half = 0.5
-            * if self.highlighted() {
-                2.0 * self.width
-            } else {
-                self.width
-            };
+        let half = half_width(self.highlighted(), self.width);
         let mut mesh = egui::Mesh::default();
         let screen: Vec<egui::Pos2> = self
             .points
@@ -201,7 +197,7 @@ impl PlotItem for PlainCurve {
         for pair in screen.windows(2) {
             let along = pair[1] - pair[0];
             let length = along.length();
-            if length.is_nan() || length <= 1e-3 {
+            if !length.is_finite() || length <= 1e-3 {
                 continue;
             }
             let normal = egui::vec2(-along.y, along.x) * (half / length);
@@ -217,7 +213,7 @@ impl PlotItem for PlainCurve {
             mesh.add_triangle(k, k + 1, k + 2);
             mesh.add_triangle(k + 1, k + 2, k + 3);
         }
-        if !mesh.is_empty() {
+        if !mesh.indices.is_empty() {
             shapes.push(egui::Shape::mesh(mesh));
         }
     }
@@ -233,11 +229,7 @@ impl PlotItem for PlainCurve {
     }
 
     fn bounds(&self) -> PlotBounds {
-        let mut bounds = PlotBounds::NOTHING;
-        for p in &self.points {
-            bounds.extend_with(p);
-        }
-        bounds
+        bounds_of(&self.points)
     }
 
     fn base(&self) -> &PlotItemBase {
@@ -273,13 +265,15 @@ pub fn window(history: &VecDeque<HistoryPoint>, window_tau: f64) -> Vec<&History
     a.iter().chain(b.iter()).skip(start).collect()
 }
 
-/// The four live plots, two by two; `framed`: the one a lesson step points at.
+/// The four live plots, two by two; `framed`: the one a lesson step points at; `software`:
+/// drawn for a software rasteriser (plain meshes, see the module's doc).
 pub fn plots_ui(
     ui: &mut egui::Ui,
     history: &VecDeque<HistoryPoint>,
     settings: &AppSettings,
     modes: usize,
     framed: Option<LivePlot>,
+    software: bool,
 ) {
     let window = window(history, settings.window_tau);
     let avail = ui.available_size();
@@ -290,7 +284,12 @@ pub fn plots_ui(
     for row in LivePlot::ALL.chunks(2) {
         ui.horizontal(|ui| {
             for &which in row {
-                let response = plot_ui(ui, which, &window, settings, modes, size, 2.0);
+                let look = PlotLook {
+                    size,
+                    line_width: 2.0,
+                    software,
+                };
+                let response = plot_ui(ui, which, &window, settings, modes, look);
                 if framed == Some(which) {
                     ui.painter().rect_stroke(
                         response.rect.expand(2.0),
@@ -307,25 +306,76 @@ pub fn plots_ui(
 /// The frame around the plot a lesson step points at.
 pub const LESSON_ACCENT: egui::Color32 = egui::Color32::from_rgb(230, 160, 20);
 
-/// One live plot of `size`; `line_width` in points.
+/// How a live plot is drawn: its size, its lines' width in points, and whether for a software
+/// rasteriser.
+#[derive(Debug, Clone, Copy)]
+pub struct PlotLook {
+    pub size: egui::Vec2,
+    pub line_width: f32,
+    pub software: bool,
+}
+
+/// Adds the time histories of one plot, each as the look asks.
+struct Histories<'w> {
+    window: &'w [&'w HistoryPoint],
+    buckets: usize,
+    software: bool,
+}
+
+impl Histories<'_> {
+    fn add(
+        &self,
+        plot: &mut egui_plot::PlotUi<'_>,
+        name: String,
+        f: &dyn Fn(&HistoryPoint) -> f64,
+        colour: egui::Color32,
+        width: f32,
+    ) {
+        if self.software {
+            plot.add(Envelope::new(
+                name,
+                envelope(self.window, self.buckets, f),
+                colour,
+                width,
+            ));
+        } else {
+            plot.line(Line::new(name, self.series(f)).color(colour).width(width));
+        }
+    }
+
+    /// A min-max pair a bucket, in time order, for egui_plot's line.
+    fn series(&self, f: &dyn Fn(&HistoryPoint) -> f64) -> Vec<[f64; 2]> {
+        decimate(
+            &self
+                .window
+                .iter()
+                .map(|p| [p.tau, f(p)])
+                .collect::<Vec<_>>(),
+            self.buckets,
+        )
+    }
+}
+
+/// One live plot of `look.size`.
 pub fn plot_ui(
     ui: &mut egui::Ui,
     which: LivePlot,
     window: &[&HistoryPoint],
     settings: &AppSettings,
     modes: usize,
-    size: egui::Vec2,
-    line_width: f32,
+    look: PlotLook,
 ) -> egui::Response {
-    // A min-max pair every two pixel columns: a line's look is kept, and its triangles, which
-    // a software rasteriser pays for one by one, are halved.
-    let buckets = ((0.5 * size.x) as usize).max(50);
-    let band = |f: &dyn Fn(&HistoryPoint) -> f64| envelope(window, buckets, f);
-    let series = |f: &dyn Fn(&HistoryPoint) -> f64| -> Vec<[f64; 2]> {
-        decimate(
-            &window.iter().map(|p| [p.tau, f(p)]).collect::<Vec<_>>(),
-            buckets,
-        )
+    let PlotLook {
+        size,
+        line_width,
+        software,
+    } = look;
+    // A bucket every two points of the width: the lines keep their look, and their triangles,
+    // which a software rasteriser pays for one by one, are halved.
+    let histories = Histories {
+        window,
+        buckets: ((0.5 * size.x) as usize).max(50),
+        software,
     };
     let v_max = settings.controller.v_max;
     let fixed = |id: &str, x_label: &str, y_label: &str| {
@@ -348,17 +398,22 @@ pub fn plot_ui(
                 .include_y(0.1)
                 .legend(Legend::default())
                 .show(ui, |p| {
-                    p.add(
-                        Envelope::new("w/h", band(&|q| q.w_over_h))
-                            .color(egui::Color32::from_rgb(31, 119, 180))
-                            .width(line_width),
+                    histories.add(
+                        p,
+                        "w/h".into(),
+                        &|q| q.w_over_h,
+                        egui::Color32::from_rgb(31, 119, 180),
+                        line_width,
                     );
                     if window.iter().any(|q| q.estimate_w_over_h.is_finite()) {
                         p.line(
-                            Line::new("observer estimate", series(&|q| q.estimate_w_over_h))
-                                .color(egui::Color32::from_rgb(230, 85, 13))
-                                .style(egui_plot::LineStyle::dashed_dense())
-                                .width(0.75 * line_width),
+                            Line::new(
+                                "observer estimate",
+                                histories.series(&|q| q.estimate_w_over_h),
+                            )
+                            .color(egui::Color32::from_rgb(230, 85, 13))
+                            .style(egui_plot::LineStyle::dashed_dense())
+                            .width(0.75 * line_width),
                         );
                     }
                 })
@@ -372,10 +427,12 @@ pub fn plot_ui(
                     let limit = egui::Color32::from_rgb(200, 40, 40);
                     p.hline(HLine::new("+V_max", v_max).color(limit));
                     p.hline(HLine::new("-V_max", -v_max).color(limit));
-                    p.add(
-                        Envelope::new("V", band(&|q| q.voltage_v))
-                            .color(egui::Color32::from_rgb(214, 120, 20))
-                            .width(line_width),
+                    histories.add(
+                        p,
+                        "V".into(),
+                        &|q| q.voltage_v,
+                        egui::Color32::from_rgb(214, 120, 20),
+                        line_width,
                     );
                 })
                 .response
@@ -385,10 +442,12 @@ pub fn plot_ui(
                 .legend(Legend::default())
                 .show(ui, |p| {
                     for i in 0..modes.min(MAX_PLOTTED_MODES) {
-                        p.add(
-                            Envelope::new(format!("eta_{}", i + 1), band(&|q| q.eta[i]))
-                                .color(MODE_COLOURS[i])
-                                .width(0.5 * line_width),
+                        histories.add(
+                            p,
+                            format!("eta_{}", i + 1),
+                            &|q| q.eta[i],
+                            MODE_COLOURS[i],
+                            0.5 * line_width,
                         );
                     }
                 })
@@ -399,16 +458,25 @@ pub fn plot_ui(
                 .iter()
                 .map(|p| [p.w_over_h, p.w_dot_over_h])
                 .collect();
-            let step = phase.len().div_ceil(4 * buckets).max(1);
+            let step = phase.len().div_ceil(4 * histories.buckets).max(1);
             let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
+            let colour = egui::Color32::from_rgb(148, 103, 189);
             fixed("phase_plot", "w/h", "d(w/h)/dtau")
                 .show(ui, |p| {
-                    p.add(PlainCurve::new(
-                        "phase portrait",
-                        &phase,
-                        egui::Color32::from_rgb(148, 103, 189),
-                        0.5 * line_width,
-                    ));
+                    if software {
+                        p.add(PlainCurve::new(
+                            "phase portrait".into(),
+                            &phase,
+                            colour,
+                            0.5 * line_width,
+                        ));
+                    } else {
+                        p.line(
+                            Line::new("phase portrait", phase)
+                                .color(colour)
+                                .width(0.5 * line_width),
+                        );
+                    }
                 })
                 .response
         }
@@ -418,7 +486,7 @@ pub fn plot_ui(
 #[cfg(test)]
 mod tests {
     use super::{decimate, envelope};
-    use crate::worker::HistoryPoint;
+    use crate::worker::{HistoryPoint, MAX_PLOTTED_MODES};
 
     fn point(tau: f64, w_over_h: f64) -> HistoryPoint {
         HistoryPoint {
@@ -426,7 +494,7 @@ mod tests {
             w_over_h,
             w_dot_over_h: 0.0,
             voltage_v: 0.0,
-            eta: [0.0; 8],
+            eta: [0.0; MAX_PLOTTED_MODES],
             estimate_w_over_h: f64::NAN,
         }
     }
@@ -447,7 +515,29 @@ mod tests {
         let refs: Vec<&HistoryPoint> = slow.iter().collect();
         let line = envelope(&refs, 100, &|p| p.w_over_h);
         assert_eq!(line.len(), 40);
-        assert!(line.iter().all(|&[t, lo, hi]| t == lo && lo == hi));
+        assert_eq!(line[0], [0.0, 0.0, 0.0]);
+        // Each bucket also spans the previous one's last value: the bands join.
+        assert!(line[1..]
+            .iter()
+            .all(|&[t, lo, hi]| lo == t - 1.0 && hi == t));
+    }
+
+    #[test]
+    fn a_jump_between_two_buckets_stays_drawn() {
+        // 0 for the first 50 points, 1 after, in buckets of 10: the jump falls between two.
+        let step: Vec<HistoryPoint> = (0..100)
+            .map(|i| point(i as f64, if i < 50 { 0.0 } else { 1.0 }))
+            .collect();
+        let refs: Vec<&HistoryPoint> = step.iter().collect();
+        let band = envelope(&refs, 10, &|p| p.w_over_h);
+        assert_eq!(band.len(), 10);
+        assert_eq!(
+            band[5][1..],
+            [0.0, 1.0],
+            "the bucket after the jump spans it"
+        );
+        assert_eq!(band[4][1..], [0.0, 0.0]);
+        assert_eq!(band[6][1..], [1.0, 1.0]);
     }
 
     #[test]

@@ -110,8 +110,11 @@ impl PanelApp {
                 &window,
                 &self.settings,
                 modes,
-                egui::vec2(avail.x - 8.0, (avail.y - view_h - 16.0).max(80.0)),
-                3.0,
+                plots::PlotLook {
+                    size: egui::vec2(avail.x - 8.0, (avail.y - view_h - 16.0).max(80.0)),
+                    line_width: 3.0,
+                    software: self.software_adapter,
+                },
             );
         });
     }

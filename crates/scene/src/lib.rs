@@ -153,7 +153,7 @@ pub struct ViewSettings {
     /// 4x multisampling (anti-aliased edges) where the adapter supports it.
     pub multisampling: bool,
     /// The same on a software rasteriser (no graphics card), where it is off unless asked
-    /// for: there it cost about a fifth of the default view's frame (the process's CPU time
+    /// for: there it cost about a sixth of the default view's frame (the process's CPU time
     /// per frame, lavapipe at 1280 x 800, 2026-12-21).
     pub multisampling_in_software: bool,
     /// On a software rasteriser, switch egui's anti-aliasing of lines and shapes off: a
