@@ -2,10 +2,10 @@
 //! the +-V_max limits, the modal amplitudes and the phase portrait. The history is a bounded
 //! ring buffer, decimated to a bucket every two points of the plot's width. With a graphics
 //! card the histories are egui_plot's anti-aliased lines. On a software rasteriser, which pays
-//! for every triangle, each is drawn as its envelope ([`Envelope`]: the bucket minima and
-//! maxima joined into a band at least the line's width tall, one plain quad a bucket) and the
-//! phase portrait as plain quads ([`PlainCurve`]): egui_plot's line, a band with an
-//! anti-aliased outline, takes three times the triangles.
+//! for every triangle, each is drawn as its envelope (the bucket minima and maxima joined into
+//! a band at least the line's width tall, one plain quad a bucket) and the phase portrait as
+//! plain quads ([`PlainItem`]): egui_plot's line, a band with an anti-aliased outline, takes
+//! three times the triangles.
 
 use std::collections::VecDeque;
 
@@ -74,58 +74,61 @@ pub fn envelope(
         .collect()
 }
 
-/// Half the drawn width of a plain item, doubled where the legend highlights it.
-fn half_width(highlighted: bool, width: f32) -> f32 {
-    if highlighted {
-        width
-    } else {
-        0.5 * width
-    }
+/// What a [`PlainItem`] draws.
+enum PlainShape {
+    /// A time history as the band between its bucket minima and maxima, `[tau, min, max]` per
+    /// bucket in order, at least the item's width tall: a line where the history is slow, its
+    /// envelope where it oscillates faster than the buckets. Two triangles a bucket.
+    Envelope(Vec<[f64; 3]>),
+    /// A curve through the item's points, one quad a segment: the phase portrait, whose limit
+    /// cycle retraces itself.
+    Curve,
 }
 
-/// The bounds of `points`, for a plot item.
-fn bounds_of(points: &[PlotPoint]) -> PlotBounds {
-    let mut bounds = PlotBounds::NOTHING;
-    for p in points {
-        bounds.extend_with(p);
-    }
-    bounds
-}
-
-/// A time history drawn as the band between its bucket minima and maxima, at least `width`
-/// points tall: a line where the history is slow, its envelope where it oscillates faster than
-/// the buckets. A plain mesh, two triangles per bucket.
-struct Envelope {
+/// A plot item drawn as a plain mesh, without egui's anti-aliased rim, which triples the
+/// triangles of a line: for a software rasteriser, which pays for each one.
+struct PlainItem {
     base: PlotItemBase,
-    /// `[tau, min, max]` per bucket, in order.
-    buckets: Vec<[f64; 3]>,
-    /// The bucket minima and maxima as points, for the bounds and the hover.
+    shape: PlainShape,
+    /// The points drawn (an envelope's bucket minima and maxima), for the bounds and the hover.
     points: Vec<PlotPoint>,
     colour: egui::Color32,
     width: f32,
 }
 
-impl Envelope {
-    fn new(name: String, buckets: Vec<[f64; 3]>, colour: egui::Color32, width: f32) -> Self {
+impl PlainItem {
+    fn envelope(name: String, buckets: Vec<[f64; 3]>, colour: egui::Color32, width: f32) -> Self {
         let points = buckets
             .iter()
             .flat_map(|&[t, lo, hi]| [PlotPoint::new(t, lo), PlotPoint::new(t, hi)])
             .collect();
-        Envelope {
+        PlainItem {
             base: PlotItemBase::new(name),
-            buckets,
+            shape: PlainShape::Envelope(buckets),
             points,
             colour,
             width,
         }
     }
-}
 
-impl PlotItem for Envelope {
-    fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
-        let half = half_width(self.highlighted(), self.width);
+    fn curve(name: String, points: &[[f64; 2]], colour: egui::Color32, width: f32) -> Self {
+        PlainItem {
+            base: PlotItemBase::new(name),
+            shape: PlainShape::Curve,
+            points: points.iter().map(|&[x, y]| PlotPoint::new(x, y)).collect(),
+            colour,
+            width,
+        }
+    }
+
+    fn envelope_mesh(
+        &self,
+        buckets: &[[f64; 3]],
+        transform: &PlotTransform,
+        half: f32,
+    ) -> egui::Mesh {
         let mut mesh = egui::Mesh::default();
-        for (i, &[t, lo, hi]) in self.buckets.iter().enumerate() {
+        for (i, &[t, lo, hi]) in buckets.iter().enumerate() {
             let top = transform.position_from_point(&PlotPoint::new(t, hi));
             let bottom = transform.position_from_point(&PlotPoint::new(t, lo));
             // Screen y grows downwards: the maximum is the upper edge.
@@ -137,57 +140,10 @@ impl PlotItem for Envelope {
                 mesh.add_triangle(k - 1, k, k + 1);
             }
         }
-        if !mesh.indices.is_empty() {
-            shapes.push(egui::Shape::mesh(mesh));
-        }
+        mesh
     }
 
-    fn initialize(&mut self, _x_range: std::ops::RangeInclusive<f64>) {}
-
-    fn color(&self) -> egui::Color32 {
-        self.colour
-    }
-
-    fn geometry(&self) -> PlotGeometry<'_> {
-        PlotGeometry::Points(&self.points)
-    }
-
-    fn bounds(&self) -> PlotBounds {
-        bounds_of(&self.points)
-    }
-
-    fn base(&self) -> &PlotItemBase {
-        &self.base
-    }
-
-    fn base_mut(&mut self) -> &mut PlotItemBase {
-        &mut self.base
-    }
-}
-
-/// A curve drawn as one plain quad per segment, without egui's anti-aliasing fringe (which
-/// triples the triangles of a line): the phase portrait, whose limit cycle retraces itself.
-struct PlainCurve {
-    base: PlotItemBase,
-    points: Vec<PlotPoint>,
-    colour: egui::Color32,
-    width: f32,
-}
-
-impl PlainCurve {
-    fn new(name: String, points: &[[f64; 2]], colour: egui::Color32, width: f32) -> Self {
-        PlainCurve {
-            base: PlotItemBase::new(name),
-            points: points.iter().map(|&[x, y]| PlotPoint::new(x, y)).collect(),
-            colour,
-            width,
-        }
-    }
-}
-
-impl PlotItem for PlainCurve {
-    fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
-        let half = half_width(self.highlighted(), self.width);
+    fn curve_mesh(&self, transform: &PlotTransform, half: f32) -> egui::Mesh {
         let mut mesh = egui::Mesh::default();
         let screen: Vec<egui::Pos2> = self
             .points
@@ -213,6 +169,22 @@ impl PlotItem for PlainCurve {
             mesh.add_triangle(k, k + 1, k + 2);
             mesh.add_triangle(k + 1, k + 2, k + 3);
         }
+        mesh
+    }
+}
+
+impl PlotItem for PlainItem {
+    fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
+        // Half the drawn width, doubled where the legend highlights the item.
+        let half = if self.highlighted() {
+            self.width
+        } else {
+            0.5 * self.width
+        };
+        let mesh = match &self.shape {
+            PlainShape::Envelope(buckets) => self.envelope_mesh(buckets, transform, half),
+            PlainShape::Curve => self.curve_mesh(transform, half),
+        };
         if !mesh.indices.is_empty() {
             shapes.push(egui::Shape::mesh(mesh));
         }
@@ -229,7 +201,11 @@ impl PlotItem for PlainCurve {
     }
 
     fn bounds(&self) -> PlotBounds {
-        bounds_of(&self.points)
+        let mut bounds = PlotBounds::NOTHING;
+        for p in &self.points {
+            bounds.extend_with(p);
+        }
+        bounds
     }
 
     fn base(&self) -> &PlotItemBase {
@@ -332,7 +308,7 @@ impl Histories<'_> {
         width: f32,
     ) {
         if self.software {
-            plot.add(Envelope::new(
+            plot.add(PlainItem::envelope(
                 name,
                 envelope(self.window, self.buckets, f),
                 colour,
@@ -464,7 +440,7 @@ pub fn plot_ui(
             fixed("phase_plot", "w/h", "d(w/h)/dtau")
                 .show(ui, |p| {
                     if software {
-                        p.add(PlainCurve::new(
+                        p.add(PlainItem::curve(
                             "phase portrait".into(),
                             &phase,
                             colour,
