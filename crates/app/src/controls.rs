@@ -152,17 +152,12 @@ impl PanelApp {
                     .suffix(" w/h"),
             );
         });
-        if self.software_adapter {
-            ui.checkbox(
-                &mut self.settings.view.multisampling_in_software,
-                "anti-aliasing (4x multisampling; slow without a GPU)",
-            );
+        let label = if self.software_adapter {
+            "anti-aliasing (4x multisampling; slow without a GPU)"
         } else {
-            ui.checkbox(
-                &mut self.settings.view.multisampling,
-                "anti-aliasing (4x multisampling)",
-            );
-        }
+            "anti-aliasing (4x multisampling)"
+        };
+        ui.checkbox(self.multisampling_setting_mut(), label);
         if self.software_adapter
             && ui
                 .checkbox(

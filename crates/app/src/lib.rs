@@ -132,10 +132,11 @@ impl PanelApp {
                 .tessellation_options_mut(|t| t.feathering = false);
         }
         if software_adapter {
-            // A software rasteriser pays for every triangle: a widget's corner of egui's
-            // default radius for interactive widgets, 6 points, takes 9 vertices (about 120 triangles a widget with
-            // its anti-aliased rim), one of 4 points takes 5 (about 60); the sliders, buttons
-            // and fields of the control panel drew 6 300 triangles, more than the live plots.
+            // A software rasteriser pays for every triangle: a corner of egui's default radius
+            // for interactive widgets, 6 points, takes 9 vertices (about 120 triangles a
+            // widget with its anti-aliased rim), one of 4 points takes 5 (about 60); the
+            // sliders, buttons and fields of the control panel drew 6 300 triangles, more than
+            // the live plots.
             cc.egui_ctx.all_styles_mut(|style| {
                 let widgets = &mut style.visuals.widgets;
                 for visuals in [
@@ -719,6 +720,15 @@ impl PanelApp {
             self.settings.view.multisampling_in_software
         } else {
             self.settings.view.multisampling
+        }
+    }
+
+    /// The view setting [`Self::multisample_view`] reads, for its checkbox.
+    pub(crate) fn multisampling_setting_mut(&mut self) -> &mut bool {
+        if self.software_adapter {
+            &mut self.settings.view.multisampling_in_software
+        } else {
+            &mut self.settings.view.multisampling
         }
     }
 

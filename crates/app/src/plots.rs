@@ -291,7 +291,8 @@ pub struct PlotLook {
     pub software: bool,
 }
 
-/// Adds the time histories of one plot, each as the look asks.
+/// Adds the curves of one plot, each drawn as the look asks: the one place that picks plain
+/// meshes or egui_plot's lines.
 struct Histories<'w> {
     window: &'w [&'w HistoryPoint],
     buckets: usize,
@@ -316,6 +317,22 @@ impl Histories<'_> {
             ));
         } else {
             plot.line(Line::new(name, self.series(f)).color(colour).width(width));
+        }
+    }
+
+    /// A curve through `points` (not a time history: no envelope).
+    fn add_curve(
+        &self,
+        plot: &mut egui_plot::PlotUi<'_>,
+        name: String,
+        points: &[[f64; 2]],
+        colour: egui::Color32,
+        width: f32,
+    ) {
+        if self.software {
+            plot.add(PlainItem::curve(name, points, colour, width));
+        } else {
+            plot.line(Line::new(name, points.to_vec()).color(colour).width(width));
         }
     }
 
@@ -436,23 +453,15 @@ pub fn plot_ui(
                 .collect();
             let step = phase.len().div_ceil(4 * histories.buckets).max(1);
             let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
-            let colour = egui::Color32::from_rgb(148, 103, 189);
             fixed("phase_plot", "w/h", "d(w/h)/dtau")
                 .show(ui, |p| {
-                    if software {
-                        p.add(PlainItem::curve(
-                            "phase portrait".into(),
-                            &phase,
-                            colour,
-                            0.5 * line_width,
-                        ));
-                    } else {
-                        p.line(
-                            Line::new("phase portrait", phase)
-                                .color(colour)
-                                .width(0.5 * line_width),
-                        );
-                    }
+                    histories.add_curve(
+                        p,
+                        "phase portrait".into(),
+                        &phase,
+                        egui::Color32::from_rgb(148, 103, 189),
+                        0.5 * line_width,
+                    );
                 })
                 .response
         }
