@@ -8,6 +8,7 @@ pub mod files;
 pub mod frame_bench;
 pub mod lesson_panel;
 pub mod observer_panel;
+pub mod plot_raster;
 pub mod plots;
 pub mod presentation;
 pub mod readouts;

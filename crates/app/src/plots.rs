@@ -2,10 +2,10 @@
 //! the +-V_max limits, the modal amplitudes and the phase portrait. The history is a bounded
 //! ring buffer, decimated to a bucket every two points of the plot's width. With a graphics
 //! card the histories are egui_plot's anti-aliased lines. On a software rasteriser, which pays
-//! for every triangle, each is drawn as its envelope (the bucket minima and maxima joined into
-//! a band at least the line's width tall, one plain quad a bucket) and the phase portrait as
-//! plain quads ([`PlainItem`]): egui_plot's line, a band with an anti-aliased outline, takes
-//! three times the triangles.
+//! for every triangle and every pixel, each history is drawn as its envelope (the bucket
+//! minima and maxima joined into a band at least the line's width tall) and the phase
+//! portrait as a stroke, all of one plot into one image on the CPU ([`PlainItem`],
+//! [`crate::plot_raster`]), shown as the image's tiles that have something in them.
 
 use std::collections::VecDeque;
 
@@ -15,6 +15,7 @@ use egui_plot::{
     PlotTransform,
 };
 
+use super::plot_raster::Canvas;
 use super::worker::{HistoryPoint, MAX_PLOTTED_MODES};
 use super::AppSettings;
 pub use panel_flutter_live::LivePlot;
@@ -74,117 +75,140 @@ pub fn envelope(
         .collect()
 }
 
-/// What a [`PlainItem`] draws.
+/// What one curve of a [`PlainItem`] is.
 enum PlainShape {
     /// A time history as the band between its bucket minima and maxima, `[tau, min, max]` per
-    /// bucket in order, at least the item's width tall: a line where the history is slow, its
-    /// envelope where it oscillates faster than the buckets. Two triangles a bucket.
+    /// bucket in order, at least the curve's width tall: a line where the history is slow, its
+    /// envelope where it oscillates faster than the buckets.
     Envelope(Vec<[f64; 3]>),
-    /// A curve through the item's points, one quad a segment: the phase portrait, whose limit
-    /// cycle retraces itself.
-    Curve,
+    /// A curve through points: the phase portrait, whose limit cycle retraces itself.
+    Curve(Vec<PlotPoint>),
 }
 
-/// A plot item drawn as a plain mesh, without egui's anti-aliased rim, which triples the
-/// triangles of a line: for a software rasteriser, which pays for each one.
-struct PlainItem {
-    base: PlotItemBase,
+/// One curve of a [`PlainItem`], in its colour and width (points).
+struct PlainCurve {
     shape: PlainShape,
-    /// The points drawn (an envelope's bucket minima and maxima), for the bounds and the hover.
-    points: Vec<PlotPoint>,
     colour: egui::Color32,
     width: f32,
 }
 
+/// The curves of one plot drawn into one image on the CPU ([`crate::plot_raster`]) and shown
+/// as the image's tiles with something in them: for a software rasteriser, which pays for
+/// each triangle of egui's lines several times over.
+struct PlainItem {
+    base: PlotItemBase,
+    curves: Vec<PlainCurve>,
+    /// Every curve's points (an envelope's bucket minima and maxima), for the bounds and the
+    /// hover.
+    points: Vec<PlotPoint>,
+}
+
 impl PlainItem {
-    fn envelope(name: String, buckets: Vec<[f64; 3]>, colour: egui::Color32, width: f32) -> Self {
-        let points = buckets
+    fn new(name: String, curves: Vec<PlainCurve>) -> Self {
+        let points = curves
             .iter()
-            .flat_map(|&[t, lo, hi]| [PlotPoint::new(t, lo), PlotPoint::new(t, hi)])
+            .flat_map(|curve| match &curve.shape {
+                PlainShape::Envelope(buckets) => buckets
+                    .iter()
+                    .flat_map(|&[t, lo, hi]| [PlotPoint::new(t, lo), PlotPoint::new(t, hi)])
+                    .collect::<Vec<_>>(),
+                PlainShape::Curve(points) => points.clone(),
+            })
             .collect();
         PlainItem {
             base: PlotItemBase::new(name),
-            shape: PlainShape::Envelope(buckets),
+            curves,
             points,
-            colour,
-            width,
         }
     }
 
-    fn curve(name: String, points: &[[f64; 2]], colour: egui::Color32, width: f32) -> Self {
-        PlainItem {
-            base: PlotItemBase::new(name),
-            shape: PlainShape::Curve,
-            points: points.iter().map(|&[x, y]| PlotPoint::new(x, y)).collect(),
-            colour,
-            width,
-        }
-    }
-
-    fn envelope_mesh(
-        &self,
-        buckets: &[[f64; 3]],
-        transform: &PlotTransform,
-        half: f32,
-    ) -> egui::Mesh {
-        let mut mesh = egui::Mesh::default();
-        for (i, &[t, lo, hi]) in buckets.iter().enumerate() {
-            let top = transform.position_from_point(&PlotPoint::new(t, hi));
-            let bottom = transform.position_from_point(&PlotPoint::new(t, lo));
-            // Screen y grows downwards: the maximum is the upper edge.
-            mesh.colored_vertex(egui::pos2(top.x, top.y - half), self.colour);
-            mesh.colored_vertex(egui::pos2(bottom.x, bottom.y + half), self.colour);
-            if i > 0 {
-                let k = 2 * i as u32;
-                mesh.add_triangle(k - 2, k - 1, k);
-                mesh.add_triangle(k - 1, k, k + 1);
+    /// The curves drawn into a canvas of the physical pixels the plot area touches, whose
+    /// top left corner is at `origin` (physical pixels).
+    fn draw(&self, transform: &PlotTransform, pixels_per_point: f32, origin: egui::Pos2) -> Canvas {
+        let frame = *transform.frame();
+        let far = (frame.max.to_vec2() * pixels_per_point).ceil();
+        let size = (far - origin.to_vec2()).max(egui::Vec2::ZERO);
+        let mut canvas = Canvas::new(size.x as usize, size.y as usize);
+        let pixel = |p: &PlotPoint| {
+            transform.position_from_point(p).to_vec2() * pixels_per_point - origin.to_vec2()
+        };
+        // Doubled where the legend highlights the item.
+        let widen = if self.highlighted() { 2.0 } else { 1.0 };
+        for curve in &self.curves {
+            let half = 0.5 * curve.width * widen * pixels_per_point;
+            match &curve.shape {
+                PlainShape::Envelope(buckets) => {
+                    let mut xs = Vec::with_capacity(buckets.len());
+                    let mut tops = Vec::with_capacity(buckets.len());
+                    let mut bottoms = Vec::with_capacity(buckets.len());
+                    for &[t, lo, hi] in buckets {
+                        // Screen y grows downwards: the maximum is the upper edge.
+                        let top = pixel(&PlotPoint::new(t, hi));
+                        xs.push(top.x);
+                        tops.push(top.y - half);
+                        bottoms.push(pixel(&PlotPoint::new(t, lo)).y + half);
+                    }
+                    canvas.band(&xs, &tops, &bottoms);
+                }
+                PlainShape::Curve(points) => {
+                    let screen: Vec<egui::Vec2> = points.iter().map(pixel).collect();
+                    for pair in screen.windows(2) {
+                        canvas.segment(pair[0].to_pos2(), pair[1].to_pos2(), half);
+                    }
+                }
             }
+            canvas.composite(curve.colour);
         }
-        mesh
-    }
-
-    fn curve_mesh(&self, transform: &PlotTransform, half: f32) -> egui::Mesh {
-        let mut mesh = egui::Mesh::default();
-        let screen: Vec<egui::Pos2> = self
-            .points
-            .iter()
-            .map(|p| transform.position_from_point(p))
-            .collect();
-        for pair in screen.windows(2) {
-            let along = pair[1] - pair[0];
-            let length = along.length();
-            if !length.is_finite() || length <= 1e-3 {
-                continue;
-            }
-            let normal = egui::vec2(-along.y, along.x) * (half / length);
-            let k = mesh.vertices.len() as u32;
-            for corner in [
-                pair[0] - normal,
-                pair[0] + normal,
-                pair[1] - normal,
-                pair[1] + normal,
-            ] {
-                mesh.colored_vertex(corner, self.colour);
-            }
-            mesh.add_triangle(k, k + 1, k + 2);
-            mesh.add_triangle(k + 1, k + 2, k + 3);
-        }
-        mesh
+        canvas
     }
 }
 
 impl PlotItem for PlainItem {
-    fn shapes(&self, _ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
-        // Half the drawn width, doubled where the legend highlights the item.
-        let half = if self.highlighted() {
-            self.width
-        } else {
-            0.5 * self.width
+    fn shapes(&self, ui: &egui::Ui, transform: &PlotTransform, shapes: &mut Vec<egui::Shape>) {
+        // On the physical pixel grid, so that each of the image's pixels is one on the screen
+        // (the plot area's corners fall between pixels: its axes are as wide as their text).
+        let pixels_per_point = ui.ctx().pixels_per_point();
+        let origin = (transform.frame().min.to_vec2() * pixels_per_point)
+            .floor()
+            .to_pos2();
+        let canvas = self.draw(transform, pixels_per_point, origin);
+        if canvas.size().contains(&0) {
+            return;
+        }
+        let image = canvas.image();
+        // One texture per plot, kept in egui's memory and written over each frame in place.
+        let key = ui.scope_id().with(self.id());
+        let kept: Option<egui::TextureHandle> = ui.ctx().data(|d| d.get_temp(key));
+        let options = egui::TextureOptions::NEAREST;
+        let texture = match kept {
+            Some(mut texture) if texture.size() == image.size => {
+                texture.set_partial([0, 0], image, options);
+                texture
+            }
+            Some(mut texture) => {
+                texture.set(image, options);
+                texture
+            }
+            None => {
+                let texture = ui.ctx().load_texture(self.name(), image, options);
+                ui.ctx().data_mut(|d| d.insert_temp(key, texture.clone()));
+                texture
+            }
         };
-        let mesh = match &self.shape {
-            PlainShape::Envelope(buckets) => self.envelope_mesh(buckets, transform, half),
-            PlainShape::Curve => self.curve_mesh(transform, half),
-        };
+        // Only the tiles with something drawn: a transparent pixel costs as much as another.
+        let [width, height] = canvas.size().map(|v| v as f32);
+        let point =
+            |x: usize, y: usize| (origin + egui::vec2(x as f32, y as f32)) / pixels_per_point;
+        let mut mesh = egui::Mesh::with_texture(texture.id());
+        for [column, row, w, h] in canvas.drawn_tiles(RASTER_TILE) {
+            // Each corner from whole pixels, so that neighbouring tiles share their edges.
+            let rect = egui::Rect::from_min_max(point(column, row), point(column + w, row + h));
+            let uv = egui::Rect::from_min_max(
+                egui::pos2(column as f32 / width, row as f32 / height),
+                egui::pos2((column + w) as f32 / width, (row + h) as f32 / height),
+            );
+            mesh.add_rect_with_uv(rect, uv, egui::Color32::WHITE);
+        }
         if !mesh.indices.is_empty() {
             shapes.push(egui::Shape::mesh(mesh));
         }
@@ -193,7 +217,9 @@ impl PlotItem for PlainItem {
     fn initialize(&mut self, _x_range: std::ops::RangeInclusive<f64>) {}
 
     fn color(&self) -> egui::Color32 {
-        self.colour
+        self.curves
+            .first()
+            .map_or(egui::Color32::GRAY, |curve| curve.colour)
     }
 
     fn geometry(&self) -> PlotGeometry<'_> {
@@ -228,6 +254,31 @@ const MODE_COLOURS: [egui::Color32; MAX_PLOTTED_MODES] = [
     egui::Color32::from_rgb(127, 127, 127),
 ];
 
+/// The side of the squares of a plot's image drawn on their own (pixels): the transparent ones
+/// are left out.
+const RASTER_TILE: usize = 32;
+
+/// About the height (points) a plot's x axis, its label and the margins take from its size.
+const PLOT_AXES_HEIGHT: f32 = 40.0;
+
+/// The modes plot's names, `eta_1` to `eta_shown` in their colours, in one row along the top
+/// of the plot area `rect`.
+fn paint_mode_labels(ui: &egui::Ui, rect: egui::Rect, shown: usize) {
+    let painter = ui.painter_at(rect);
+    let font = egui::TextStyle::Small.resolve(ui.style());
+    let mut at = rect.left_top() + egui::vec2(4.0, 2.0);
+    for (i, colour) in MODE_COLOURS.iter().enumerate().take(shown) {
+        let drawn = painter.text(
+            at,
+            egui::Align2::LEFT_TOP,
+            format!("eta_{}", i + 1),
+            font.clone(),
+            *colour,
+        );
+        at.x = drawn.right() + 6.0;
+    }
+}
+
 /// The colour of mode (or root-locus branch) `i`, repeating after eight.
 pub fn mode_colour(i: usize) -> egui::Color32 {
     MODE_COLOURS[i % MODE_COLOURS.len()]
@@ -242,7 +293,7 @@ pub fn window(history: &VecDeque<HistoryPoint>, window_tau: f64) -> Vec<&History
 }
 
 /// The four live plots, two by two; `framed`: the one a lesson step points at; `software`:
-/// drawn for a software rasteriser (plain meshes, see the module's doc).
+/// drawn for a software rasteriser (on the CPU, see the module's doc).
 pub fn plots_ui(
     ui: &mut egui::Ui,
     history: &VecDeque<HistoryPoint>,
@@ -291,8 +342,17 @@ pub struct PlotLook {
     pub software: bool,
 }
 
-/// Adds the curves of one plot, each drawn as the look asks: the one place that picks plain
-/// meshes or egui_plot's lines.
+/// One time history of a plot: its name, its value at a history point, its colour and its
+/// width (points).
+struct History<'f> {
+    name: String,
+    value: &'f dyn Fn(&HistoryPoint) -> f64,
+    colour: egui::Color32,
+    width: f32,
+}
+
+/// Adds the curves of one plot, each drawn as the look asks: the one place that picks the
+/// CPU-drawn image or egui_plot's lines.
 struct Histories<'w> {
     window: &'w [&'w HistoryPoint],
     buckets: usize,
@@ -300,23 +360,27 @@ struct Histories<'w> {
 }
 
 impl Histories<'_> {
-    fn add(
-        &self,
-        plot: &mut egui_plot::PlotUi<'_>,
-        name: String,
-        f: &dyn Fn(&HistoryPoint) -> f64,
-        colour: egui::Color32,
-        width: f32,
-    ) {
+    /// The histories of one plot: on a software rasteriser one [`PlainItem`] called `name`
+    /// with every history's envelope, with a GPU an egui_plot line each.
+    fn add(&self, plot: &mut egui_plot::PlotUi<'_>, name: &str, histories: &[History<'_>]) {
         if self.software {
-            plot.add(PlainItem::envelope(
-                name,
-                envelope(self.window, self.buckets, f),
-                colour,
-                width,
-            ));
+            let curves = histories
+                .iter()
+                .map(|h| PlainCurve {
+                    shape: PlainShape::Envelope(envelope(self.window, self.buckets, h.value)),
+                    colour: h.colour,
+                    width: h.width,
+                })
+                .collect();
+            plot.add(PlainItem::new(name.to_owned(), curves));
         } else {
-            plot.line(Line::new(name, self.series(f)).color(colour).width(width));
+            for h in histories {
+                plot.line(
+                    Line::new(h.name.clone(), self.series(h.value))
+                        .color(h.colour)
+                        .width(h.width),
+                );
+            }
         }
     }
 
@@ -330,7 +394,16 @@ impl Histories<'_> {
         width: f32,
     ) {
         if self.software {
-            plot.add(PlainItem::curve(name, points, colour, width));
+            let shape =
+                PlainShape::Curve(points.iter().map(|&[x, y]| PlotPoint::new(x, y)).collect());
+            plot.add(PlainItem::new(
+                name,
+                vec![PlainCurve {
+                    shape,
+                    colour,
+                    width,
+                }],
+            ));
         } else {
             plot.line(Line::new(name, points.to_vec()).color(colour).width(width));
         }
@@ -391,13 +464,13 @@ pub fn plot_ui(
                 .include_y(0.1)
                 .legend(Legend::default())
                 .show(ui, |p| {
-                    histories.add(
-                        p,
-                        "w/h".into(),
-                        &|q| q.w_over_h,
-                        egui::Color32::from_rgb(31, 119, 180),
-                        line_width,
-                    );
+                    let w = History {
+                        name: "w/h".into(),
+                        value: &|q| q.w_over_h,
+                        colour: egui::Color32::from_rgb(31, 119, 180),
+                        width: line_width,
+                    };
+                    histories.add(p, "w/h", &[w]);
                     if window.iter().any(|q| q.estimate_w_over_h.is_finite()) {
                         p.line(
                             Line::new(
@@ -420,31 +493,56 @@ pub fn plot_ui(
                     let limit = egui::Color32::from_rgb(200, 40, 40);
                     p.hline(HLine::new("+V_max", v_max).color(limit));
                     p.hline(HLine::new("-V_max", -v_max).color(limit));
-                    histories.add(
-                        p,
-                        "V".into(),
-                        &|q| q.voltage_v,
-                        egui::Color32::from_rgb(214, 120, 20),
-                        line_width,
-                    );
+                    let v = History {
+                        name: "V".into(),
+                        value: &|q| q.voltage_v,
+                        colour: egui::Color32::from_rgb(214, 120, 20),
+                        width: line_width,
+                    };
+                    histories.add(p, "V", &[v]);
                 })
                 .response
         }
         LivePlot::Modes => {
-            fixed("eta_plot", "tau", "modal eta_i")
-                .legend(Legend::default())
+            let shown = modes.min(MAX_PLOTTED_MODES);
+            let (low, high) = window
+                .iter()
+                .flat_map(|q| q.eta[..shown].iter().copied())
+                .filter(|v| v.is_finite())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                    (lo.min(v), hi.max(v))
+                });
+            // Eight names in a column would cover most of a small plot (and egui_plot's
+            // legend ran past its bottom): they are one row at the top, above the curves, in
+            // room added to the y range for a row of small text.
+            let mut plot = fixed("eta_plot", "tau", "modal eta_i");
+            if high > low {
+                let label = ui.text_style_height(&egui::TextStyle::Small) + 4.0;
+                let area = (size.y - PLOT_AXES_HEIGHT).max(2.0 * label);
+                plot = plot
+                    .include_y(low)
+                    .include_y(high + (high - low) * f64::from(label / (area - label)));
+            }
+            let response = plot
                 .show(ui, |p| {
-                    for i in 0..modes.min(MAX_PLOTTED_MODES) {
-                        histories.add(
-                            p,
-                            format!("eta_{}", i + 1),
-                            &|q| q.eta[i],
-                            MODE_COLOURS[i],
-                            0.5 * line_width,
-                        );
-                    }
+                    let values: Vec<_> = (0..shown)
+                        .map(|i| move |q: &HistoryPoint| q.eta[i])
+                        .collect();
+                    let modes: Vec<History<'_>> = values
+                        .iter()
+                        .enumerate()
+                        .map(|(i, value)| History {
+                            name: format!("eta_{}", i + 1),
+                            value,
+                            colour: MODE_COLOURS[i],
+                            width: 0.5 * line_width,
+                        })
+                        .collect();
+                    histories.add(p, "modes", &modes);
                 })
-                .response
+                .response;
+            paint_mode_labels(ui, response.rect, shown);
+            response
         }
         LivePlot::Phase => {
             let phase: Vec<[f64; 2]> = window
