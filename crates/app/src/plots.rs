@@ -549,7 +549,9 @@ pub fn plot_ui(
                 .iter()
                 .map(|p| [p.w_over_h, p.w_dot_over_h])
                 .collect();
-            let step = phase.len().div_ceil(4 * histories.buckets).max(1);
+            // About eight points a pixel column: the limit cycle (about 40 points a cycle in
+            // the history) keeps its shape instead of becoming a polygon of a few sides.
+            let step = phase.len().div_ceil(16 * histories.buckets).max(1);
             let phase: Vec<[f64; 2]> = phase.into_iter().step_by(step).collect();
             fixed("phase_plot", "w/h", "d(w/h)/dtau")
                 .show(ui, |p| {
