@@ -157,6 +157,9 @@ impl Canvas {
             let across = a_minor + t * (b_minor - a_minor);
             let lo = (across - extent).floor().max(0.0) as usize;
             let hi = ((across + extent).ceil().max(0.0) as usize).min(minor);
+            // The first and last pixels covered in this column (or row), touched once each
+            // after it rather than at every pixel.
+            let mut covered: Option<((usize, usize), (usize, usize))> = None;
             for n in lo..hi {
                 let (column, row) = if x_major { (m, n) } else { (n, m) };
                 let p = egui::pos2(column as f32 + 0.5, row as f32 + 0.5);
@@ -171,8 +174,15 @@ impl Canvas {
                 if inside > 0.0 {
                     let c = &mut self.coverage[row * self.width + column];
                     *c = c.max(inside);
-                    self.touch(column, row);
+                    covered = Some((
+                        covered.map_or((column, row), |(first, _)| first),
+                        (column, row),
+                    ));
                 }
+            }
+            if let Some((first, last)) = covered {
+                self.touch(first.0, first.1);
+                self.touch(last.0, last.1);
             }
         }
     }
