@@ -3,6 +3,7 @@
 //! `panel-flutter-live`'s live run; this crate only draws and sends commands.
 
 pub mod controls;
+pub mod crisp_shapes;
 pub mod explorer;
 pub mod files;
 pub mod frame_bench;
@@ -131,25 +132,6 @@ impl PanelApp {
             // widens every line: without a graphics card it costs 10 ms of a 43 ms frame.
             cc.egui_ctx
                 .tessellation_options_mut(|t| t.feathering = false);
-        }
-        if software_adapter {
-            // A software rasteriser pays for every triangle: a corner of egui's default radius
-            // for interactive widgets, 6 points, takes 9 vertices (about 120 triangles a
-            // widget with its anti-aliased rim), one of 4 points takes 5 (about 60); the
-            // sliders, buttons and fields of the control panel drew 6 300 triangles, more than
-            // the live plots.
-            cc.egui_ctx.all_styles_mut(|style| {
-                let widgets = &mut style.visuals.widgets;
-                for visuals in [
-                    &mut widgets.noninteractive,
-                    &mut widgets.inactive,
-                    &mut widgets.hovered,
-                    &mut widgets.active,
-                    &mut widgets.open,
-                ] {
-                    visuals.corner_radius = egui::CornerRadius::same(4);
-                }
-            });
         }
         let adapter = cc.wgpu_render_state.as_ref().map_or_else(
             || "none".to_string(),
@@ -566,38 +548,9 @@ impl eframe::App for PanelApp {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         self.cpu_frame_s = frame.info().cpu_usage.map(f64::from);
         let ctx = ui.ctx().clone();
-        if self.live.jobs.any_running() {
-            ctx.request_repaint_after(std::time::Duration::from_millis(100));
-        }
-        if self.frame_bench.is_some() {
-            self.bench_frame(&ctx);
-            ctx.request_repaint();
-        }
-        self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
-        self.pump();
-        self.shortcuts(&ctx);
-        self.apply_presentation_zoom(&ctx);
-        if self.presenting() {
-            self.presentation_ui(ui, &ctx);
-            if self.latest.as_ref().is_some_and(|s| !s.paused) {
-                ctx.request_repaint();
-            }
-            return;
-        }
-        egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
-        egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
-        if self.lesson.is_some() {
-            egui::Panel::bottom("lesson").show(ui, |ui| self.lesson_ui(ui));
-        }
-        egui::Panel::left("controls")
-            .resizable(true)
-            .default_size(340.0)
-            .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| self.controls_ui(ui, &ctx));
-            });
-        egui::CentralPanel::default().show(ui, |ui| self.central_ui(ui));
-        if self.latest.as_ref().is_some_and(|s| !s.paused) {
-            ctx.request_repaint();
+        self.frame_ui(ui, &ctx);
+        if self.software_adapter {
+            crisp_shapes::replace_in_frame(&ctx);
         }
     }
 
@@ -627,6 +580,43 @@ impl eframe::App for PanelApp {
 }
 
 impl PanelApp {
+    /// The whole frame's UI (`ui` then adjusts what it painted for a software rasteriser).
+    fn frame_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context) {
+        if self.live.jobs.any_running() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+        if self.frame_bench.is_some() {
+            self.bench_frame(ctx);
+            ctx.request_repaint();
+        }
+        self.frame_dt = ctx.input(|i| i.stable_dt as f64).min(0.25);
+        self.pump();
+        self.shortcuts(ctx);
+        self.apply_presentation_zoom(ctx);
+        if self.presenting() {
+            self.presentation_ui(ui, ctx);
+            if self.latest.as_ref().is_some_and(|s| !s.paused) {
+                ctx.request_repaint();
+            }
+            return;
+        }
+        egui::Panel::top("readouts").show(ui, |ui| self.readouts_ui(ui));
+        egui::Panel::bottom("status").show(ui, |ui| self.status_ui(ui));
+        if self.lesson.is_some() {
+            egui::Panel::bottom("lesson").show(ui, |ui| self.lesson_ui(ui));
+        }
+        egui::Panel::left("controls")
+            .resizable(true)
+            .default_size(340.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.controls_ui(ui, ctx));
+            });
+        egui::CentralPanel::default().show(ui, |ui| self.central_ui(ui));
+        if self.latest.as_ref().is_some_and(|s| !s.paused) {
+            ctx.request_repaint();
+        }
+    }
+
     fn shortcuts(&mut self, ctx: &egui::Context) {
         if ctx.memory(|m| m.focused().is_some()) {
             return;

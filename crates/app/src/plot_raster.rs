@@ -24,6 +24,7 @@ impl Touched {
 }
 
 /// A plot area's pixels, with the coverage of the curve being drawn.
+#[derive(Debug, Clone, Default)]
 pub struct Canvas {
     width: usize,
     height: usize,
@@ -46,6 +47,18 @@ impl Canvas {
             coverage: vec![0.0; width * height],
             touched: None,
         }
+    }
+
+    /// Transparent again at `width` x `height` pixels, reusing the memory: a plot is drawn
+    /// anew each frame, and fresh buffers of its size cost a page fault every 4 KiB.
+    pub fn reset(&mut self, width: usize, height: usize) {
+        self.width = width;
+        self.height = height;
+        self.rgba.clear();
+        self.rgba.resize(width * height, [0.0; 4]);
+        self.coverage.clear();
+        self.coverage.resize(width * height, 0.0);
+        self.touched = None;
     }
 
     pub fn size(&self) -> [usize; 2] {

@@ -122,13 +122,19 @@ impl PlainItem {
         }
     }
 
-    /// The curves drawn into a canvas of the physical pixels the plot area touches, whose
-    /// top left corner is at `origin` (physical pixels).
-    fn draw(&self, transform: &PlotTransform, pixels_per_point: f32, origin: egui::Pos2) -> Canvas {
+    /// The curves drawn into `canvas`, reset to the physical pixels the plot area touches,
+    /// whose top left corner is at `origin` (physical pixels).
+    fn draw(
+        &self,
+        canvas: &mut Canvas,
+        transform: &PlotTransform,
+        pixels_per_point: f32,
+        origin: egui::Pos2,
+    ) {
         let frame = *transform.frame();
         let far = (frame.max.to_vec2() * pixels_per_point).ceil();
         let size = (far - origin.to_vec2()).max(egui::Vec2::ZERO);
-        let mut canvas = Canvas::new(size.x as usize, size.y as usize);
+        canvas.reset(size.x as usize, size.y as usize);
         let pixel = |p: &PlotPoint| {
             transform.position_from_point(p).to_vec2() * pixels_per_point - origin.to_vec2()
         };
@@ -159,7 +165,6 @@ impl PlainItem {
             }
             canvas.composite(curve.colour);
         }
-        canvas
     }
 }
 
@@ -171,13 +176,18 @@ impl PlotItem for PlainItem {
         let origin = (transform.frame().min.to_vec2() * pixels_per_point)
             .floor()
             .to_pos2();
-        let canvas = self.draw(transform, pixels_per_point, origin);
+        // One canvas and one texture per plot, kept in egui's memory from frame to frame.
+        let key = ui.scope_id().with(self.id());
+        let canvas_key = key.with("canvas");
+        let mut canvas: Canvas = ui
+            .ctx()
+            .data_mut(|d| d.remove_temp(canvas_key))
+            .unwrap_or_default();
+        self.draw(&mut canvas, transform, pixels_per_point, origin);
         if canvas.size().contains(&0) {
             return;
         }
         let image = canvas.image();
-        // One texture per plot, kept in egui's memory and written over each frame in place.
-        let key = ui.scope_id().with(self.id());
         let kept: Option<egui::TextureHandle> = ui.ctx().data(|d| d.get_temp(key));
         let options = egui::TextureOptions::NEAREST;
         let texture = match kept {
@@ -212,6 +222,7 @@ impl PlotItem for PlainItem {
         if !mesh.indices.is_empty() {
             shapes.push(egui::Shape::mesh(mesh));
         }
+        ui.ctx().data_mut(|d| d.insert_temp(canvas_key, canvas));
     }
 
     fn initialize(&mut self, _x_range: std::ops::RangeInclusive<f64>) {}
@@ -444,6 +455,14 @@ pub fn plot_ui(
         software,
     };
     let v_max = settings.controller.v_max;
+    // egui_plot fades grid lines in from 8 points apart; on a software rasteriser each line
+    // one pixel wide costs a row of 4 x 4 blocks, so the faintest (8 to 24 points apart) are
+    // left out there.
+    let grid_spacing = if software {
+        egui::Rangef::new(24.0, 300.0)
+    } else {
+        egui::Rangef::new(8.0, 300.0)
+    };
     let fixed = |id: &str, x_label: &str, y_label: &str| {
         Plot::new(id)
             .width(size.x)
@@ -456,6 +475,7 @@ pub fn plot_ui(
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
+            .grid_spacing(grid_spacing)
     };
     match which {
         LivePlot::Deflection => {
