@@ -40,13 +40,9 @@ pub struct Canvas {
 impl Canvas {
     /// A transparent canvas of `width` x `height` pixels.
     pub fn new(width: usize, height: usize) -> Canvas {
-        Canvas {
-            width,
-            height,
-            rgba: vec![[0.0; 4]; width * height],
-            coverage: vec![0.0; width * height],
-            touched: None,
-        }
+        let mut canvas = Canvas::default();
+        canvas.reset(width, height);
+        canvas
     }
 
     /// Transparent again at `width` x `height` pixels, reusing the memory: a plot is drawn
