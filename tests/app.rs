@@ -64,6 +64,55 @@ fn offscreen_render_of_the_first_mode_matches_the_reference_image() {
     assert!(reddish > 500, "only {reddish} strongly red pixels");
 }
 
+/// The browser's 3-D view (egui's painter: the triangles projected and lit on the CPU, painted
+/// far to near) against the wgpu renderer's (depth buffer, per-pixel lighting) on the same
+/// deflected mode with contours, both without multisampling: the same picture but for the
+/// edges, which egui's mesh leaves unsmoothed, and the lighting, interpolated per vertex.
+#[test]
+fn the_browsers_painter_draws_the_view_as_the_wgpu_renderer_does() {
+    let built = BuiltCase::build(&Case::paper()).unwrap();
+    let mut eta = vec![0.0; built.modal.n];
+    eta[0] = 1.5 / built.modal.observation[0];
+    eta[1] = -0.8 / built.modal.observation[0];
+    let view = panel_flutter_scene::ViewSettings {
+        multisampling: false,
+        contours: true,
+        ..Default::default()
+    };
+    let (width, height) = (480, 300);
+    let gpu = panel_flutter_render::offscreen_panel_image(&built, &eta, 0.6, &view, width, height)
+        .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
+    // The scene exactly as offscreen_panel_image builds it.
+    let sampler = panel_flutter_scene::SurfaceSampler::new(&built.model, &built.modal, 96);
+    let geometry = panel_flutter_scene::build_geometry(&sampler, &sampler.deflection(&eta), &view);
+    let aspect = width as f32 / height as f32;
+    let camera = panel_flutter_scene::OrbitCamera::default().framed(
+        sampler.centre(),
+        &panel_flutter_scene::geometry_points(&geometry),
+        aspect,
+        panel_flutter_render::FRAME_FILL,
+    );
+    let u = panel_flutter_scene::uniforms(&sampler, &camera, &view, aspect, 0.6);
+    let headless = panel_flutter_render::Headless::new().unwrap();
+    let cpu = panel_flutter_render::ui::ui_image(&headless, width, height, 1.0, |ui| {
+        let rect = ui.ctx().content_rect();
+        ui.ctx()
+            .layer_painter(eframe::egui::LayerId::background())
+            .extend(panel_flutter_app::panel_mesh::panel_shapes(
+                &geometry, &u, rect, false,
+            ));
+    })
+    .unwrap();
+    cpu.save(scratch("painter_view.png")).unwrap();
+    gpu.save(scratch("wgpu_view.png")).unwrap();
+    let (mean, bad) = image_difference(&cpu, &gpu);
+    assert!(
+        mean < 3.0 && bad < 0.02,
+        "egui's painter differs from the wgpu renderer: mean {mean:.2}/255, {:.2} % of pixels far off",
+        100.0 * bad
+    );
+}
+
 /// Box-filters an sRGB image down by `k` in each direction, averaging in linear light as a
 /// multisample resolve into an sRGB target does.
 fn downsample(image: &image::RgbaImage, k: u32) -> image::RgbaImage {

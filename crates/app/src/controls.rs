@@ -152,12 +152,15 @@ impl PanelApp {
                     .suffix(" w/h"),
             );
         });
-        let label = if self.software_adapter {
-            "anti-aliasing (4x multisampling; slow without a GPU)"
-        } else {
-            "anti-aliasing (4x multisampling)"
-        };
-        ui.checkbox(self.multisampling_setting_mut(), label);
+        // The wgpu renderer's (egui's painter, the browser's, has no multisampling).
+        if self.render_available {
+            let label = if self.software_adapter {
+                "anti-aliasing (4x multisampling; slow without a GPU)"
+            } else {
+                "anti-aliasing (4x multisampling)"
+            };
+            ui.checkbox(self.multisampling_setting_mut(), label);
+        }
         if self.software_adapter
             && ui
                 .checkbox(

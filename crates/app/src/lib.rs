@@ -1,5 +1,5 @@
-//! The interactive app (eframe + wgpu): the live 3-D panel, the PZT layout, live plots and the
-//! controls. The simulation, its lambda_max readout and the background jobs run in
+//! The interactive app (eframe; wgpu on the desktop, egui's glow painter in the browser): the
+//! live 3-D panel, the PZT layout, live plots and the controls. The simulation, its lambda_max readout and the background jobs run in
 //! `panel-flutter-live`'s live run; this crate only draws and sends commands.
 
 pub mod controls;
@@ -9,6 +9,7 @@ pub mod files;
 pub mod frame_bench;
 pub mod lesson_panel;
 pub mod observer_panel;
+pub mod panel_mesh;
 pub mod plot_raster;
 pub mod plots;
 pub mod presentation;
@@ -16,6 +17,8 @@ pub mod readouts;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod recording;
 pub mod view3d;
+#[cfg(not(target_arch = "wasm32"))]
+mod view3d_gpu;
 
 pub use panel_flutter_live::{jobs, share, worker, AppSettings, LAMBDA_RANGE};
 
@@ -117,29 +120,17 @@ impl PanelApp {
         cc.egui_ctx.set_theme(egui::Theme::Light);
         style_for_projector(&cc.egui_ctx);
         let explorer = explorer::ExplorerState::opened_on(&settings.tab);
-        let render_available = match cc.wgpu_render_state.as_ref() {
-            Some(rs) => {
-                view3d::install(rs);
-                true
-            }
-            None => false,
-        };
-        let software_adapter = cc.wgpu_render_state.as_ref().is_some_and(|rs| {
-            rs.adapter.get_info().device_type == eframe::egui_wgpu::wgpu::DeviceType::Cpu
-        });
+        let Renderer {
+            render_available,
+            software_adapter,
+            adapter,
+        } = Renderer::of(cc);
         if software_adapter && settings.view.plain_lines_in_software {
             // Feathering (egui's anti-aliasing of lines and shapes) triples the triangles and
             // widens every line: without a graphics card it costs 10 ms of a 43 ms frame.
             cc.egui_ctx
                 .tessellation_options_mut(|t| t.feathering = false);
         }
-        let adapter = cc.wgpu_render_state.as_ref().map_or_else(
-            || "none".to_string(),
-            |rs| {
-                let info = rs.adapter.get_info();
-                format!("{} ({:?})", info.name, info.backend)
-            },
-        );
         let mut case = settings.case.clone();
         case.control.controller = ControllerKind::None;
         #[cfg(not(target_arch = "wasm32"))]
@@ -424,6 +415,82 @@ impl PanelApp {
     }
 }
 
+/// What draws the frame: whether the 3-D view has the wgpu renderer (the desktop) or egui's
+/// painter ([`panel_mesh`]), whether the rasteriser is a CPU's, and its name.
+struct Renderer {
+    render_available: bool,
+    software_adapter: bool,
+    adapter: String,
+}
+
+impl Renderer {
+    #[cfg(not(target_arch = "wasm32"))]
+    fn of(cc: &eframe::CreationContext<'_>) -> Renderer {
+        match cc.wgpu_render_state.as_ref() {
+            Some(rs) => {
+                view3d_gpu::install(rs);
+                let info = rs.adapter.get_info();
+                Renderer {
+                    render_available: true,
+                    software_adapter: info.device_type == eframe::egui_wgpu::wgpu::DeviceType::Cpu,
+                    adapter: format!("{} ({:?})", info.name, info.backend),
+                }
+            }
+            None => Renderer {
+                render_available: false,
+                software_adapter: false,
+                adapter: "none".to_string(),
+            },
+        }
+    }
+
+    /// WebGL through egui's glow painter; the rasteriser named by the browser's (unmasked)
+    /// renderer string, which names SwiftShader, llvmpipe and the like when there is no GPU.
+    #[cfg(target_arch = "wasm32")]
+    fn of(cc: &eframe::CreationContext<'_>) -> Renderer {
+        use eframe::glow::{self, HasContext};
+        const UNMASKED_RENDERER_WEBGL: u32 = 0x9246;
+        let name = cc.gl.as_ref().map_or_else(
+            || "none".to_string(),
+            |gl| {
+                // SAFETY: parameter queries on the painter's live context, on the thread that
+                // owns it; glow enables the extension at creation when the browser has it.
+                unsafe {
+                    if gl
+                        .supported_extensions()
+                        .contains("WEBGL_debug_renderer_info")
+                    {
+                        gl.get_parameter_string(UNMASKED_RENDERER_WEBGL)
+                    } else {
+                        gl.get_parameter_string(glow::RENDERER)
+                    }
+                }
+            },
+        );
+        Renderer {
+            render_available: false,
+            software_adapter: is_software_rasteriser(&name),
+            adapter: format!("{name} (WebGL)"),
+        }
+    }
+}
+
+/// Whether a GL renderer string names a CPU rasteriser (the names wgpu's GL backend treats as
+/// one, and lavapipe).
+pub fn is_software_rasteriser(renderer: &str) -> bool {
+    let name = renderer.to_lowercase();
+    [
+        "swiftshader",
+        "llvmpipe",
+        "lavapipe",
+        "softpipe",
+        "swrast",
+        "microsoft basic render",
+    ]
+    .iter()
+    .any(|s| name.contains(s))
+}
+
 #[cfg(not(target_arch = "wasm32"))]
 fn save_screenshot(image: &egui::ColorImage) -> Result<PathBuf, String> {
     std::fs::create_dir_all(SCREENSHOT_DIR)
@@ -573,8 +640,15 @@ impl eframe::App for PanelApp {
         }
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     fn on_exit(&mut self) {
         // Stops the worker, which finishes (flushes) any Rerun recording.
+        self.live.shutdown();
+    }
+
+    // eframe's glow painter (the browser's) hands its GL context to `on_exit`.
+    #[cfg(target_arch = "wasm32")]
+    fn on_exit(&mut self, _gl: Option<&eframe::glow::Context>) {
         self.live.shutdown();
     }
 }
@@ -706,6 +780,7 @@ impl PanelApp {
     }
 
     /// Whether the 3-D view is multisampled: the view setting for the adapter at hand.
+    #[cfg(not(target_arch = "wasm32"))]
     pub(crate) fn multisample_view(&self) -> bool {
         if self.software_adapter {
             self.settings.view.multisampling_in_software
@@ -726,6 +801,7 @@ impl PanelApp {
     /// Pixels of the 3-D view's own image per screen pixel, per direction: on a software
     /// rasteriser (no graphics card) it is drawn at `SOFTWARE_VIEW_SCALE` and scaled up with
     /// linear filtering, which saves about a third of its cost; on a GPU at full resolution.
+    #[cfg(not(target_arch = "wasm32"))]
     pub(crate) fn view_render_scale(&self) -> f32 {
         if self.software_adapter {
             SOFTWARE_VIEW_SCALE
@@ -736,6 +812,31 @@ impl PanelApp {
 
     pub(crate) fn sampler(&self) -> Option<&Arc<SurfaceSampler>> {
         self.sampler.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod renderer_tests {
+    use super::is_software_rasteriser;
+
+    /// The renderer strings of the CPU rasterisers a browser or Mesa reports, and of GPUs.
+    #[test]
+    fn software_rasterisers_are_told_from_gpus_by_name() {
+        for software in [
+            "ANGLE (Google, Vulkan 1.3.0 (SwiftShader Device (Subzero) (0x0000C0DE)), SwiftShader driver)",
+            "llvmpipe (LLVM 19.1.7, 256 bits)",
+            "Mesa/X.org, llvmpipe",
+            "Microsoft Basic Render Driver",
+        ] {
+            assert!(is_software_rasteriser(software), "{software}");
+        }
+        for gpu in [
+            "ANGLE (NVIDIA, NVIDIA GeForce RTX 3060 Direct3D11 vs_5_0 ps_5_0, D3D11)",
+            "Apple M2",
+            "Mesa Intel(R) UHD Graphics 620 (KBL GT2)",
+        ] {
+            assert!(!is_software_rasteriser(gpu), "{gpu}");
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 //! while the live simulation keeps running in the panel on the right. A click on a diagram sets
 //! the live simulation to that point; every plot exports to PNG (the plot's pixels) and CSV.
 
+#[cfg(not(target_arch = "wasm32"))]
 pub mod offscreen;
 pub mod placement;
 pub mod study_ui;
