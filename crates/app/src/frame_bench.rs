@@ -25,7 +25,8 @@ pub struct FrameBenchResult {
     /// The explorer job that ran through the measured frames (`--bench-during`), if any.
     pub during: Option<String>,
     pub frames: usize,
-    /// The wgpu adapter, e.g. "llvmpipe (LLVM 19.1.7, 256 bits) (Vulkan)".
+    /// The wgpu adapter, e.g. "llvmpipe (LLVM 19.1.7, 256 bits) (Vulkan)" (in the browser, its
+    /// WebGL renderer).
     pub adapter: String,
     pub width: u32,
     pub height: u32,
