@@ -1,6 +1,7 @@
 //! The interactive app (eframe; wgpu on the desktop, egui's glow painter in the browser): the
-//! live 3-D panel, the PZT layout, live plots and the controls. The simulation, its lambda_max readout and the background jobs run in
-//! `panel-flutter-live`'s live run; this crate only draws and sends commands.
+//! live 3-D panel, the PZT layout, live plots and the controls. The simulation, its lambda_max
+//! readout and the background jobs run in `panel-flutter-live`'s live run; this crate only
+//! draws and sends commands.
 
 pub mod controls;
 pub mod crisp_shapes;
@@ -475,11 +476,12 @@ impl Renderer {
     }
 }
 
-/// Whether a GL renderer string names a CPU rasteriser (the names wgpu's GL backend treats as
-/// one, and lavapipe).
+/// Whether a GL renderer string names a CPU rasteriser: the names wgpu's GL backend treats as
+/// one (it did the browser's telling before), and Mesa's and Windows' other software drivers.
 pub fn is_software_rasteriser(renderer: &str) -> bool {
     let name = renderer.to_lowercase();
     [
+        "mesa offscreen",
         "swiftshader",
         "llvmpipe",
         "lavapipe",

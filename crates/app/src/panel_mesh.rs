@@ -1,8 +1,8 @@
 //! The 3-D panel drawn with egui's own painter: the scene's triangles projected on the CPU,
 //! lit per vertex as the wgpu shader (`shaders/panel.wgsl`) lights them per pixel, and painted
 //! far to near (no depth buffer), then its lines on top. The browser build draws the view this
-//! way (it has no wgpu: WebGL through egui's glow painter, 0.3 MB less wasm), and so does a
-//! desktop without a wgpu renderer.
+//! way (it has no wgpu: WebGL through egui's glow painter, 0.63 MB less wasm gzipped), and so
+//! does a desktop without a wgpu renderer.
 
 use eframe::egui;
 use panel_flutter_scene::{SceneGeometry, Uniforms};

@@ -37,46 +37,44 @@ pub fn panel_view_ui(ui: &mut egui::Ui, app: &mut PanelApp, size: egui::Vec2) {
             );
             return;
         };
-        {
-            let eta = app.displayed_eta(ui.input(|i| i.time));
-            let w = sampler.deflection(&eta);
-            let view = app.settings.view;
-            let aspect = rect.width() / rect.height().max(1.0);
-            if app.frame_camera {
-                app.frame_camera = false;
-                // Framed for a deflection of the colour range (the expected amplitude).
-                let z = sampler.h_over_a * view.exaggeration * view.colour_range;
-                app.settings.camera = app.settings.camera.framed(
-                    sampler.centre(),
-                    &panel_flutter_scene::framing_points(&sampler, z),
-                    aspect,
-                    panel_flutter_render::FRAME_FILL,
-                );
-            }
-            let geometry = Arc::new(build_geometry(&sampler, &w, &view));
-            let voltage =
-                app.latest().map_or(0.0, |s| s.voltage_v) / app.settings.controller.v_max.max(1e-9);
-            let u = uniforms(
-                &sampler,
-                &app.settings.camera,
-                &view,
+        let eta = app.displayed_eta(ui.input(|i| i.time));
+        let w = sampler.deflection(&eta);
+        let view = app.settings.view;
+        let aspect = rect.width() / rect.height().max(1.0);
+        if app.frame_camera {
+            app.frame_camera = false;
+            // Framed for a deflection of the colour range (the expected amplitude).
+            let z = sampler.h_over_a * view.exaggeration * view.colour_range;
+            app.settings.camera = app.settings.camera.framed(
+                sampler.centre(),
+                &panel_flutter_scene::framing_points(&sampler, z),
                 aspect,
-                voltage as f32,
-            );
-            if app.render_available() {
-                #[cfg(not(target_arch = "wasm32"))]
-                super::view3d_gpu::add_callback(ui, app, rect, geometry, u);
-            } else {
-                paint_with_egui(ui, app, rect, &geometry, &u);
-            }
-            ui.painter().text(
-                rect.left_top() + egui::vec2(8.0, 6.0),
-                egui::Align2::LEFT_TOP,
-                format!("deflection x{:.0}   flow ->", view.exaggeration),
-                egui::FontId::proportional(14.0),
-                egui::Color32::from_rgb(30, 60, 140),
+                panel_flutter_render::FRAME_FILL,
             );
         }
+        let geometry = Arc::new(build_geometry(&sampler, &w, &view));
+        let voltage =
+            app.latest().map_or(0.0, |s| s.voltage_v) / app.settings.controller.v_max.max(1e-9);
+        let u = uniforms(
+            &sampler,
+            &app.settings.camera,
+            &view,
+            aspect,
+            voltage as f32,
+        );
+        if app.render_available() {
+            #[cfg(not(target_arch = "wasm32"))]
+            super::view3d_gpu::add_callback(ui, app, rect, geometry, u);
+        } else {
+            paint_with_egui(ui, app, rect, &geometry, &u);
+        }
+        ui.painter().text(
+            rect.left_top() + egui::vec2(8.0, 6.0),
+            egui::Align2::LEFT_TOP,
+            format!("deflection x{:.0}   flow ->", view.exaggeration),
+            egui::FontId::proportional(14.0),
+            egui::Color32::from_rgb(30, 60, 140),
+        );
         legend_ui(
             ui,
             app.settings.view.colour_range,
