@@ -82,17 +82,15 @@ fn the_browsers_painter_draws_the_view_as_the_wgpu_renderer_does() {
     let (width, height) = (480, 300);
     let gpu = panel_flutter_render::offscreen_panel_image(&built, &eta, 0.6, &view, width, height)
         .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
-    // The scene exactly as offscreen_panel_image builds it.
+    // The scene offscreen_panel_image draws.
     let sampler = panel_flutter_scene::SurfaceSampler::new(&built.model, &built.modal, 96);
-    let geometry = panel_flutter_scene::build_geometry(&sampler, &sampler.deflection(&eta), &view);
-    let aspect = width as f32 / height as f32;
-    let camera = panel_flutter_scene::OrbitCamera::default().framed(
-        sampler.centre(),
-        &panel_flutter_scene::geometry_points(&geometry),
-        aspect,
-        panel_flutter_render::FRAME_FILL,
+    let (geometry, u) = panel_flutter_render::offscreen_scene(
+        &sampler,
+        &eta,
+        0.6,
+        &view,
+        width as f32 / height as f32,
     );
-    let u = panel_flutter_scene::uniforms(&sampler, &camera, &view, aspect, 0.6);
     let headless = panel_flutter_render::Headless::new().unwrap();
     let cpu = panel_flutter_render::ui::ui_image(&headless, width, height, 1.0, |ui| {
         let rect = ui.ctx().content_rect();

@@ -7,8 +7,6 @@
 use eframe::egui;
 use panel_flutter_scene::{SceneGeometry, Uniforms};
 
-/// The wgpu renderer's clear colour (linear RGB; `panel_flutter_render`'s background).
-const BACKGROUND_LINEAR: [f32; 3] = [0.97, 0.97, 0.98];
 const CERAMIC: [f32; 3] = [0.45, 0.55, 0.45];
 const DRIVEN_POSITIVE: [f32; 3] = [1.0, 0.55, 0.05];
 const DRIVEN_NEGATIVE: [f32; 3] = [0.55, 0.25, 0.85];
@@ -100,7 +98,7 @@ pub fn panel_shapes(
     let mut shapes = vec![egui::Shape::rect_filled(
         rect,
         0.0,
-        linear_colour(BACKGROUND_LINEAR),
+        linear_colour(panel_flutter_render::BACKGROUND_LINEAR),
     )];
     let contours = contour_lines(geometry, &mesh, u);
     shapes.push(egui::Shape::mesh(mesh));

@@ -4,7 +4,7 @@
 pub use eframe::egui_wgpu::wgpu;
 use thiserror::Error;
 
-use crate::FRAME_FILL;
+use crate::{offscreen_scene, BACKGROUND_LINEAR};
 
 use panel_flutter_scene::{LineVertex, SceneGeometry, SurfaceVertex, Uniforms};
 
@@ -12,9 +12,9 @@ pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// The offscreen colour format: 8-bit sRGB, so a readback is a PNG as it stands.
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const BACKGROUND: wgpu::Color = wgpu::Color {
-    r: 0.97,
-    g: 0.97,
-    b: 0.98,
+    r: BACKGROUND_LINEAR[0] as f64,
+    g: BACKGROUND_LINEAR[1] as f64,
+    b: BACKGROUND_LINEAR[2] as f64,
     a: 1.0,
 };
 
@@ -597,21 +597,7 @@ pub fn offscreen_panel_images(
     let aspect = width as f32 / height.max(1) as f32;
     etas.iter()
         .map(|eta| {
-            let w = sampler.deflection(eta);
-            let geometry = panel_flutter_scene::build_geometry(sampler, &w, view);
-            let camera = panel_flutter_scene::OrbitCamera::default().framed(
-                sampler.centre(),
-                &panel_flutter_scene::geometry_points(&geometry),
-                aspect,
-                FRAME_FILL,
-            );
-            let u = panel_flutter_scene::uniforms(
-                sampler,
-                &camera,
-                view,
-                aspect,
-                voltage_fraction as f32,
-            );
+            let (geometry, u) = offscreen_scene(sampler, eta, voltage_fraction, view, aspect);
             headless.render(&mut renderer, &geometry, &u, width, height)
         })
         .collect()
