@@ -3,7 +3,7 @@
 
 use std::hint::black_box;
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use panel_flutter_core::analysis::BuiltCase;
 use panel_flutter_core::case::{Case, ControllerKind, IntegratorKind, ModeSelection};
 use panel_flutter_core::experiment::simulation_for;
@@ -38,10 +38,11 @@ fn force(c: &mut Criterion) {
     c.bench_function("nonlinear modal force and tangent, 6 modes", |b| {
         b.iter(|| cubic.force_and_tangent(black_box(&eta), &mut f, &mut t, &mut work))
     });
-    // The force's cost against its count of multiply-adds, (N(N+1)/2)^2 for g = C x, as the
-    // basis grows (docs/benchmarks.md divides one by the other).
+    // The force's cost against its count of multiply-adds, (N(N+1)/2)^2 for g = C x: criterion
+    // prints the rate as "thrpt" in elements (multiply-adds) per second, to set beside the
+    // core's peak of fused multiply-adds (docs/benchmarks.md).
     let mut group = c.benchmark_group("force by basis size");
-    for n in [12, 24, 32, 40] {
+    for n in [6, 12, 24, 32, 40] {
         let mut case = Case::paper_note_basis();
         case.modes.count = n;
         case.modes.selection = ModeSelection::Coalescence;
@@ -51,10 +52,11 @@ fn force(c: &mut Criterion) {
         let mut f = vec![0.0; n];
         let mut work = cubic.work();
         let pairs = n * (n + 1) / 2;
-        group.bench_function(
-            format!("{n} modes ({} multiply-adds)", pairs * pairs),
-            |b| b.iter(|| cubic.force(black_box(&eta), &mut f, &mut work)),
-        );
+        let multiply_adds = pairs * pairs;
+        group.throughput(Throughput::Elements(multiply_adds as u64));
+        group.bench_function(format!("{n} modes ({multiply_adds} multiply-adds)"), |b| {
+            b.iter(|| cubic.force(black_box(&eta), &mut f, &mut work))
+        });
     }
     group.finish();
 }
