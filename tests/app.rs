@@ -83,7 +83,11 @@ fn the_browsers_painter_draws_the_view_as_the_wgpu_renderer_does() {
     let gpu = panel_flutter_render::offscreen_panel_image(&built, &eta, 0.6, &view, width, height)
         .expect("offscreen render (is Mesa's lavapipe installed? scripts/install-system-deps.sh)");
     // The scene offscreen_panel_image draws.
-    let sampler = panel_flutter_scene::SurfaceSampler::new(&built.model, &built.modal, 96);
+    let sampler = panel_flutter_scene::SurfaceSampler::new(
+        &built.model,
+        &built.modal,
+        panel_flutter_render::OFFSCREEN_SURFACE_SAMPLES,
+    );
     let (geometry, u) = panel_flutter_render::offscreen_scene(
         &sampler,
         &eta,

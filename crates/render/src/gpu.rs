@@ -4,7 +4,7 @@
 pub use eframe::egui_wgpu::wgpu;
 use thiserror::Error;
 
-use crate::{offscreen_scene, BACKGROUND_LINEAR};
+use crate::{offscreen_scene, BACKGROUND_LINEAR, OFFSCREEN_SURFACE_SAMPLES};
 
 use panel_flutter_scene::{LineVertex, SceneGeometry, SurfaceVertex, Uniforms};
 
@@ -561,7 +561,11 @@ pub fn offscreen_panel_image(
     width: u32,
     height: u32,
 ) -> Result<image::RgbaImage, RenderError> {
-    let sampler = panel_flutter_scene::SurfaceSampler::new(&built.model, &built.modal, 96);
+    let sampler = panel_flutter_scene::SurfaceSampler::new(
+        &built.model,
+        &built.modal,
+        OFFSCREEN_SURFACE_SAMPLES,
+    );
     let headless = Headless::new()?;
     let mut images = offscreen_panel_images(
         &headless,

@@ -21,6 +21,10 @@ pub const FRAME_FILL: f32 = 0.92;
 /// (`panel_flutter_app::panel_mesh`) fills its rect with it.
 pub const BACKGROUND_LINEAR: [f32; 3] = [0.97, 0.97, 0.98];
 
+/// Grid intervals (at least) along the longer side of an offscreen picture's surface
+/// (`SurfaceSampler::new`).
+pub const OFFSCREEN_SURFACE_SAMPLES: usize = 96;
+
 /// The scene of an offscreen panel picture of a deflection: the default view direction,
 /// framed so that the panel fills a picture of `aspect`, with `view`'s colours and contours.
 pub fn offscreen_scene(
