@@ -311,6 +311,36 @@ fn model_and_lambda_max_report_their_keys() {
     );
     let b = v["bracket"].as_array().unwrap();
     assert!(b[0].as_f64().unwrap() < b[1].as_f64().unwrap());
+    // The scan's cost is the sum of its trials', each at least the 60 tau of open loop.
+    let trials = v["trials"].as_array().unwrap();
+    let per_trial: Vec<u64> = trials
+        .iter()
+        .map(|t| t["force_evaluations"].as_u64().unwrap())
+        .collect();
+    assert!(per_trial.iter().all(|&e| e > 60 * 100), "{per_trial:?}");
+    assert_eq!(
+        v["force_evaluations"].as_u64(),
+        Some(per_trial.iter().sum::<u64>())
+    );
+    assert_eq!(v["multiply_adds_per_force"].as_u64(), Some(21 * 21));
+    // The text output says the same.
+    let (ok, text, err) = panel(&[
+        "lambda-max",
+        "--preset",
+        "paper-note-basis",
+        "--controller",
+        "fl",
+        "--lambda-to",
+        "400",
+        "--resolution",
+        "20",
+    ]);
+    assert!(ok, "{err}");
+    let cost = format!(
+        "cost: {} evaluations of the nonlinear force, 441 multiply-adds each",
+        v["force_evaluations"]
+    );
+    assert!(text.contains(&cost), "no `{cost}` in {text}");
     // The note's basis is 23 % off the converged lambda_cr: the answer says it depends on it.
     let warnings = v["warnings"].as_array().unwrap();
     assert!(

@@ -227,8 +227,8 @@ fn run_closed_loop_convergence(
         "controller {}  phases {}  scan to lambda {:.0}",
         table.controller, phases, table.lambda_to
     );
-    println!("| selection | modes | lambda_cr | lambda_max | suppressible intervals | trials | wall (s) |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| selection | modes | lambda_cr | lambda_max | suppressible intervals | trials | force evaluations | wall (s) |");
+    println!("|---|---|---|---|---|---|---|---|");
     for r in &table.rows {
         let intervals: Vec<String> = r
             .intervals
@@ -236,13 +236,14 @@ fn run_closed_loop_convergence(
             .map(|[lo, hi]| format!("{lo:.1}-{hi:.1}"))
             .collect();
         println!(
-            "| {} | {} | {:.2} | {} | {} | {} | {:.1} |",
+            "| {} | {} | {:.2} | {} | {} | {} | {} | {:.1} |",
             r.selection,
             r.count,
             r.lambda_cr,
             opt(r.lambda_max, 1),
             intervals.join(", "),
             r.trials,
+            r.force_evaluations,
             r.wall_s
         );
     }

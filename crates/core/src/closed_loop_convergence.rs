@@ -26,6 +26,9 @@ pub struct ConvergenceRow {
     pub intervals: Vec<[f64; 2]>,
     /// Nonlinear trials the scan ran (grid points and bisections).
     pub trials: usize,
+    /// Evaluations of the nonlinear force over those trials: the scan's cost on any machine.
+    #[serde(default)]
+    pub force_evaluations: u64,
     pub wall_s: f64,
     pub message: Option<String>,
 }
@@ -149,6 +152,7 @@ pub fn convergence_row(
         lambda_max: result.lambda_max,
         intervals: result.intervals,
         trials: result.trials.len(),
+        force_evaluations: result.force_evaluations,
         wall_s: start.elapsed().as_secs_f64(),
         message: result.message,
     };
@@ -226,6 +230,7 @@ mod tests {
             lambda_max,
             intervals: Vec::new(),
             trials: 0,
+            force_evaluations: 0,
             wall_s: 0.0,
             message: None,
         }

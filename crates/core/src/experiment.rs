@@ -729,6 +729,9 @@ pub struct NoteExperiment {
     pub open_loop_diverged: Option<String>,
     pub trials: Vec<PhaseTrial>,
     pub warnings: Vec<String>,
+    /// Evaluations of the nonlinear modal force the experiment took: its open loop once, and
+    /// the closed loop after each switch-on (the arithmetic a scan's time is made of).
+    pub force_evaluations: u64,
 }
 
 /// Runs the note's experiment at `lambda` with `phases` switch-on instants (see
@@ -792,10 +795,12 @@ pub fn note_experiment(
         open_loop_diverged: None,
         trials: Vec::new(),
         warnings,
+        force_evaluations: 0,
     };
     if let Some(reason) = open_loop_diverged {
         return Ok(NoteExperiment {
             open_loop_diverged: Some(reason),
+            force_evaluations: sim.force_evaluations(),
             ..base
         });
     }
@@ -837,9 +842,10 @@ pub fn note_experiment(
             break;
         }
     }
-    let trials: Vec<PhaseTrial> = par_map(&forks, &|(offset, fork)| {
+    let trials: Vec<(u64, PhaseTrial)> = par_map(&forks, &|(offset, fork)| {
         let mut fork = fork.clone();
         let switch_on_tau = fork.tau();
+        let evaluations_before = fork.force_evaluations();
         let options = RunOptions {
             record_every: usize::MAX,
             stop_when_decided: true,
@@ -849,20 +855,26 @@ pub fn note_experiment(
         let suppressed = s.suppressed.unwrap_or(
             s.diverged.is_none() && s.last_check_peak_w_over_h < SUPPRESSION_THRESHOLD_W_OVER_H,
         );
-        Ok(PhaseTrial {
-            switch_on_tau,
-            phase: if span > 0.0 { offset / span } else { 0.0 },
-            suppressed,
-            peak_voltage_v: s.peak_voltage_v,
-            peak_voltage_per_channel_v: s.peak_voltage_per_channel_v,
-            rms_voltage_v: s.rms_voltage_v,
-            saturated_fraction: s.saturated_fraction,
-            settling_tau: s.settling_tau,
-            final_amplitude_w_over_h: s.final_amplitude_w_over_h,
-            diverged: s.diverged,
-            stopped_early: s.stopped_early.is_some(),
-        })
+        let closed_loop_evaluations = s.force_evaluations.saturating_sub(evaluations_before);
+        Ok((
+            closed_loop_evaluations,
+            PhaseTrial {
+                switch_on_tau,
+                phase: if span > 0.0 { offset / span } else { 0.0 },
+                suppressed,
+                peak_voltage_v: s.peak_voltage_v,
+                peak_voltage_per_channel_v: s.peak_voltage_per_channel_v,
+                rms_voltage_v: s.rms_voltage_v,
+                saturated_fraction: s.saturated_fraction,
+                settling_tau: s.settling_tau,
+                final_amplitude_w_over_h: s.final_amplitude_w_over_h,
+                diverged: s.diverged,
+                stopped_early: s.stopped_early.is_some(),
+            },
+        ))
     })?;
+    let force_evaluations = sim.force_evaluations() + trials.iter().map(|(e, _)| e).sum::<u64>();
+    let trials: Vec<PhaseTrial> = trials.into_iter().map(|(_, t)| t).collect();
     let of = |f: &dyn Fn(&PhaseTrial) -> Option<f64>| {
         Spread::of(&trials.iter().filter_map(f).collect::<Vec<f64>>())
     };
@@ -876,6 +888,7 @@ pub fn note_experiment(
         saturated_fraction: of(&|t| Some(t.saturated_fraction)),
         settling_tau: of(&|t| t.settling_tau),
         trials,
+        force_evaluations,
         ..base
     })
 }
@@ -898,6 +911,9 @@ pub struct TrialPoint {
     /// Largest peak voltage over the switch-on phases.
     pub peak_voltage_v: f64,
     pub diverged: bool,
+    /// What the trial cost: evaluations of the nonlinear force (`NoteExperiment`).
+    #[serde(default)]
+    pub force_evaluations: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -959,6 +975,13 @@ pub struct LambdaMax {
     pub plant_modes: usize,
     #[serde(default)]
     pub design_modes: usize,
+    /// Evaluations of the nonlinear force over every trial of the scan, and the multiply-adds
+    /// of one evaluation's pair product g = C x, (N(N+1)/2)^2: together, the arithmetic the
+    /// scan's time is made of (docs/benchmarks.md sets them beside the machine's peak).
+    #[serde(default)]
+    pub force_evaluations: u64,
+    #[serde(default)]
+    pub multiply_adds_per_force: u64,
 }
 
 /// The suppressible intervals of lambda over [lambda_cr, lambda_to]: the note's experiment
@@ -1049,6 +1072,7 @@ fn lambda_max_trial(
         open_loop_amplitude_w_over_h: e.open_loop_amplitude_w_over_h,
         peak_voltage_v: e.peak_voltage_v.map_or(0.0, |s| s.max),
         diverged: e.open_loop_diverged.is_some() || e.trials.iter().any(|t| t.diverged.is_some()),
+        force_evaluations: e.force_evaluations,
     };
     control.report(point.clone());
     Ok((point.suppressed, point))
@@ -1111,6 +1135,12 @@ pub fn lambda_max_from_scan(
             message
         },
         warnings,
+        force_evaluations: result
+            .points
+            .iter()
+            .map(|p| p.detail.force_evaluations)
+            .sum(),
+        multiply_adds_per_force: built.modal.cubic.pair_product_multiply_adds(),
         trials: result.points.into_iter().map(|p| p.detail).collect(),
         plant_modes: sim.plant_modes(),
         design_modes: sim.design_modes(),
@@ -1263,6 +1293,41 @@ mod tests {
         assert!(
             (peak - crest).abs() < 3e-5 * crest,
             "peak {peak}, crest {crest}"
+        );
+    }
+
+    /// A trial's cost in force evaluations is four (RK4's stages) per step of its 60 tau of
+    /// open loop and of each switch-on's closed loop; where the controller does not suppress
+    /// the limit cycle, the closed loop runs its whole 40 tau, so at a fixed step the count is
+    /// known in closed form.
+    #[test]
+    fn a_trial_costs_four_force_evaluations_per_step() {
+        let mut case = Case::paper_note_basis();
+        let dt = 0.0015;
+        case.simulation.dt_tau = dt;
+        let built = BuiltCase::build(&case).unwrap();
+        let spec = case
+            .run_spec()
+            .with_controller(crate::case::ControllerKind::Lqr);
+        let phases = 2;
+        let e = note_experiment(&built, &spec, 1500.0, phases, false).unwrap();
+        assert!(
+            e.trials
+                .iter()
+                .all(|t| !t.suppressed && !t.stopped_early && t.diverged.is_none()),
+            "the premise: the limit cycle at lambda 1500 is not suppressed, {:?}",
+            e.trials
+        );
+        let period = e.period_tau.unwrap();
+        // The open loop, followed to the second phase's switch-on half a period later (to the
+        // step nearest it: one step either way), and each phase's closed loop.
+        let open = (LMAX_SETTLE_TAU / dt).round() + (0.5 * period / dt).round();
+        let closed = phases as f64 * (LMAX_CONTROL_TAU / dt).round();
+        let expected = 4.0 * (open + closed);
+        assert!(
+            (e.force_evaluations as f64 - expected).abs() <= 4.0,
+            "{} force evaluations against {expected}",
+            e.force_evaluations
         );
     }
 

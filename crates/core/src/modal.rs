@@ -101,6 +101,11 @@ impl CubicTensor {
         self.pair[i * self.n + j]
     }
 
+    /// Multiply-adds of one pair product g = C x, (N(N+1)/2)^2: most of a force's arithmetic.
+    pub fn pair_product_multiply_adds(&self) -> u64 {
+        (self.pair_count * self.pair_count) as u64
+    }
+
     pub fn coefficient(&self, p: usize, q: usize) -> f64 {
         self.c[p * self.pair_count + q]
     }
