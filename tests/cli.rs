@@ -311,13 +311,14 @@ fn model_and_lambda_max_report_their_keys() {
     );
     let b = v["bracket"].as_array().unwrap();
     assert!(b[0].as_f64().unwrap() < b[1].as_f64().unwrap());
-    // The scan's cost is the sum of its trials', each at least the 60 tau of open loop.
+    // The scan's cost is the sum of its trials', each at least the 60 tau of open loop at the
+    // note basis's longest default step (under 0.004 tau: its fastest mode's period / 8).
     let trials = v["trials"].as_array().unwrap();
     let per_trial: Vec<u64> = trials
         .iter()
         .map(|t| t["force_evaluations"].as_u64().unwrap())
         .collect();
-    assert!(per_trial.iter().all(|&e| e > 60 * 100), "{per_trial:?}");
+    assert!(per_trial.iter().all(|&e| e > 4 * 60 * 250), "{per_trial:?}");
     assert_eq!(
         v["force_evaluations"].as_u64(),
         Some(per_trial.iter().sum::<u64>())
@@ -337,7 +338,7 @@ fn model_and_lambda_max_report_their_keys() {
     ]);
     assert!(ok, "{err}");
     let cost = format!(
-        "cost: {} evaluations of the nonlinear force, 441 multiply-adds each",
+        "cost: {} evaluations of the plant's nonlinear force, 441 multiply-adds each",
         v["force_evaluations"]
     );
     assert!(text.contains(&cost), "no `{cost}` in {text}");
@@ -421,9 +422,10 @@ fn convergence_closed_loop_rows_are_the_lambda_max_scans_of_their_bases() {
         ];
         lmax_args.extend(scan);
         let single = json(&lmax_args);
-        for key in ["lambda_cr", "lambda_max", "intervals"] {
+        for key in ["lambda_cr", "lambda_max", "intervals", "force_evaluations"] {
             assert_eq!(row[key], single[key], "{count} modes, {key}");
         }
+        assert!(row["force_evaluations"].as_u64().unwrap() > 0);
     }
     // `converged` follows the 2 % rule on lambda_max and lambda_cr.
     let value = |r: &serde_json::Value, k: &str| r[k].as_f64();

@@ -243,7 +243,8 @@ fn run_closed_loop_convergence(
             opt(r.lambda_max, 1),
             intervals.join(", "),
             r.trials,
-            r.force_evaluations,
+            r.force_evaluations
+                .map_or_else(|| "not counted".to_string(), |e| e.to_string()),
             r.wall_s
         );
     }

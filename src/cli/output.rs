@@ -22,12 +22,14 @@ pub(super) fn print_lambda_max(r: &experiment::LambdaMax) {
         r.phases,
         r.trials.len()
     );
-    println!(
-        "cost: {} evaluations of the nonlinear force, {} multiply-adds each in g = C x ({:.3e} in all)",
-        r.force_evaluations,
-        r.multiply_adds_per_force,
-        r.force_evaluations as f64 * r.multiply_adds_per_force as f64
-    );
+    match r.force_evaluations {
+        Some(evaluations) => println!(
+            "cost: {evaluations} evaluations of the plant's nonlinear force, {} multiply-adds each in g = C x ({:.3e} in all)",
+            r.multiply_adds_per_force,
+            evaluations as f64 * r.multiply_adds_per_force as f64
+        ),
+        None => println!("cost: not counted (a study part written before trials were counted)"),
+    }
     match (r.lambda_max, r.bracket) {
         (Some(l), Some(b)) => println!("lambda_max = {l:.2}   bracket [{:.2}, {:.2}]", b[0], b[1]),
         _ => println!("lambda_max = none"),

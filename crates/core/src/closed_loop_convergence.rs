@@ -26,9 +26,10 @@ pub struct ConvergenceRow {
     pub intervals: Vec<[f64; 2]>,
     /// Nonlinear trials the scan ran (grid points and bisections).
     pub trials: usize,
-    /// Evaluations of the nonlinear force over those trials: the scan's cost on any machine.
+    /// Evaluations of the plant's nonlinear force over those trials
+    /// (`LambdaMax::force_evaluations`; None: not counted).
     #[serde(default)]
-    pub force_evaluations: u64,
+    pub force_evaluations: Option<u64>,
     pub wall_s: f64,
     pub message: Option<String>,
 }
@@ -230,7 +231,7 @@ mod tests {
             lambda_max,
             intervals: Vec::new(),
             trials: 0,
-            force_evaluations: 0,
+            force_evaluations: None,
             wall_s: 0.0,
             message: None,
         }

@@ -729,8 +729,10 @@ pub struct NoteExperiment {
     pub open_loop_diverged: Option<String>,
     pub trials: Vec<PhaseTrial>,
     pub warnings: Vec<String>,
-    /// Evaluations of the nonlinear modal force the experiment took: its open loop once, and
-    /// the closed loop after each switch-on (the arithmetic a scan's time is made of).
+    /// Evaluations of the plant's nonlinear force (its right-hand sides) the experiment took:
+    /// its open loop once, the closed loop after each switch-on, and one for the acceleration
+    /// wherever the state or the loop was set. A feedback-linearising law and the EKF evaluate
+    /// their design model's force on top of these.
     pub force_evaluations: u64,
 }
 
@@ -911,7 +913,8 @@ pub struct TrialPoint {
     /// Largest peak voltage over the switch-on phases.
     pub peak_voltage_v: f64,
     pub diverged: bool,
-    /// What the trial cost: evaluations of the nonlinear force (`NoteExperiment`).
+    /// What the trial cost: evaluations of the plant's nonlinear force (`NoteExperiment`); 0
+    /// in a study part written before trials were counted.
     #[serde(default)]
     pub force_evaluations: u64,
 }
@@ -975,11 +978,14 @@ pub struct LambdaMax {
     pub plant_modes: usize,
     #[serde(default)]
     pub design_modes: usize,
-    /// Evaluations of the nonlinear force over every trial of the scan, and the multiply-adds
-    /// of one evaluation's pair product g = C x, (N(N+1)/2)^2: together, the arithmetic the
-    /// scan's time is made of (docs/benchmarks.md sets them beside the machine's peak).
+    /// Evaluations of the plant's nonlinear force (its right-hand sides) over every trial of
+    /// the scan, and the multiply-adds of one evaluation's pair product g = C x,
+    /// (N(N+1)/2)^2: together, most of an LQR scan's arithmetic (docs/benchmarks.md sets them
+    /// beside the machine's peak). A feedback-linearising law and the EKF evaluate their
+    /// design model's force on top of these (FL: once more per right-hand side and per step).
+    /// None when a trial was not counted (a study part written before trials were).
     #[serde(default)]
-    pub force_evaluations: u64,
+    pub force_evaluations: Option<u64>,
     #[serde(default)]
     pub multiply_adds_per_force: u64,
 }
@@ -1135,11 +1141,19 @@ pub fn lambda_max_from_scan(
             message
         },
         warnings,
+        // A trial always costs evaluations: 0 is a trial read from a study part written
+        // before trials were counted, and then the total is unknown.
         force_evaluations: result
             .points
             .iter()
-            .map(|p| p.detail.force_evaluations)
-            .sum(),
+            .all(|p| p.detail.force_evaluations > 0)
+            .then(|| {
+                result
+                    .points
+                    .iter()
+                    .map(|p| p.detail.force_evaluations)
+                    .sum()
+            }),
         multiply_adds_per_force: built.modal.cubic.pair_product_multiply_adds(),
         trials: result.points.into_iter().map(|p| p.detail).collect(),
         plant_modes: sim.plant_modes(),
@@ -1296,9 +1310,12 @@ mod tests {
         );
     }
 
-    /// A trial's cost in force evaluations is four (RK4's stages) per step of its 60 tau of
-    /// open loop and of each switch-on's closed loop; where the controller does not suppress
-    /// the limit cycle, the closed loop runs its whole 40 tau, so at a fixed step the count is
+    /// A trial's cost in evaluations of the plant's force is four (RK4's stages) per step of
+    /// its 60 tau of open loop, of the open loop followed to the last phase's switch-on, and of
+    /// each switch-on's closed loop, plus one for the acceleration wherever the state or the
+    /// loop is set: twice when the simulation is built (the initial deflection, the
+    /// controller) and once at each switch-on. Where the controller does not suppress the
+    /// limit cycle, the closed loop runs its whole 40 tau, so at a fixed step the count is
     /// known in closed form.
     #[test]
     fn a_trial_costs_four_force_evaluations_per_step() {
@@ -1309,26 +1326,21 @@ mod tests {
         let spec = case
             .run_spec()
             .with_controller(crate::case::ControllerKind::Lqr);
-        let phases = 2;
-        let e = note_experiment(&built, &spec, 1500.0, phases, false).unwrap();
-        assert!(
-            e.trials
-                .iter()
-                .all(|t| !t.suppressed && !t.stopped_early && t.diverged.is_none()),
-            "the premise: the limit cycle at lambda 1500 is not suppressed, {:?}",
-            e.trials
-        );
-        let period = e.period_tau.unwrap();
-        // The open loop, followed to the second phase's switch-on half a period later (to the
-        // step nearest it: one step either way), and each phase's closed loop.
-        let open = (LMAX_SETTLE_TAU / dt).round() + (0.5 * period / dt).round();
-        let closed = phases as f64 * (LMAX_CONTROL_TAU / dt).round();
-        let expected = 4.0 * (open + closed);
-        assert!(
-            (e.force_evaluations as f64 - expected).abs() <= 4.0,
-            "{} force evaluations against {expected}",
-            e.force_evaluations
-        );
+        for phases in [1, 3] {
+            let e = note_experiment(&built, &spec, 1500.0, phases, false).unwrap();
+            assert!(
+                e.trials
+                    .iter()
+                    .all(|t| !t.suppressed && !t.stopped_early && t.diverged.is_none()),
+                "the premise: the limit cycle at lambda 1500 is not suppressed, {:?}",
+                e.trials
+            );
+            let last_offset = e.period_tau.unwrap() * (phases - 1) as f64 / phases as f64;
+            let open_steps = (LMAX_SETTLE_TAU / dt).round() + (last_offset / dt).round();
+            let closed_steps = phases as f64 * (LMAX_CONTROL_TAU / dt).round();
+            let expected = 4.0 * (open_steps + closed_steps) + 2.0 + phases as f64;
+            assert_eq!(e.force_evaluations as f64, expected, "{phases} phase(s)");
+        }
     }
 
     /// A run specification holds no model: a case runs on a built model through its operating
