@@ -270,19 +270,20 @@ fn model_and_lambda_max_report_their_keys() {
     assert_eq!(v["lqr"]["gain"].as_array().unwrap().len(), 6);
 
     // FL in the note's basis on a coarse grid to 400, with more flags after these.
+    let fl_scan_args = [
+        "lambda-max",
+        "--preset",
+        "paper-note-basis",
+        "--controller",
+        "fl",
+        "--lambda-to",
+        "400",
+        "--resolution",
+        "20",
+    ];
     let fl_scan = |extra: &[&str]| {
-        let mut args = vec![
-            "lambda-max",
-            "--preset",
-            "paper-note-basis",
-            "--controller",
-            "fl",
-            "--lambda-to",
-            "400",
-            "--resolution",
-            "20",
-            "--json",
-        ];
+        let mut args = fl_scan_args.to_vec();
+        args.push("--json");
         args.extend_from_slice(extra);
         json(&args)
     };
@@ -325,17 +326,7 @@ fn model_and_lambda_max_report_their_keys() {
     );
     assert_eq!(v["multiply_adds_per_force"].as_u64(), Some(21 * 21));
     // The text output says the same.
-    let (ok, text, err) = panel(&[
-        "lambda-max",
-        "--preset",
-        "paper-note-basis",
-        "--controller",
-        "fl",
-        "--lambda-to",
-        "400",
-        "--resolution",
-        "20",
-    ]);
+    let (ok, text, err) = panel(&fl_scan_args);
     assert!(ok, "{err}");
     let cost = format!(
         "cost: {} evaluations of the plant's nonlinear force, 441 multiply-adds each",
