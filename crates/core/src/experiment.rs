@@ -1146,14 +1146,8 @@ pub fn lambda_max_from_scan(
         force_evaluations: result
             .points
             .iter()
-            .all(|p| p.detail.force_evaluations > 0)
-            .then(|| {
-                result
-                    .points
-                    .iter()
-                    .map(|p| p.detail.force_evaluations)
-                    .sum()
-            }),
+            .map(|p| Some(p.detail.force_evaluations).filter(|&e| e > 0))
+            .sum(),
         multiply_adds_per_force: built.modal.cubic.pair_product_multiply_adds(),
         trials: result.points.into_iter().map(|p| p.detail).collect(),
         plant_modes: sim.plant_modes(),
