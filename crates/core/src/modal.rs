@@ -30,8 +30,6 @@ pub struct CubicTensor {
     pub n: usize,
     /// Pair index of (i, j), symmetric.
     pair: Vec<usize>,
-    /// The two indices of each pair, i <= j, and the multiplicity of eta_i eta_j in the sum.
-    pair_members: Vec<(usize, usize, f64)>,
     pair_count: usize,
     /// C over pairs, pair_count x pair_count, row-major, in tau units.
     c: Vec<f64>,
@@ -58,10 +56,11 @@ pub struct CubicWork {
 }
 
 impl CubicTensor {
+    /// `pair` and the pairs' order as `pair_indexing` gives them (`fill_g` relies on it).
     fn new(
         n: usize,
         pair: Vec<usize>,
-        pair_members: Vec<(usize, usize)>,
+        pair_members: &[(usize, usize)],
         c: Vec<f64>,
     ) -> CubicTensor {
         let np = pair_members.len();
@@ -73,15 +72,10 @@ impl CubicTensor {
                 }
             }
         }
-        let pair_members = pair_members
-            .into_iter()
-            .map(|(i, j)| (i, j, if i == j { 1.0 } else { 2.0 }))
-            .collect();
         let product = PairProduct::new(&c, np);
         CubicTensor {
             n,
             pair,
-            pair_members,
             pair_count: np,
             c,
             product,
@@ -94,7 +88,7 @@ impl CubicTensor {
     pub fn zero(n: usize) -> CubicTensor {
         let (pair, pairs) = pair_indexing(n);
         let np = pairs.len();
-        CubicTensor::new(n, pair, pairs, vec![0.0; np * np])
+        CubicTensor::new(n, pair, &pairs, vec![0.0; np * np])
     }
 
     pub fn pair_index(&self, i: usize, j: usize) -> usize {
@@ -119,9 +113,20 @@ impl CubicTensor {
         }
     }
 
+    /// x_p = multiplicity * eta_i eta_j over the pairs (i <= j, row by row, as `pair_indexing`
+    /// numbers them), then g = C x. Each x_p is (m eta_i) eta_j, m = 1 on the diagonal (where
+    /// it is eta_i eta_i exactly) and 2 off it.
     fn fill_g(&self, eta: &[f64], work: &mut CubicWork) {
-        for (x, &(i, j, m)) in work.x.iter_mut().zip(&self.pair_members) {
-            *x = m * eta[i] * eta[j];
+        let eta = &eta[..self.n];
+        let mut rest = &mut work.x[..self.pair_count];
+        for (i, &ei) in eta.iter().enumerate() {
+            let (run, tail) = rest.split_at_mut(eta.len() - i);
+            rest = tail;
+            run[0] = ei * ei;
+            let twice = 2.0 * ei;
+            for (x, &ej) in run[1..].iter_mut().zip(&eta[i + 1..]) {
+                *x = twice * ej;
+            }
         }
         self.product.apply(&work.x, self.pair_count, &mut work.g);
     }
@@ -129,16 +134,18 @@ impl CubicTensor {
     /// force[k] = 2 sum_s g_(ks) eta_s, g_(ks) = sum_(it) C_(ks)(it) eta_i eta_t, plus the
     /// quadratic force dU3/d eta_k = sum_p G_kp x_p + 2 sum_j eta_j q_(kj) when there is one.
     pub fn force(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) {
-        self.fill_g(eta, work);
         let n = self.n;
-        for k in 0..n {
-            let row = &self.pair[k * n..(k + 1) * n];
-            force[k] = 2.0
-                * row
-                    .iter()
-                    .zip(eta)
-                    .map(|(&p, e)| work.g[p] * e)
-                    .sum::<f64>();
+        if !self.cubic_force_fixed(eta, force, work) {
+            self.fill_g(eta, work);
+            for k in 0..n {
+                let row = &self.pair[k * n..(k + 1) * n];
+                force[k] = 2.0
+                    * row
+                        .iter()
+                        .zip(eta)
+                        .map(|(&p, e)| work.g[p] * e)
+                        .sum::<f64>();
+            }
         }
         if self.quadratic.is_empty() {
             return;
@@ -157,6 +164,27 @@ impl CubicTensor {
                     .sum::<f64>();
             force[k] += f;
         }
+    }
+
+    /// The cubic part of `force` (x, g and f_k = 2 sum_s g_(ks) eta_s) for the basis sizes the
+    /// program runs most, in one function that knows N, the pairs and the slabs' width at
+    /// compile time (constant loops, values in registers) and, where the CPU has them, uses
+    /// AVX2 and FMA throughout. It forms the same sums in the same order as `fill_g` and the
+    /// gathered contraction, so the same bits. False (nothing written) for other sizes.
+    fn cubic_force_fixed(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) -> bool {
+        let Some((slabs, lanes)) = self.product.slabs() else {
+            return false;
+        };
+        let (x, g) = (&mut work.x, &mut work.g);
+        match (self.n, lanes) {
+            (6, 24) => small_force::<6, 21, 24, 24>(slabs, eta, force, x, g),
+            (6, 8) => small_force::<6, 21, 24, 8>(slabs, eta, force, x, g),
+            (8, 16) => small_force::<8, 36, 48, 16>(slabs, eta, force, x, g),
+            (12, 16) => small_force::<12, 78, 80, 16>(slabs, eta, force, x, g),
+            (16, 16) => small_force::<16, 136, 144, 16>(slabs, eta, force, x, g),
+            _ => return false,
+        }
+        true
     }
 
     /// q_p = sum_r eta_r G_rp.
@@ -749,6 +777,125 @@ fn pair_indexing(n: usize) -> (Vec<usize>, Vec<(usize, usize)>) {
     (pair, pairs)
 }
 
+/// `CubicTensor::cubic_force_fixed` for N modes, NP = N(N+1)/2 pairs padded to NPAD, slabs
+/// LANES wide.
+fn small_force<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
+    slabs: &[f64],
+    eta: &[f64],
+    force: &mut [f64],
+    x: &mut [f64],
+    g: &mut [f64],
+) {
+    const {
+        assert!(
+            NP == N * (N + 1) / 2 && NPAD.is_multiple_of(LANES) && NPAD >= NP && NPAD < NP + LANES
+        )
+    };
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked above).
+            unsafe { small_force_avx2::<N, NP, NPAD, LANES>(slabs, eta, force, x, g) };
+            return;
+        }
+    }
+    small_force_portable::<N, NP, NPAD, LANES>(slabs, eta, force, x, g);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn small_force_avx2<
+    const N: usize,
+    const NP: usize,
+    const NPAD: usize,
+    const LANES: usize,
+>(
+    slabs: &[f64],
+    eta: &[f64],
+    force: &mut [f64],
+    x: &mut [f64],
+    g: &mut [f64],
+) {
+    let (Some(slabs), Some(x), Some(g)) =
+        (slabs.get(..NP * NPAD), x.get_mut(..NP), g.get_mut(..NPAD))
+    else {
+        return;
+    };
+    fill_pairs::<N>(eta, x);
+    crate::pair_product::slab_product_avx2::<LANES>(slabs, x, g);
+    contract::<N>(g, eta, force);
+}
+
+/// `small_force_avx2` without fused multiply-adds, for CPUs without AVX2 and FMA.
+fn small_force_portable<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
+    slabs: &[f64],
+    eta: &[f64],
+    force: &mut [f64],
+    x: &mut [f64],
+    g: &mut [f64],
+) {
+    let (Some(slabs), Some(x), Some(g)) =
+        (slabs.get(..NP * NPAD), x.get_mut(..NP), g.get_mut(..NPAD))
+    else {
+        return;
+    };
+    fill_pairs::<N>(eta, x);
+    crate::pair_product::slab_product_blocked::<false, LANES>(slabs, x, g);
+    contract::<N>(g, eta, force);
+}
+
+/// `CubicTensor::fill_g`'s x_p with N known to the compiler (the same products).
+#[inline(always)]
+fn fill_pairs<const N: usize>(eta: &[f64], x: &mut [f64]) {
+    let (Some(eta), Some(x)) = (eta.first_chunk::<N>(), x.get_mut(..N * (N + 1) / 2)) else {
+        return;
+    };
+    let mut p = 0;
+    for i in 0..N {
+        x[p] = eta[i] * eta[i];
+        p += 1;
+        let twice = 2.0 * eta[i];
+        for &ej in &eta[i + 1..] {
+            x[p] = twice * ej;
+            p += 1;
+        }
+    }
+}
+
+/// f_k = 2 sum_s g_(ks) eta_s with N known to the compiler: g over ordered pairs in
+/// registers, every k's sum over s = 0..N in order from -0.0, the same sums `Iterator::sum`
+/// forms over the pair index in `CubicTensor::force`, so the same bits.
+#[inline(always)]
+fn contract<const N: usize>(g: &[f64], eta: &[f64], force: &mut [f64]) {
+    let (Some(g), Some(eta), Some(force)) = (
+        g.get(..N * (N + 1) / 2),
+        eta.first_chunk::<N>(),
+        force.first_chunk_mut::<N>(),
+    ) else {
+        return;
+    };
+    let mut square = [[0.0f64; N]; N];
+    let mut p = 0;
+    for i in 0..N {
+        for j in i..N {
+            square[i][j] = g[p];
+            square[j][i] = g[p];
+            p += 1;
+        }
+    }
+    let mut acc = [-0.0f64; N];
+    // square is symmetric: its row s is its column s.
+    for (row, &es) in square.iter().zip(eta) {
+        for (a, &gks) in acc.iter_mut().zip(row) {
+            *a += gks * es;
+        }
+    }
+    for (f, a) in force.iter_mut().zip(acc) {
+        *f = 2.0 * a;
+    }
+}
+
 /// In-plane condensation and the cubic tensor C_(rs)(it) = int eps_rs^T A eps_it.
 fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<CubicTensor> {
     let n = basis.n;
@@ -815,7 +962,7 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
             "non-finite coefficient",
         ));
     }
-    Ok(CubicTensor::new(n, pair, pairs, c))
+    Ok(CubicTensor::new(n, pair, &pairs, c))
 }
 
 /// Solves K_m u = load (over all in-plane dofs) and returns the membrane strain B_m u at every
@@ -850,4 +997,70 @@ fn membrane_row_vec(sh: &Shape, d: usize) -> Vector3<f64> {
 
 fn membrane_row_dot(sh: &Shape, d: usize, v: &Vector3<f64>) -> f64 {
     membrane_row_vec(sh, d).dot(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The force as it was computed before the small-basis kernels: x_p = (m eta_i) eta_j over
+    /// `pair_indexing`'s pairs, g = C x, and f_k = 2 sum_s g_(ks) eta_s gathered through the
+    /// pair index and summed by `Iterator::sum`.
+    fn reference_force(cubic: &CubicTensor, eta: &[f64]) -> Vec<f64> {
+        let n = cubic.n;
+        let (pair, pairs) = pair_indexing(n);
+        let mut x = vec![0.0; PairProduct::padded_len(pairs.len())];
+        for (x, &(i, j)) in x.iter_mut().zip(&pairs) {
+            let m = if i == j { 1.0 } else { 2.0 };
+            *x = m * eta[i] * eta[j];
+        }
+        let mut g = vec![0.0; x.len()];
+        cubic.product.apply(&x, pairs.len(), &mut g);
+        (0..n)
+            .map(|k| {
+                2.0 * pair[k * n..(k + 1) * n]
+                    .iter()
+                    .zip(eta)
+                    .map(|(&p, e)| g[p] * e)
+                    .sum::<f64>()
+            })
+            .collect()
+    }
+
+    /// The kernels for 6, 8, 12 and 16 modes and the general path give the reference's bits
+    /// for every entry of the force, so no trajectory changes (sizes around them too).
+    #[test]
+    fn the_small_basis_force_gives_the_same_bits() {
+        for n in [1, 3, 5, 6, 7, 8, 9, 12, 16, 17, 20] {
+            let (pair, pairs) = pair_indexing(n);
+            let np = pairs.len();
+            let c: Vec<f64> = (0..np * np)
+                .map(|k| {
+                    let (p, q) = (k / np, k % np);
+                    ((0.7 + (p * q) as f64).sin() + (p + q) as f64 * 0.01) * 1e3
+                })
+                .collect();
+            let cubic = CubicTensor::new(n, pair, &pairs, c);
+            let mut work = cubic.work();
+            for trial in 0..5i32 {
+                let eta: Vec<f64> = (0..n)
+                    .map(|i| {
+                        (1.3 * (i as f64 + 7.0 * f64::from(trial))).cos() * 10f64.powi(trial - 2)
+                    })
+                    .collect();
+                let mut force = vec![f64::NAN; n];
+                cubic.force(&eta, &mut force, &mut work);
+                let reference = reference_force(&cubic, &eta);
+                for k in 0..n {
+                    assert_eq!(
+                        force[k].to_bits(),
+                        reference[k].to_bits(),
+                        "{n} modes, trial {trial}: f[{k}] = {} against {}",
+                        force[k],
+                        reference[k]
+                    );
+                }
+            }
+        }
+    }
 }

@@ -12,8 +12,15 @@ pub const TILES_FROM_PAIRS: usize = 150;
 /// C laid out for the product.
 #[derive(Debug, Clone)]
 pub enum PairProduct {
-    Slabs { data: Vec<f64> },
-    Tiles { data: Vec<f64>, blocks: usize },
+    /// `lanes`: entries of g per slab, `slab_lanes(pair_count)`.
+    Slabs {
+        data: Vec<f64>,
+        lanes: usize,
+    },
+    Tiles {
+        data: Vec<f64>,
+        blocks: usize,
+    },
 }
 
 impl PairProduct {
@@ -26,7 +33,11 @@ impl PairProduct {
                 blocks,
             }
         } else {
-            PairProduct::Slabs { data: slabs(c, np) }
+            let lanes = slab_lanes(np);
+            PairProduct::Slabs {
+                data: slabs(c, np, lanes),
+                lanes,
+            }
         }
     }
 
@@ -35,28 +46,36 @@ impl PairProduct {
         if np >= TILES_FROM_PAIRS {
             np.div_ceil(TILE) * TILE
         } else {
-            np.div_ceil(LANE_BLOCK) * LANE_BLOCK
+            np.div_ceil(slab_lanes(np)) * slab_lanes(np)
+        }
+    }
+
+    /// The slabs and their width, when C is laid out as slabs.
+    pub fn slabs(&self) -> Option<(&[f64], usize)> {
+        match self {
+            PairProduct::Slabs { data, lanes } => Some((data, *lanes)),
+            PairProduct::Tiles { .. } => None,
         }
     }
 
     /// g = C x; `x` holds `np` pairs (the slabs read exactly those), zero beyond for the tiles.
     pub fn apply(&self, x: &[f64], np: usize, g: &mut [f64]) {
         match self {
-            PairProduct::Slabs { data } => slab_product(data, &x[..np], g),
+            PairProduct::Slabs { data, lanes } => slab_product(data, *lanes, &x[..np], g),
             PairProduct::Tiles { data, blocks } => tile_product(data, *blocks, x, g),
         }
     }
 }
 
-/// For each block of `LANE_BLOCK` entries of g, the matching columns of every row of C one
-/// after the other (pair_count x LANE_BLOCK), the columns past pair_count zero.
-fn slabs(c: &[f64], np: usize) -> Vec<f64> {
-    let padded = np.div_ceil(LANE_BLOCK) * LANE_BLOCK;
+/// For each block of `lanes` entries of g, the matching columns of every row of C one
+/// after the other (pair_count x lanes), the columns past pair_count zero.
+fn slabs(c: &[f64], np: usize, lanes: usize) -> Vec<f64> {
+    let padded = np.div_ceil(lanes) * lanes;
     let mut out = vec![0.0; np * padded];
-    for (block, slab) in out.chunks_exact_mut(np * LANE_BLOCK).enumerate() {
-        for (q, row) in slab.chunks_exact_mut(LANE_BLOCK).enumerate() {
+    for (block, slab) in out.chunks_exact_mut(np * lanes).enumerate() {
+        for (q, row) in slab.chunks_exact_mut(lanes).enumerate() {
             for (l, v) in row.iter_mut().enumerate() {
-                let p = block * LANE_BLOCK + l;
+                let p = block * lanes + l;
                 if p < np {
                     *v = c[q * np + p];
                 }
@@ -66,34 +85,75 @@ fn slabs(c: &[f64], np: usize) -> Vec<f64> {
     out
 }
 
-/// Rows of C handled at once by `slab_product`: sixteen accumulators (four 4-wide
-/// registers) per set, two sets (even and odd columns), so eight independent chains of fused
-/// multiply-adds hide their latency.
-const LANE_BLOCK: usize = 16;
+/// Entries of g per slab. Each slab keeps two sets of accumulators (even and odd rows of C),
+/// so a slab of L entries runs L/2 independent chains of 4-wide fused multiply-adds, each as
+/// long as half the pairs. Up to 24 pairs (6 modes), where the CPU runs `one_slab_of_24_avx2`,
+/// one slab holds the whole of g: its twelve chains hide each other's latency, which slabs
+/// run one after the other do not (the 6-mode force took 66 ns in slabs of eight, 56 ns in
+/// one of 24; `cargo bench`). Elsewhere up to 24 pairs eight entries (21 pairs padded to 24,
+/// not 32), and from 25 pairs on sixteen. Each entry of g gets the same sums in the same order
+/// at every width (`slab_widths_give_the_same_bits`), so the choice changes no answer.
+fn slab_lanes(np: usize) -> usize {
+    if np > 24 {
+        16
+    } else if one_slab_of_24_runs() {
+        24
+    } else {
+        8
+    }
+}
 
-/// g = C x for symmetric C stored as `blocked`: for each block of `LANE_BLOCK` entries of g,
+/// Whether `slab_product` runs one slab of 24 with its own AVX2 kernel here.
+fn one_slab_of_24_runs() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// g = C x for symmetric C stored as `blocked`: for each block of `slab_lanes` entries of g,
 /// the matching columns of every row of C one after the other (a slab of pair_count x
-/// LANE_BLOCK), so the product streams through memory once in the order it reads it. g is
-/// built from C's rows (= its columns) scaled by x_q, sixteen entries at a time in registers,
+/// lanes), so the product streams through memory once in the order it reads it. g is
+/// built from C's rows (= its columns) scaled by x_q, a slab's entries at a time in registers,
 /// two rows at a time into separate accumulators, so each multiply-add needs one load and
 /// consecutive ones do not wait for each other. With AVX2 and FMA (checked at run time) the same loop runs with 256-bit fused
 /// multiply-adds.
-fn slab_product(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+fn slab_product(blocked: &[f64], lanes: usize, x: &[f64], g: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: the CPU has the features the function is compiled for (checked above).
-            unsafe { slab_product_avx2(blocked, x, g) };
+            // SAFETY: the CPU has the features the functions are compiled for (checked above).
+            unsafe {
+                match lanes {
+                    24 => slab_product_avx2::<24>(blocked, x, g),
+                    8 => slab_product_avx2::<8>(blocked, x, g),
+                    _ => slab_product_avx2::<16>(blocked, x, g),
+                }
+            };
             return;
         }
     }
-    slab_product_blocked::<false>(blocked, x, g);
+    match lanes {
+        24 => slab_product_blocked::<false, 24>(blocked, x, g),
+        8 => slab_product_blocked::<false, 8>(blocked, x, g),
+        _ => slab_product_blocked::<false, 16>(blocked, x, g),
+    }
 }
 
 /// `FUSED`: use fused multiply-adds (only where the CPU has them; in software they are slow).
+/// Inlined into callers that know the sizes (`crate::modal`'s small-basis force), its loops
+/// have constant trip counts.
 #[inline(always)]
-fn slab_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [f64]) {
+pub(crate) fn slab_product_blocked<const FUSED: bool, const LANES: usize>(
+    blocked: &[f64],
+    x: &[f64],
+    g: &mut [f64],
+) {
     let madd = |a: f64, b: f64, acc: f64| {
         if FUSED {
             a.mul_add(b, acc)
@@ -101,38 +161,86 @@ fn slab_product_blocked<const FUSED: bool>(blocked: &[f64], x: &[f64], g: &mut [
             acc + a * b
         }
     };
-    let slab_len = x.len() * LANE_BLOCK;
+    let slab_len = x.len() * LANES;
     for (slab, out) in blocked
         .chunks_exact(slab_len)
-        .zip(g.chunks_exact_mut(LANE_BLOCK))
+        .zip(g.chunks_exact_mut(LANES))
     {
-        let mut even = [0.0f64; LANE_BLOCK];
-        let mut odd = [0.0f64; LANE_BLOCK];
-        let rows = slab.chunks_exact(2 * LANE_BLOCK);
+        let mut even = [0.0f64; LANES];
+        let mut odd = [0.0f64; LANES];
+        let rows = slab.chunks_exact(2 * LANES);
         let tail = rows.remainder();
         for (two_rows, xs) in rows.zip(x.chunks_exact(2)) {
-            let (row0, row1) = two_rows.split_at(LANE_BLOCK);
-            for l in 0..LANE_BLOCK {
+            let (row0, row1) = two_rows.split_at(LANES);
+            for l in 0..LANES {
                 even[l] = madd(row0[l], xs[0], even[l]);
                 odd[l] = madd(row1[l], xs[1], odd[l]);
             }
         }
         // An odd pair count leaves one row.
         if let (Some(&x_last), [_, ..]) = (x.last(), tail) {
-            for l in 0..LANE_BLOCK {
+            for l in 0..LANES {
                 even[l] = madd(tail[l], x_last, even[l]);
             }
         }
-        for l in 0..LANE_BLOCK {
+        for l in 0..LANES {
             out[l] = even[l] + odd[l];
         }
     }
 }
 
+/// `slab_product_blocked` with fused multiply-adds, for a CPU with AVX2 and FMA; one slab of
+/// 24 written out in 4-wide registers, where the compiler's own vectors of the plain loop
+/// spill (the 6-mode force took 152 ns with them, 56 ns with this kernel; `cargo bench`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn slab_product_avx2(blocked: &[f64], x: &[f64], g: &mut [f64]) {
-    slab_product_blocked::<true>(blocked, x, g)
+#[inline]
+pub(crate) unsafe fn slab_product_avx2<const LANES: usize>(
+    blocked: &[f64],
+    x: &[f64],
+    g: &mut [f64],
+) {
+    if LANES == 24 {
+        one_slab_of_24_avx2(blocked, x, g)
+    } else {
+        slab_product_blocked::<true, LANES>(blocked, x, g)
+    }
+}
+
+/// g[..24] = C x for C stored as one slab 24 wide (pair_count <= 24): the same sums as
+/// `slab_product_blocked::<true, 24>`, even rows into one set of six registers and odd rows
+/// into another, the last row of an odd count into the even set, then even + odd.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn one_slab_of_24_avx2(slab: &[f64], x: &[f64], g: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let np = x.len();
+    if np > 24 || slab.len() < np * 24 || g.len() < 24 {
+        return slab_product_blocked::<true, 24>(slab, x, g);
+    }
+    let (rows, out) = (slab.as_ptr(), g.as_mut_ptr());
+    let mut even = [_mm256_setzero_pd(); 6];
+    let mut odd = [_mm256_setzero_pd(); 6];
+    for r in 0..np / 2 {
+        let (x0, x1) = (_mm256_set1_pd(x[2 * r]), _mm256_set1_pd(x[2 * r + 1]));
+        let row0 = rows.add(2 * r * 24);
+        let row1 = row0.add(24);
+        for m in 0..6 {
+            even[m] = _mm256_fmadd_pd(_mm256_loadu_pd(row0.add(4 * m)), x0, even[m]);
+            odd[m] = _mm256_fmadd_pd(_mm256_loadu_pd(row1.add(4 * m)), x1, odd[m]);
+        }
+    }
+    if np % 2 == 1 {
+        let x_last = _mm256_set1_pd(x[np - 1]);
+        let row = rows.add((np - 1) * 24);
+        for (m, e) in even.iter_mut().enumerate() {
+            *e = _mm256_fmadd_pd(_mm256_loadu_pd(row.add(4 * m)), x_last, *e);
+        }
+    }
+    for m in 0..6 {
+        _mm256_storeu_pd(out.add(4 * m), _mm256_add_pd(even[m], odd[m]));
+    }
 }
 
 /// Side of the square tiles C is stored in for `tile_product`: sixteen entries of g are
@@ -291,7 +399,16 @@ mod tests {
                 .collect();
             let layouts = [
                 PairProduct::Slabs {
-                    data: slabs(&c, np),
+                    data: slabs(&c, np, 8),
+                    lanes: 8,
+                },
+                PairProduct::Slabs {
+                    data: slabs(&c, np, 16),
+                    lanes: 16,
+                },
+                PairProduct::Slabs {
+                    data: slabs(&c, np, 24),
+                    lanes: 24,
                 },
                 PairProduct::Tiles {
                     data: upper_tiles(&c, np, np.div_ceil(TILE)),
@@ -300,7 +417,7 @@ mod tests {
             ];
             for layout in layouts {
                 let width = match &layout {
-                    PairProduct::Slabs { .. } => np.div_ceil(LANE_BLOCK) * LANE_BLOCK,
+                    PairProduct::Slabs { lanes, .. } => np.div_ceil(*lanes) * lanes,
                     PairProduct::Tiles { blocks, .. } => blocks * TILE,
                 };
                 let mut xs = x.clone();
@@ -325,6 +442,44 @@ mod tests {
                                 < 1e-12 * plain[p].abs().max(1.0) * np as f64
                         );
                     }
+                }
+            }
+        }
+    }
+
+    /// A slab's width changes which entries of g share registers, not the sums each entry
+    /// gets: eight, sixteen and 24 lanes give the same bits, so the switch between them
+    /// (`slab_lanes`) leaves every answer as it was.
+    #[test]
+    fn slab_widths_give_the_same_bits() {
+        for np in [1, 7, 12, 13, 21, 24, 25, 36, 37, 63, 64, 78] {
+            let c: Vec<f64> = (0..np * np)
+                .map(|k| {
+                    let (i, j) = (k / np, k % np);
+                    (0.3 + (i * j) as f64).sin() / (1.0 + (i + j) as f64)
+                })
+                .collect();
+            let x: Vec<f64> = (0..np).map(|i| (i as f64 * 0.71).cos()).collect();
+            let products: Vec<Vec<f64>> = [8, 16, 24]
+                .into_iter()
+                .map(|lanes| {
+                    let layout = PairProduct::Slabs {
+                        data: slabs(&c, np, lanes),
+                        lanes,
+                    };
+                    let mut g = vec![f64::NAN; np.div_ceil(lanes) * lanes];
+                    layout.apply(&x, np, &mut g);
+                    g.truncate(np);
+                    g
+                })
+                .collect();
+            for p in 0..np {
+                for other in &products[1..] {
+                    assert_eq!(
+                        products[0][p].to_bits(),
+                        other[p].to_bits(),
+                        "np {np}: g[{p}]"
+                    );
                 }
             }
         }

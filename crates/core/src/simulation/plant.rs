@@ -83,6 +83,31 @@ impl Plant {
         self.force_evaluations += 1;
         let (eta, vel) = (&eta[..n], &vel[..n]);
         let out = &mut out[..n];
+        if !self.linear_rate_fixed(eta, vel, out) {
+            self.linear_rate(eta, vel, out);
+        }
+        if acting.iter().any(|v| *v != 0.0) {
+            // The modal input is stored by columns: channel ch's loads are contiguous.
+            let input = self.modal.input.as_slice();
+            for (i, o) in out.iter_mut().enumerate() {
+                // Without one-face actuators the stiffness term is an empty sum, -0.0, negated.
+                let mut s = if self.kgv.is_empty() {
+                    0.0
+                } else {
+                    -self.actuation_stiffness(acting, i, eta)
+                };
+                for (column, v) in input.chunks_exact(n).zip(acting) {
+                    s += column[i] * v;
+                }
+                *o += s;
+            }
+        }
+    }
+
+    /// out = load - f - K eta - C eta': for each i, out_i = load_i - f_i, then
+    /// out_i -= K_ij eta_j + C_ij eta'_j for j = 0..N in order.
+    fn linear_rate(&self, eta: &[f64], vel: &[f64], out: &mut [f64]) {
+        let n = eta.len();
         for ((o, l), f) in out.iter_mut().zip(&self.load).zip(&self.f) {
             *o = l - f;
         }
@@ -94,15 +119,20 @@ impl Plant {
                 *o -= k * e + c * v;
             }
         }
-        if acting.iter().any(|v| *v != 0.0) {
-            for i in 0..n {
-                let mut s = -self.actuation_stiffness(acting, i, eta);
-                for (ch, v) in acting.iter().enumerate() {
-                    s += self.modal.input[(i, ch)] * v;
-                }
-                out[i] += s;
-            }
+    }
+
+    /// `linear_rate` for the basis sizes the program runs most, with N known to the compiler
+    /// (the same sums in the same order, in registers); false (nothing written) for others.
+    fn linear_rate_fixed(&self, eta: &[f64], vel: &[f64], out: &mut [f64]) -> bool {
+        let (k, c, l, f) = (&self.k_t, &self.c_t, &self.load, &self.f);
+        match eta.len() {
+            6 => linear_rate_n::<6>(k, c, l, f, eta, vel, out),
+            8 => linear_rate_n::<8>(k, c, l, f, eta, vel, out),
+            12 => linear_rate_n::<12>(k, c, l, f, eta, vel, out),
+            16 => linear_rate_n::<16>(k, c, l, f, eta, vel, out),
+            _ => return false,
         }
+        true
     }
 
     /// w/h at the observation point of modal values (eta or its rate).
@@ -113,5 +143,120 @@ impl Plant {
             .zip(modal_values)
             .map(|(o, e)| o * e)
             .sum()
+    }
+}
+
+/// `linear_rate_of` in 4-wide registers where the CPU has AVX2 (the same sums).
+fn linear_rate_n<const N: usize>(
+    k_t: &[f64],
+    c_t: &[f64],
+    load: &[f64],
+    f: &[f64],
+    eta: &[f64],
+    vel: &[f64],
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has the feature the function is compiled for (checked above).
+            unsafe { linear_rate_avx2::<N>(k_t, c_t, load, f, eta, vel, out) };
+            return;
+        }
+    }
+    linear_rate_of::<N>(k_t, c_t, load, f, eta, vel, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn linear_rate_avx2<const N: usize>(
+    k_t: &[f64],
+    c_t: &[f64],
+    load: &[f64],
+    f: &[f64],
+    eta: &[f64],
+    vel: &[f64],
+    out: &mut [f64],
+) {
+    linear_rate_of::<N>(k_t, c_t, load, f, eta, vel, out)
+}
+
+#[inline(always)]
+fn linear_rate_of<const N: usize>(
+    k_t: &[f64],
+    c_t: &[f64],
+    load: &[f64],
+    f: &[f64],
+    eta: &[f64],
+    vel: &[f64],
+    out: &mut [f64],
+) {
+    let (Some(k_t), Some(c_t), Some(load), Some(f), Some(eta), Some(vel), Some(out)) = (
+        k_t.get(..N * N),
+        c_t.get(..N * N),
+        load.first_chunk::<N>(),
+        f.first_chunk::<N>(),
+        eta.first_chunk::<N>(),
+        vel.first_chunk::<N>(),
+        out.first_chunk_mut::<N>(),
+    ) else {
+        return;
+    };
+    let mut acc = [0.0f64; N];
+    for ((a, l), f) in acc.iter_mut().zip(load).zip(f) {
+        *a = l - f;
+    }
+    for ((kj, cj), (&e, &v)) in k_t
+        .chunks_exact(N)
+        .zip(c_t.chunks_exact(N))
+        .zip(eta.iter().zip(vel))
+    {
+        for ((a, k), c) in acc.iter_mut().zip(kj).zip(cj) {
+            *a -= k * e + c * v;
+        }
+    }
+    *out = acc;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernels for 6, 8, 12 and 16 modes form the general loop's sums in its order: the
+    /// same bits.
+    #[test]
+    fn the_small_basis_linear_rate_gives_the_same_bits() {
+        for n in [6, 8, 12, 16] {
+            let entry = |k: usize, scale: f64| ((0.37 * k as f64).sin() + 0.1) * scale;
+            let k_t: Vec<f64> = (0..n * n).map(|k| entry(k, 1e3)).collect();
+            let c_t: Vec<f64> = (0..n * n).map(|k| entry(k + 11, 2.0)).collect();
+            let load: Vec<f64> = (0..n).map(|k| entry(k + 3, 0.5)).collect();
+            let f: Vec<f64> = (0..n).map(|k| entry(k + 5, 30.0)).collect();
+            let eta: Vec<f64> = (0..n).map(|k| entry(k + 7, 1.0)).collect();
+            let vel: Vec<f64> = (0..n).map(|k| entry(k + 13, 40.0)).collect();
+            let mut general = vec![0.0; n];
+            for ((o, l), f) in general.iter_mut().zip(&load).zip(&f) {
+                *o = l - f;
+            }
+            for j in 0..n {
+                for (i, o) in general.iter_mut().enumerate() {
+                    *o -= k_t[j * n + i] * eta[j] + c_t[j * n + i] * vel[j];
+                }
+            }
+            let mut fixed = vec![f64::NAN; n];
+            match n {
+                6 => linear_rate_n::<6>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
+                8 => linear_rate_n::<8>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
+                12 => linear_rate_n::<12>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
+                _ => linear_rate_n::<16>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
+            }
+            for i in 0..n {
+                assert_eq!(
+                    fixed[i].to_bits(),
+                    general[i].to_bits(),
+                    "{n} modes, row {i}"
+                );
+            }
+        }
     }
 }

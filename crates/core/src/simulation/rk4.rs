@@ -4,7 +4,7 @@ use super::equations::{Equations, State};
 
 #[derive(Debug, Clone)]
 pub(super) struct Rk4 {
-    stage: [Vec<f64>; 9],
+    stage: [Vec<f64>; 8],
 }
 
 impl Rk4 {
@@ -14,33 +14,40 @@ impl Rk4 {
         }
     }
 
+    /// For y'' = a(y, y'): the stage velocities k_v are the stages' own y' (k1v = y'), so
+    /// they are written once, as the stages' inputs, and never copied.
     pub fn step(&mut self, eqs: &mut Equations, state: &mut State, h: f64) {
-        let n = eqs.plant.modal.n;
-        let [k1v, k1a, k2v, k2a, k3v, k3a, k4a, xe, xv] = &mut self.stage;
+        let [k1a, k2a, k3a, k4a, k2v, k3v, k4v, xe] = &mut self.stage;
         let (eta, vel) = (&mut state.eta, &mut state.vel);
-        k1v.copy_from_slice(vel);
+        // The next stage's input y + c h k, for the state's two halves.
+        let advance = |xe: &mut [f64], xv: &mut [f64], c: f64, kv: &[f64], ka: &[f64]| {
+            for (x, (y, k)) in xe.iter_mut().zip(eta.iter().zip(kv)) {
+                *x = y + c * h * k;
+            }
+            for (x, (y, k)) in xv.iter_mut().zip(vel.iter().zip(ka)) {
+                *x = y + c * h * k;
+            }
+        };
         eqs.rate(eta, vel, k1a);
-        for i in 0..n {
-            xe[i] = eta[i] + 0.5 * h * k1v[i];
-            xv[i] = vel[i] + 0.5 * h * k1a[i];
+        advance(xe, k2v, 0.5, vel, k1a);
+        eqs.rate(xe, k2v, k2a);
+        advance(xe, k3v, 0.5, k2v, k2a);
+        eqs.rate(xe, k3v, k3a);
+        advance(xe, k4v, 1.0, k3v, k3a);
+        eqs.rate(xe, k4v, k4a);
+        let sixth = h / 6.0;
+        // eta first: its update reads k1v, the velocity before the step.
+        for (y, (((a, b), c), d)) in eta
+            .iter_mut()
+            .zip(vel.iter().zip(&*k2v).zip(&*k3v).zip(&*k4v))
+        {
+            *y += sixth * (a + 2.0 * b + 2.0 * c + d);
         }
-        k2v.copy_from_slice(xv);
-        eqs.rate(xe, xv, k2a);
-        for i in 0..n {
-            xe[i] = eta[i] + 0.5 * h * k2v[i];
-            xv[i] = vel[i] + 0.5 * h * k2a[i];
-        }
-        k3v.copy_from_slice(xv);
-        eqs.rate(xe, xv, k3a);
-        for i in 0..n {
-            xe[i] = eta[i] + h * k3v[i];
-            xv[i] = vel[i] + h * k3a[i];
-        }
-        // k4v = xv
-        eqs.rate(xe, xv, k4a);
-        for i in 0..n {
-            eta[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + xv[i]);
-            vel[i] += h / 6.0 * (k1a[i] + 2.0 * k2a[i] + 2.0 * k3a[i] + k4a[i]);
+        for (y, (((a, b), c), d)) in vel
+            .iter_mut()
+            .zip(k1a.iter().zip(&*k2a).zip(&*k3a).zip(&*k4a))
+        {
+            *y += sixth * (a + 2.0 * b + 2.0 * c + d);
         }
     }
 }
