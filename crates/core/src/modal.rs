@@ -817,14 +817,10 @@ unsafe fn small_force_avx2<
     x: &mut [f64],
     g: &mut [f64],
 ) {
-    let (Some(slabs), Some(x), Some(g)) =
-        (slabs.get(..NP * NPAD), x.get_mut(..NP), g.get_mut(..NPAD))
-    else {
-        return;
-    };
-    fill_pairs::<N>(eta, x);
-    crate::pair_product::slab_product_avx2::<LANES>(slabs, x, g);
-    contract::<N>(g, eta, force);
+    small_force_with::<N, NP, NPAD>(slabs, eta, force, x, g, |slabs, x, g| {
+        // SAFETY: this function runs only where the CPU has AVX2 and FMA (`small_force`).
+        unsafe { crate::pair_product::slab_product_avx2::<LANES>(slabs, x, g) }
+    });
 }
 
 /// `small_force_avx2` without fused multiply-adds, for CPUs without AVX2 and FMA.
@@ -835,13 +831,33 @@ fn small_force_portable<const N: usize, const NP: usize, const NPAD: usize, cons
     x: &mut [f64],
     g: &mut [f64],
 ) {
+    small_force_with::<N, NP, NPAD>(
+        slabs,
+        eta,
+        force,
+        x,
+        g,
+        crate::pair_product::slab_product_blocked::<false, LANES>,
+    );
+}
+
+/// The pairs, g = C x by `product` and the contraction, inlined into each caller.
+#[inline(always)]
+fn small_force_with<const N: usize, const NP: usize, const NPAD: usize>(
+    slabs: &[f64],
+    eta: &[f64],
+    force: &mut [f64],
+    x: &mut [f64],
+    g: &mut [f64],
+    product: impl FnOnce(&[f64], &[f64], &mut [f64]),
+) {
     let (Some(slabs), Some(x), Some(g)) =
         (slabs.get(..NP * NPAD), x.get_mut(..NP), g.get_mut(..NPAD))
     else {
         return;
     };
     fill_pairs::<N>(eta, x);
-    crate::pair_product::slab_product_blocked::<false, LANES>(slabs, x, g);
+    product(slabs, x, g);
     contract::<N>(g, eta, force);
 }
 

@@ -124,12 +124,17 @@ impl Plant {
     /// `linear_rate` for the basis sizes the program runs most, with N known to the compiler
     /// (the same sums in the same order, in registers); false (nothing written) for others.
     fn linear_rate_fixed(&self, eta: &[f64], vel: &[f64], out: &mut [f64]) -> bool {
-        let (k, c, l, f) = (&self.k_t, &self.c_t, &self.load, &self.f);
+        let part = LinearPart {
+            k_t: &self.k_t,
+            c_t: &self.c_t,
+            load: &self.load,
+            f: &self.f,
+        };
         match eta.len() {
-            6 => linear_rate_n::<6>(k, c, l, f, eta, vel, out),
-            8 => linear_rate_n::<8>(k, c, l, f, eta, vel, out),
-            12 => linear_rate_n::<12>(k, c, l, f, eta, vel, out),
-            16 => linear_rate_n::<16>(k, c, l, f, eta, vel, out),
+            6 => linear_rate_n::<6>(part, eta, vel, out),
+            8 => linear_rate_n::<8>(part, eta, vel, out),
+            12 => linear_rate_n::<12>(part, eta, vel, out),
+            16 => linear_rate_n::<16>(part, eta, vel, out),
             _ => return false,
         }
         true
@@ -146,56 +151,47 @@ impl Plant {
     }
 }
 
+/// The operands of the linear part, as `Plant` stores them: K and C transposed, the load and
+/// the nonlinear force.
+#[derive(Clone, Copy)]
+struct LinearPart<'a> {
+    k_t: &'a [f64],
+    c_t: &'a [f64],
+    load: &'a [f64],
+    f: &'a [f64],
+}
+
 /// `linear_rate_of` in 4-wide registers where the CPU has AVX2 (the same sums).
-fn linear_rate_n<const N: usize>(
-    k_t: &[f64],
-    c_t: &[f64],
-    load: &[f64],
-    f: &[f64],
-    eta: &[f64],
-    vel: &[f64],
-    out: &mut [f64],
-) {
+fn linear_rate_n<const N: usize>(part: LinearPart, eta: &[f64], vel: &[f64], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has the feature the function is compiled for (checked above).
-            unsafe { linear_rate_avx2::<N>(k_t, c_t, load, f, eta, vel, out) };
+            unsafe { linear_rate_avx2::<N>(part, eta, vel, out) };
             return;
         }
     }
-    linear_rate_of::<N>(k_t, c_t, load, f, eta, vel, out);
+    linear_rate_of::<N>(part, eta, vel, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn linear_rate_avx2<const N: usize>(
-    k_t: &[f64],
-    c_t: &[f64],
-    load: &[f64],
-    f: &[f64],
+    part: LinearPart,
     eta: &[f64],
     vel: &[f64],
     out: &mut [f64],
 ) {
-    linear_rate_of::<N>(k_t, c_t, load, f, eta, vel, out)
+    linear_rate_of::<N>(part, eta, vel, out)
 }
 
 #[inline(always)]
-fn linear_rate_of<const N: usize>(
-    k_t: &[f64],
-    c_t: &[f64],
-    load: &[f64],
-    f: &[f64],
-    eta: &[f64],
-    vel: &[f64],
-    out: &mut [f64],
-) {
+fn linear_rate_of<const N: usize>(part: LinearPart, eta: &[f64], vel: &[f64], out: &mut [f64]) {
     let (Some(k_t), Some(c_t), Some(load), Some(f), Some(eta), Some(vel), Some(out)) = (
-        k_t.get(..N * N),
-        c_t.get(..N * N),
-        load.first_chunk::<N>(),
-        f.first_chunk::<N>(),
+        part.k_t.get(..N * N),
+        part.c_t.get(..N * N),
+        part.load.first_chunk::<N>(),
+        part.f.first_chunk::<N>(),
         eta.first_chunk::<N>(),
         vel.first_chunk::<N>(),
         out.first_chunk_mut::<N>(),
@@ -244,11 +240,17 @@ mod tests {
                 }
             }
             let mut fixed = vec![f64::NAN; n];
+            let part = LinearPart {
+                k_t: &k_t,
+                c_t: &c_t,
+                load: &load,
+                f: &f,
+            };
             match n {
-                6 => linear_rate_n::<6>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
-                8 => linear_rate_n::<8>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
-                12 => linear_rate_n::<12>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
-                _ => linear_rate_n::<16>(&k_t, &c_t, &load, &f, &eta, &vel, &mut fixed),
+                6 => linear_rate_n::<6>(part, &eta, &vel, &mut fixed),
+                8 => linear_rate_n::<8>(part, &eta, &vel, &mut fixed),
+                12 => linear_rate_n::<12>(part, &eta, &vel, &mut fixed),
+                _ => linear_rate_n::<16>(part, &eta, &vel, &mut fixed),
             }
             for i in 0..n {
                 assert_eq!(
