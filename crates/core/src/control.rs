@@ -127,7 +127,8 @@ pub fn solve_care(
     for _ in 0..100 {
         let lu = z.clone().lu();
         // |det Z|^(1/2n) from the LU diagonal, in logs (a plain det overflows).
-        let log_det: f64 = (0..2 * n).map(|i| lu.u()[(i, i)].abs().ln()).sum();
+        let u = lu.u();
+        let log_det: f64 = (0..2 * n).map(|i| u[(i, i)].abs().ln()).sum();
         if !log_det.is_finite() {
             return Err(PanelError::numerical(
                 STAGE,
