@@ -175,6 +175,17 @@ impl CubicTensor {
         let Some((slabs, lanes)) = self.product.slabs() else {
             return false;
         };
+        // The kernels read and write exactly these lengths; scratch of another tensor takes
+        // the general path (which checks every index).
+        let padded = PairProduct::padded_len(self.pair_count);
+        if eta.len() < self.n
+            || force.len() < self.n
+            || work.x.len() < padded
+            || work.g.len() < padded
+            || slabs.len() != self.pair_count * padded
+        {
+            return false;
+        }
         let (x, g) = (&mut work.x, &mut work.g);
         match (self.n, lanes) {
             (6, 24) => small_force::<6, 21, 24, 24>(slabs, eta, force, x, g),

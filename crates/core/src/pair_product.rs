@@ -11,7 +11,7 @@ pub const TILES_FROM_PAIRS: usize = 150;
 
 /// C laid out for the product.
 #[derive(Debug, Clone)]
-pub enum PairProduct {
+pub(crate) enum PairProduct {
     /// `lanes`: entries of g per slab, `slab_lanes(pair_count)`.
     Slabs {
         data: Vec<f64>,
@@ -132,6 +132,7 @@ fn slab_product(blocked: &[f64], lanes: usize, x: &[f64], g: &mut [f64]) {
                 match lanes {
                     24 => slab_product_avx2::<24>(blocked, x, g),
                     8 => slab_product_avx2::<8>(blocked, x, g),
+                    // 16: the only other width `slab_lanes` gives.
                     _ => slab_product_avx2::<16>(blocked, x, g),
                 }
             };
@@ -141,6 +142,7 @@ fn slab_product(blocked: &[f64], lanes: usize, x: &[f64], g: &mut [f64]) {
     match lanes {
         24 => slab_product_blocked::<false, 24>(blocked, x, g),
         8 => slab_product_blocked::<false, 8>(blocked, x, g),
+        // 16: the only other width `slab_lanes` gives.
         _ => slab_product_blocked::<false, 16>(blocked, x, g),
     }
 }
@@ -219,6 +221,8 @@ unsafe fn one_slab_of_24_avx2(slab: &[f64], x: &[f64], g: &mut [f64]) {
     if np > 24 || slab.len() < np * 24 || g.len() < 24 {
         return slab_product_blocked::<true, 24>(slab, x, g);
     }
+    // Every read below is of rows 0..np of the slab, 24 entries each, and every write of
+    // g[..24]: within the lengths checked above.
     let (rows, out) = (slab.as_ptr(), g.as_mut_ptr());
     let mut even = [_mm256_setzero_pd(); 6];
     let mut odd = [_mm256_setzero_pd(); 6];

@@ -124,6 +124,17 @@ impl Plant {
     /// `linear_rate` for the basis sizes the program runs most, with N known to the compiler
     /// (the same sums in the same order, in registers); false (nothing written) for others.
     fn linear_rate_fixed(&self, eta: &[f64], vel: &[f64], out: &mut [f64]) -> bool {
+        let n = eta.len();
+        // The kernels read and write exactly these lengths.
+        if self.k_t.len() != n * n
+            || self.c_t.len() != n * n
+            || self.load.len() < n
+            || self.f.len() < n
+            || vel.len() < n
+            || out.len() < n
+        {
+            return false;
+        }
         let part = LinearPart {
             k_t: &self.k_t,
             c_t: &self.c_t,
@@ -258,6 +269,73 @@ mod tests {
                     general[i].to_bits(),
                     "{n} modes, row {i}"
                 );
+            }
+        }
+    }
+
+    /// The right-hand side as `rate` formed it before the kernels for small bases: the general
+    /// linear loop and the actuators' term through the modal input's (row, channel) entries.
+    fn reference_rate(plant: &Plant, acting: &[f64], eta: &[f64], vel: &[f64]) -> Vec<f64> {
+        let n = plant.modal.n;
+        let mut f = vec![0.0; n];
+        let mut work = plant.modal.cubic.work();
+        plant.modal.cubic.force(eta, &mut f, &mut work);
+        let mut out: Vec<f64> = (0..n).map(|i| plant.load[i] - f[i]).collect();
+        for j in 0..n {
+            for (i, o) in out.iter_mut().enumerate() {
+                *o -= plant.k_t[j * n + i] * eta[j] + plant.c_t[j * n + i] * vel[j];
+            }
+        }
+        if acting.iter().any(|v| *v != 0.0) {
+            for (i, o) in out.iter_mut().enumerate() {
+                let mut s = -plant.actuation_stiffness(acting, i, eta);
+                for (ch, v) in acting.iter().enumerate() {
+                    s += plant.modal.input[(i, ch)] * v;
+                }
+                *o += s;
+            }
+        }
+        out
+    }
+
+    /// `rate` on the note's 6-mode basis, the default 12 modes and 24 (the general path), with
+    /// no voltage, with one, and with one-face actuators' in-plane stiffness: the bits of the
+    /// right-hand side as it was formed before.
+    #[test]
+    fn the_right_hand_side_gives_the_same_bits_with_and_without_voltages() {
+        use crate::analysis::BuiltCase;
+        use crate::case::Case;
+        for (mut case, count) in [
+            (Case::paper_note_basis(), 6),
+            (Case::paper(), 12),
+            (Case::paper(), 24),
+        ] {
+            case.modes.count = count;
+            let Ok(built) = BuiltCase::build(&case) else {
+                panic!("the {count}-mode case builds");
+            };
+            let mut plant = Plant::new(built.modal.clone(), 950.0, 3.0);
+            let n = plant.modal.n;
+            let eta: Vec<f64> = (0..n).map(|i| 0.4 * (0.9 * i as f64 + 0.2).sin()).collect();
+            let vel: Vec<f64> = (0..n).map(|i| 30.0 * (1.7 * i as f64).cos()).collect();
+            let channels = plant.modal.channels();
+            for (kgv, volts) in [(false, 0.0), (false, 137.5), (true, -88.0)] {
+                if kgv {
+                    plant.kgv = (0..channels)
+                        .map(|c| (0..n * n).map(|k| 1e-4 * ((k + c) as f64).sin()).collect())
+                        .collect();
+                }
+                let acting = vec![volts; channels];
+                let mut out = vec![f64::NAN; n];
+                plant.rate(&acting, &eta, &vel, &mut out);
+                let reference = reference_rate(&plant, &acting, &eta, &vel);
+                for i in 0..n {
+                    assert_eq!(
+                        out[i].to_bits(),
+                        reference[i].to_bits(),
+                        "{n} modes, {volts} V, one-face stiffness {kgv}: row {i}"
+                    );
+                }
             }
         }
     }
