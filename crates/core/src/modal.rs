@@ -56,14 +56,9 @@ pub struct CubicWork {
 }
 
 impl CubicTensor {
-    /// `pair` and the pairs' order as `pair_indexing` gives them (`fill_g` relies on it).
-    fn new(
-        n: usize,
-        pair: Vec<usize>,
-        pair_members: &[(usize, usize)],
-        c: Vec<f64>,
-    ) -> CubicTensor {
-        let np = pair_members.len();
+    /// `pair` and the pairs' order as `pair_indexing` gives them (`fill_g` relies on it); `np`
+    /// pairs.
+    fn new(n: usize, pair: Vec<usize>, np: usize, c: Vec<f64>) -> CubicTensor {
         let mut by_pair = vec![0.0; np * n * n];
         for p in 0..np {
             for j in 0..n {
@@ -88,7 +83,7 @@ impl CubicTensor {
     pub fn zero(n: usize) -> CubicTensor {
         let (pair, pairs) = pair_indexing(n);
         let np = pairs.len();
-        CubicTensor::new(n, pair, &pairs, vec![0.0; np * np])
+        CubicTensor::new(n, pair, np, vec![0.0; np * np])
     }
 
     pub fn pair_index(&self, i: usize, j: usize) -> usize {
@@ -177,7 +172,7 @@ impl CubicTensor {
         };
         // The kernels read and write exactly these lengths; scratch of another tensor takes
         // the general path (which checks every index).
-        let padded = PairProduct::padded_len(self.pair_count);
+        let padded = self.pair_count.div_ceil(lanes) * lanes;
         if eta.len() < self.n
             || force.len() < self.n
             || work.x.len() < padded
@@ -989,7 +984,7 @@ fn cubic_tensor(model: &PanelModel, basis: &BasisAtQuad, scale: f64) -> Result<C
             "non-finite coefficient",
         ));
     }
-    Ok(CubicTensor::new(n, pair, &pairs, c))
+    Ok(CubicTensor::new(n, pair, pairs.len(), c))
 }
 
 /// Solves K_m u = load (over all in-plane dofs) and returns the membrane strain B_m u at every
@@ -1067,7 +1062,7 @@ mod tests {
                     ((0.7 + (p * q) as f64).sin() + (p + q) as f64 * 0.01) * 1e3
                 })
                 .collect();
-            let cubic = CubicTensor::new(n, pair, &pairs, c);
+            let cubic = CubicTensor::new(n, pair, np, c);
             let mut work = cubic.work();
             for trial in 0..5i32 {
                 let eta: Vec<f64> = (0..n)

@@ -46,7 +46,8 @@ impl PairProduct {
         if np >= TILES_FROM_PAIRS {
             np.div_ceil(TILE) * TILE
         } else {
-            np.div_ceil(slab_lanes(np)) * slab_lanes(np)
+            let lanes = slab_lanes(np);
+            np.div_ceil(lanes) * lanes
         }
     }
 
