@@ -193,6 +193,15 @@ impl CubicTensor {
         true
     }
 
+    /// C's slabs and their width when the force is the cubic part alone and C is stored in
+    /// slabs (up to 24 modes): what the kernels with N known to the compiler read.
+    pub(crate) fn cubic_slabs(&self) -> Option<(&[f64], usize)> {
+        if !self.quadratic.is_empty() {
+            return None;
+        }
+        self.product.slabs()
+    }
+
     /// q_p = sum_r eta_r G_rp.
     fn fill_q(&self, eta: &[f64], work: &mut CubicWork) {
         let np = self.pair_count;
@@ -847,9 +856,10 @@ fn small_force_portable<const N: usize, const NP: usize, const NPAD: usize, cons
     );
 }
 
-/// The pairs, g = C x by `product` and the contraction, inlined into each caller.
+/// The pairs, g = C x by `product` and the contraction, inlined into each caller (the force
+/// alone here, and inside the whole RK4 step of `simulation`).
 #[inline(always)]
-fn small_force_with<const N: usize, const NP: usize, const NPAD: usize>(
+pub(crate) fn small_force_with<const N: usize, const NP: usize, const NPAD: usize>(
     slabs: &[f64],
     eta: &[f64],
     force: &mut [f64],

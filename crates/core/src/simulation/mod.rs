@@ -14,6 +14,7 @@ mod estimator;
 mod newmark;
 mod plant;
 mod rk4;
+mod rk4_fixed;
 
 use nalgebra::DMatrix;
 
@@ -914,7 +915,9 @@ impl Simulation {
         let outcome = match &mut self.method {
             Method::Newmark(nm) => nm.step(&mut self.eqs, &mut self.state, self.dt),
             Method::Rk4(rk) => {
-                rk.step(&mut self.eqs, &mut self.state, self.dt);
+                if !rk4_fixed::step(&mut self.eqs, &mut self.state, self.dt) {
+                    rk.step(&mut self.eqs, &mut self.state, self.dt);
+                }
                 Ok(())
             }
             Method::Adaptive(d) => {

@@ -86,21 +86,34 @@ impl Plant {
         if !self.linear_rate_fixed(eta, vel, out) {
             self.linear_rate(eta, vel, out);
         }
+        self.add_actuation(acting, eta, out);
+    }
+
+    /// out += B V - sum_c V_c K_GV,c eta, where any voltage is not zero. The test is inlined
+    /// into every right-hand side; the sums, needed only with the controller on, are not.
+    #[inline(always)]
+    pub fn add_actuation(&self, acting: &[f64], eta: &[f64], out: &mut [f64]) {
         if acting.iter().any(|v| *v != 0.0) {
-            // The modal input is stored by columns: channel ch's loads are contiguous.
-            let input = self.modal.input.as_slice();
-            for (i, o) in out.iter_mut().enumerate() {
-                // Without one-face actuators the stiffness term is an empty sum, -0.0, negated.
-                let mut s = if self.kgv.is_empty() {
-                    0.0
-                } else {
-                    -self.actuation_stiffness(acting, i, eta)
-                };
-                for (column, v) in input.chunks_exact(n).zip(acting) {
-                    s += column[i] * v;
-                }
-                *o += s;
+            self.add_nonzero_actuation(acting, eta, out);
+        }
+    }
+
+    #[inline(never)]
+    fn add_nonzero_actuation(&self, acting: &[f64], eta: &[f64], out: &mut [f64]) {
+        let n = self.modal.n;
+        // The modal input is stored by columns: channel ch's loads are contiguous.
+        let input = self.modal.input.as_slice();
+        for (i, o) in out.iter_mut().enumerate() {
+            // Without one-face actuators the stiffness term is an empty sum, -0.0, negated.
+            let mut s = if self.kgv.is_empty() {
+                0.0
+            } else {
+                -self.actuation_stiffness(acting, i, eta)
+            };
+            for (column, v) in input.chunks_exact(n).zip(acting) {
+                s += column[i] * v;
             }
+            *o += s;
         }
     }
 
@@ -165,11 +178,11 @@ impl Plant {
 /// The operands of the linear part, as `Plant` stores them: K and C transposed, the load and
 /// the nonlinear force.
 #[derive(Clone, Copy)]
-struct LinearPart<'a> {
-    k_t: &'a [f64],
-    c_t: &'a [f64],
-    load: &'a [f64],
-    f: &'a [f64],
+pub(super) struct LinearPart<'a> {
+    pub k_t: &'a [f64],
+    pub c_t: &'a [f64],
+    pub load: &'a [f64],
+    pub f: &'a [f64],
 }
 
 /// `linear_rate_of` in 4-wide registers where the CPU has AVX2 (the same sums).
@@ -197,7 +210,12 @@ unsafe fn linear_rate_avx2<const N: usize>(
 }
 
 #[inline(always)]
-fn linear_rate_of<const N: usize>(part: LinearPart, eta: &[f64], vel: &[f64], out: &mut [f64]) {
+pub(super) fn linear_rate_of<const N: usize>(
+    part: LinearPart,
+    eta: &[f64],
+    vel: &[f64],
+    out: &mut [f64],
+) {
     let (Some(k_t), Some(c_t), Some(load), Some(f), Some(eta), Some(vel), Some(out)) = (
         part.k_t.get(..N * N),
         part.c_t.get(..N * N),

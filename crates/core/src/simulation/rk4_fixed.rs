@@ -1,0 +1,268 @@
+//! The RK4 step of `rk4` as one function for the basis sizes the program runs most: N, the
+//! pairs and C's slab width known at compile time, the stages in registers and on the stack,
+//! and, where the CPU has them, AVX2 and FMA throughout. Between a step's four right-hand
+//! sides the general step goes through the tensor's dispatch, the plant's length checks and
+//! its scratch vectors each time; in the note basis's `lambda-max` scan that glue cost about
+//! as much as the linear part of the right-hand side. Every sum is formed as in `Rk4::step`,
+//! `Plant::rate` and `CubicTensor::force`, in the same order, so the same bits.
+
+use crate::modal::small_force_with;
+
+use super::control_loop::ControlLoop;
+use super::equations::{Equations, State};
+use super::plant::{linear_rate_of, LinearPart, Plant};
+
+/// One RK4 step of `h` (tau) when the basis has a kernel here; false (nothing changed)
+/// otherwise, for the general step.
+pub(super) fn step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
+    let plant = &eqs.plant;
+    let n = plant.modal.n;
+    let Some((slabs, lanes)) = plant.modal.cubic.cubic_slabs() else {
+        return false;
+    };
+    // The kernels read and write exactly these lengths.
+    if state.eta.len() != n
+        || state.vel.len() != n
+        || plant.k_t.len() != n * n
+        || plant.c_t.len() != n * n
+        || plant.load.len() < n
+        || plant.f.len() < n
+    {
+        return false;
+    }
+    let fits = |np: usize, npad: usize| slabs.len() == np * npad;
+    match (n, lanes) {
+        (6, 24) if fits(21, 24) => step_n::<6, 21, 24, 24>(eqs, state, h),
+        (6, 8) if fits(21, 24) => step_n::<6, 21, 24, 8>(eqs, state, h),
+        (8, 16) if fits(36, 48) => step_n::<8, 36, 48, 16>(eqs, state, h),
+        (12, 16) if fits(78, 80) => step_n::<12, 78, 80, 16>(eqs, state, h),
+        (16, 16) if fits(136, 144) => step_n::<16, 136, 144, 16>(eqs, state, h),
+        _ => return false,
+    }
+    true
+}
+
+fn step_n<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
+    eqs: &mut Equations,
+    state: &mut State,
+    h: f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for (checked above).
+            unsafe { step_avx2::<N, NP, NPAD, LANES>(eqs, state, h) };
+            return;
+        }
+    }
+    step_with::<N, NP, NPAD, Portable<LANES>>(eqs, state, h);
+}
+
+/// g = C x over C's slabs, as `CubicTensor::force` forms it on this CPU.
+trait SlabProduct {
+    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]);
+}
+
+/// Without fused multiply-adds: `small_force_portable`'s product.
+struct Portable<const LANES: usize>;
+
+impl<const LANES: usize> SlabProduct for Portable<LANES> {
+    #[inline(always)]
+    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
+        crate::pair_product::slab_product_blocked::<false, LANES>(slabs, x, g);
+    }
+}
+
+/// With AVX2 and FMA: `small_force_avx2`'s product. Only `step_avx2` names it.
+#[cfg(target_arch = "x86_64")]
+struct Fused<const LANES: usize>;
+
+#[cfg(target_arch = "x86_64")]
+impl<const LANES: usize> SlabProduct for Fused<LANES> {
+    #[inline(always)]
+    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
+        // SAFETY: `Fused` is used only inside `step_avx2`, which runs only where the CPU has
+        // AVX2 and FMA (`step_n`).
+        unsafe { crate::pair_product::slab_product_avx2::<LANES>(slabs, x, g) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn step_avx2<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
+    eqs: &mut Equations,
+    state: &mut State,
+    h: f64,
+) {
+    step_with::<N, NP, NPAD, Fused<LANES>>(eqs, state, h);
+}
+
+/// The scratch of one step's right-hand sides: the pairs, g and the force.
+struct Scratch<const N: usize, const NPAD: usize> {
+    x: [f64; NPAD],
+    g: [f64; NPAD],
+    f: [f64; N],
+}
+
+/// `Equations::rate` at (e, v): the voltages there, then `Plant::rate` with them.
+#[inline(always)]
+fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
+    plant: &Plant,
+    control: &mut ControlLoop,
+    slabs: &[f64],
+    scratch: &mut Scratch<N, NPAD>,
+    e: &[f64; N],
+    v: &[f64; N],
+) -> [f64; N] {
+    control.evaluate_acting(&plant.modal, e, v);
+    let Scratch { x, g, f } = scratch;
+    small_force_with::<N, NP, NPAD>(slabs, e, f, x, g, P::apply);
+    let mut out = [0.0f64; N];
+    let part = LinearPart {
+        k_t: &plant.k_t,
+        c_t: &plant.c_t,
+        load: &plant.load,
+        f: &f[..],
+    };
+    linear_rate_of::<N>(part, e, v, &mut out);
+    plant.add_actuation(&control.acting, e, &mut out);
+    out
+}
+
+/// The next stage's input y + c h k, for the state's two halves, as in `Rk4::step`.
+#[inline(always)]
+fn advance<const N: usize>(
+    (eta, vel): (&[f64; N], &[f64; N]),
+    c: f64,
+    h: f64,
+    kv: &[f64; N],
+    ka: &[f64; N],
+) -> ([f64; N], [f64; N]) {
+    let (mut xe, mut xv) = ([0.0f64; N], [0.0f64; N]);
+    for i in 0..N {
+        xe[i] = eta[i] + c * h * kv[i];
+        xv[i] = vel[i] + c * h * ka[i];
+    }
+    (xe, xv)
+}
+
+/// `Rk4::step` with `Equations::rate` inlined four times; the lengths were checked by `step`.
+#[inline(always)]
+fn step_with<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
+    eqs: &mut Equations,
+    state: &mut State,
+    h: f64,
+) {
+    let Equations { plant, control } = eqs;
+    let (Some(eta), Some(vel)) = (
+        state.eta.first_chunk_mut::<N>(),
+        state.vel.first_chunk_mut::<N>(),
+    ) else {
+        return;
+    };
+    let Some((slabs, _)) = plant.modal.cubic.cubic_slabs() else {
+        return;
+    };
+    let mut scratch = Scratch::<N, NPAD> {
+        x: [0.0; NPAD],
+        g: [0.0; NPAD],
+        f: [0.0; N],
+    };
+    let k1a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, eta, vel);
+    let (xe, k2v) = advance((eta, vel), 0.5, h, vel, &k1a);
+    let k2a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k2v);
+    let (xe, k3v) = advance((eta, vel), 0.5, h, &k2v, &k2a);
+    let k3a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k3v);
+    let (xe, k4v) = advance((eta, vel), 1.0, h, &k3v, &k3a);
+    let k4a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k4v);
+    let sixth = h / 6.0;
+    for i in 0..N {
+        // eta first: its update reads k1v, the velocity before the step.
+        eta[i] += sixth * (vel[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
+        vel[i] += sixth * (k1a[i] + 2.0 * k2a[i] + 2.0 * k3a[i] + k4a[i]);
+    }
+    // The last right-hand side's force, where `Plant::rate` leaves it.
+    plant.f[..N].copy_from_slice(&scratch.f);
+    plant.force_evaluations += 4;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::rk4::Rk4;
+    use crate::analysis::BuiltCase;
+    use crate::case::{Case, ControllerKind};
+    use crate::experiment::simulation_for;
+
+    /// The whole step for 6, 8, 12 and 16 modes against `Rk4::step` on the same state: the
+    /// same bits over a stretch of limit cycle, open loop, with LQR and with feedback
+    /// linearisation acting (their saturated voltages in every right-hand side), and with
+    /// one-face actuators' in-plane stiffness.
+    #[test]
+    fn the_whole_step_gives_the_bits_of_the_general_step() {
+        for (mut case, count) in [
+            (Case::paper_note_basis(), 6),
+            (Case::paper(), 8),
+            (Case::paper(), 12),
+            (Case::paper(), 16),
+        ] {
+            case.modes.count = count;
+            let Ok(built) = BuiltCase::build(&case) else {
+                panic!("the {count}-mode case builds");
+            };
+            for (controller, one_face) in [
+                (ControllerKind::None, false),
+                (ControllerKind::Lqr, false),
+                (ControllerKind::Fl, false),
+                (ControllerKind::Lqr, true),
+            ] {
+                let mut run = case.run_spec().at_lambda(900.0);
+                run.control.controller = controller;
+                let Ok(mut sim) = simulation_for(&built, &run) else {
+                    panic!("{count} modes, {controller:?}: the simulation builds");
+                };
+                sim.perturb(0.5);
+                sim.switch_controller(controller != ControllerKind::None);
+                if one_face {
+                    let (n, channels) = (sim.eqs.plant.modal.n, sim.eqs.plant.modal.channels());
+                    sim.eqs.plant.kgv = (0..channels)
+                        .map(|c| (0..n * n).map(|k| 1e-4 * ((k + c) as f64).sin()).collect())
+                        .collect();
+                }
+                let (mut fixed_eqs, mut fixed_state) = (sim.eqs.clone(), sim.state.clone());
+                let (mut eqs, mut state) = (sim.eqs.clone(), sim.state.clone());
+                let mut general = Rk4::new(count);
+                let h = sim.dt();
+                for step in 0..200 {
+                    assert!(
+                        super::step(&mut fixed_eqs, &mut fixed_state, h),
+                        "{count} modes have a whole step"
+                    );
+                    general.step(&mut eqs, &mut state, h);
+                    for (a, b) in fixed_state
+                        .eta
+                        .iter()
+                        .chain(&fixed_state.vel)
+                        .zip(state.eta.iter().chain(&state.vel))
+                    {
+                        assert_eq!(
+                            a.to_bits(),
+                            b.to_bits(),
+                            "{count} modes, {controller:?}, one-face {one_face}, step {step}"
+                        );
+                    }
+                }
+                assert_eq!(
+                    fixed_eqs.plant.force_evaluations,
+                    eqs.plant.force_evaluations
+                );
+                let acting = eqs.control.acting.iter().any(|v| *v != 0.0);
+                assert_eq!(
+                    acting,
+                    controller != ControllerKind::None,
+                    "{count} modes, {controller:?}: the voltages act"
+                );
+            }
+        }
+    }
+}
