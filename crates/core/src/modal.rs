@@ -167,39 +167,48 @@ impl CubicTensor {
     /// AVX2 and FMA throughout. It forms the same sums in the same order as `fill_g` and the
     /// gathered contraction, so the same bits. False (nothing written) for other sizes.
     fn cubic_force_fixed(&self, eta: &[f64], force: &mut [f64], work: &mut CubicWork) -> bool {
-        let Some((slabs, lanes)) = self.product.slabs() else {
+        let Some((basis, slabs)) = self.small_basis() else {
             return false;
         };
         // The kernels read and write exactly these lengths; scratch of another tensor takes
         // the general path (which checks every index).
-        let padded = self.pair_count.div_ceil(lanes) * lanes;
-        if eta.len() < self.n
-            || force.len() < self.n
-            || work.x.len() < padded
-            || work.g.len() < padded
-            || slabs.len() != self.pair_count * padded
-        {
+        let (n, _, padded, _) = basis.sizes();
+        if eta.len() < n || force.len() < n || work.x.len() < padded || work.g.len() < padded {
             return false;
         }
         let (x, g) = (&mut work.x, &mut work.g);
-        match (self.n, lanes) {
-            (6, 24) => small_force::<6, 21, 24, 24>(slabs, eta, force, x, g),
-            (6, 8) => small_force::<6, 21, 24, 8>(slabs, eta, force, x, g),
-            (8, 16) => small_force::<8, 36, 48, 16>(slabs, eta, force, x, g),
-            (12, 16) => small_force::<12, 78, 80, 16>(slabs, eta, force, x, g),
-            (16, 16) => small_force::<16, 136, 144, 16>(slabs, eta, force, x, g),
-            _ => return false,
+        match basis {
+            SmallBasis::Six => small_force::<6, 21, 24, 24>(slabs, eta, force, x, g),
+            SmallBasis::SixNarrow => small_force::<6, 21, 24, 8>(slabs, eta, force, x, g),
+            SmallBasis::Eight => small_force::<8, 36, 48, 16>(slabs, eta, force, x, g),
+            SmallBasis::Twelve => small_force::<12, 78, 80, 16>(slabs, eta, force, x, g),
+            SmallBasis::Sixteen => small_force::<16, 136, 144, 16>(slabs, eta, force, x, g),
         }
         true
     }
 
-    /// C's slabs and their width when the force is the cubic part alone and C is stored in
-    /// slabs (up to 24 modes): what the kernels with N known to the compiler read.
-    pub(crate) fn cubic_slabs(&self) -> Option<(&[f64], usize)> {
-        if !self.quadratic.is_empty() {
-            return None;
-        }
-        self.product.slabs()
+    /// The small basis whose kernels this tensor's cubic part can take, with C's slabs: where
+    /// N has kernels of its own and C is stored in slabs of the width and length they read.
+    /// Not inlined: where RK4's whole step saw the slabs' length, its 6-mode code made 1 055
+    /// accesses to the stack against 295, and the note basis's scan took 1.7 times as long.
+    #[inline(never)]
+    pub(crate) fn small_basis(&self) -> Option<(SmallBasis, &[f64])> {
+        let (slabs, lanes) = self.product.slabs()?;
+        let basis = match (self.n, lanes) {
+            (6, 24) => SmallBasis::Six,
+            (6, 8) => SmallBasis::SixNarrow,
+            (8, 16) => SmallBasis::Eight,
+            (12, 16) => SmallBasis::Twelve,
+            (16, 16) => SmallBasis::Sixteen,
+            _ => return None,
+        };
+        let (_, pairs, padded, _) = basis.sizes();
+        (self.pair_count == pairs && slabs.len() == pairs * padded).then_some((basis, slabs))
+    }
+
+    /// The force has quadratic terms too (an unsymmetric lay-up or one-face actuators).
+    pub(crate) fn has_quadratic(&self) -> bool {
+        !self.quadratic.is_empty()
     }
 
     /// q_p = sum_r eta_r G_rp.
@@ -790,6 +799,33 @@ fn pair_indexing(n: usize) -> (Vec<usize>, Vec<(usize, usize)>) {
         }
     }
     (pair, pairs)
+}
+
+/// The basis sizes with kernels of their own, N known to the compiler, with the width of C's
+/// slabs: the one list the force (`CubicTensor::cubic_force_fixed`) and RK4's whole step
+/// (`simulation::rk4_fixed`) dispatch on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum SmallBasis {
+    /// 6 modes, C in one slab 24 entries wide (where the CPU has AVX2 and FMA).
+    Six,
+    /// 6 modes, C in slabs 8 entries wide (without them).
+    SixNarrow,
+    Eight,
+    Twelve,
+    Sixteen,
+}
+
+impl SmallBasis {
+    /// (N, its N(N+1)/2 pairs, the pairs padded to the slab width, the slab width).
+    pub(crate) const fn sizes(self) -> (usize, usize, usize, usize) {
+        match self {
+            SmallBasis::Six => (6, 21, 24, 24),
+            SmallBasis::SixNarrow => (6, 21, 24, 8),
+            SmallBasis::Eight => (8, 36, 48, 16),
+            SmallBasis::Twelve => (12, 78, 80, 16),
+            SmallBasis::Sixteen => (16, 136, 144, 16),
+        }
+    }
 }
 
 /// `CubicTensor::cubic_force_fixed` for N modes, NP = N(N+1)/2 pairs padded to NPAD, slabs

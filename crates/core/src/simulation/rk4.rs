@@ -15,7 +15,8 @@ impl Rk4 {
     }
 
     /// For y'' = a(y, y'): the stage velocities k_v are the stages' own y' (k1v = y'), so
-    /// they are written once, as the stages' inputs, and never copied.
+    /// they are written once, as the stages' inputs, and never copied. `rk4_fixed` forms the
+    /// same step for the small bases; its test compares the two bit for bit.
     pub fn step(&mut self, eqs: &mut Equations, state: &mut State, h: f64) {
         let [k1a, k2a, k3a, k4a, k2v, k3v, k4v, xe] = &mut self.stage;
         let (eta, vel) = (&mut state.eta, &mut state.vel);

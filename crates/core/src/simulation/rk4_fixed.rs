@@ -1,27 +1,33 @@
 //! The RK4 step of `rk4` as one function for the basis sizes the program runs most: N, the
-//! pairs and C's slab width known at compile time, the stages in registers and on the stack,
-//! and, where the CPU has them, AVX2 and FMA throughout. Between a step's four right-hand
-//! sides the general step goes through the tensor's dispatch, the plant's length checks and
-//! its scratch vectors each time; in the note basis's `lambda-max` scan that glue cost about
-//! as much as the linear part of the right-hand side. Every sum is formed as in `Rk4::step`,
-//! `Plant::rate` and `CubicTensor::force`, in the same order, so the same bits.
+//! pairs and C's slab width known at compile time, the stages on the stack, and, where the CPU
+//! has AVX2 and FMA, the whole step compiled for them. Between a step's four right-hand sides
+//! the general step goes through the tensor's dispatch, the plant's length checks and its
+//! scratch vectors each time; in the note basis's `lambda-max` scan that glue cost about as
+//! much as the linear part of the right-hand side. Every sum is formed as in `Rk4::step`,
+//! `Plant::rate` and `CubicTensor::force`, in the same order and with the same operations, so
+//! the same bits: fused multiply-adds only in C's product, where the force has them too (Rust
+//! never fuses `a * b + c` by itself, so the rest stays as the general path rounds it).
 
-use crate::modal::small_force_with;
+use crate::modal::{small_force_with, SmallBasis};
 
 use super::control_loop::ControlLoop;
 use super::equations::{Equations, State};
 use super::plant::{linear_rate_of, LinearPart, Plant};
 
 /// One RK4 step of `h` (tau) when the basis has a kernel here; false (nothing changed)
-/// otherwise, for the general step.
+/// otherwise (other sizes, or a force with quadratic terms), for the general step.
 pub(super) fn step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
     let plant = &eqs.plant;
-    let n = plant.modal.n;
-    let Some((slabs, lanes)) = plant.modal.cubic.cubic_slabs() else {
+    if plant.modal.cubic.has_quadratic() {
+        return false;
+    }
+    let Some((basis, _)) = plant.modal.cubic.small_basis() else {
         return false;
     };
+    let n = plant.modal.n;
     // The kernels read and write exactly these lengths.
-    if state.eta.len() != n
+    if basis.sizes().0 != n
+        || state.eta.len() != n
         || state.vel.len() != n
         || plant.k_t.len() != n * n
         || plant.c_t.len() != n * n
@@ -30,38 +36,37 @@ pub(super) fn step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
     {
         return false;
     }
-    let fits = |np: usize, npad: usize| slabs.len() == np * npad;
-    match (n, lanes) {
-        (6, 24) if fits(21, 24) => step_n::<6, 21, 24, 24>(eqs, state, h),
-        (6, 8) if fits(21, 24) => step_n::<6, 21, 24, 8>(eqs, state, h),
-        (8, 16) if fits(36, 48) => step_n::<8, 36, 48, 16>(eqs, state, h),
-        (12, 16) if fits(78, 80) => step_n::<12, 78, 80, 16>(eqs, state, h),
-        (16, 16) if fits(136, 144) => step_n::<16, 136, 144, 16>(eqs, state, h),
-        _ => return false,
+    match basis {
+        SmallBasis::Six => step_n::<6, 21, 24, 24>(eqs, state, h),
+        SmallBasis::SixNarrow => step_n::<6, 21, 24, 8>(eqs, state, h),
+        SmallBasis::Eight => step_n::<8, 36, 48, 16>(eqs, state, h),
+        SmallBasis::Twelve => step_n::<12, 78, 80, 16>(eqs, state, h),
+        SmallBasis::Sixteen => step_n::<16, 136, 144, 16>(eqs, state, h),
     }
-    true
 }
 
 fn step_n<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
     eqs: &mut Equations,
     state: &mut State,
     h: f64,
-) {
+) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU has the features the function is compiled for (checked above).
-            unsafe { step_avx2::<N, NP, NPAD, LANES>(eqs, state, h) };
-            return;
+            return unsafe { step_avx2::<N, NP, NPAD, LANES>(eqs, state, h) };
         }
     }
-    step_with::<N, NP, NPAD, Portable<LANES>>(eqs, state, h);
+    // SAFETY: the portable product needs no feature of the CPU.
+    unsafe { step_with::<N, NP, NPAD, Portable<LANES>>(eqs, state, h) }
 }
 
 /// g = C x over C's slabs, as `CubicTensor::force` forms it on this CPU.
 trait SlabProduct {
-    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]);
+    /// # Safety
+    /// The CPU has the features the implementation is compiled for (`Fused`: AVX2 and FMA).
+    unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]);
 }
 
 /// Without fused multiply-adds: `small_force_portable`'s product.
@@ -69,21 +74,20 @@ struct Portable<const LANES: usize>;
 
 impl<const LANES: usize> SlabProduct for Portable<LANES> {
     #[inline(always)]
-    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
+    unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
         crate::pair_product::slab_product_blocked::<false, LANES>(slabs, x, g);
     }
 }
 
-/// With AVX2 and FMA: `small_force_avx2`'s product. Only `step_avx2` names it.
+/// With AVX2 and FMA: `small_force_avx2`'s product.
 #[cfg(target_arch = "x86_64")]
 struct Fused<const LANES: usize>;
 
 #[cfg(target_arch = "x86_64")]
 impl<const LANES: usize> SlabProduct for Fused<LANES> {
     #[inline(always)]
-    fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
-        // SAFETY: `Fused` is used only inside `step_avx2`, which runs only where the CPU has
-        // AVX2 and FMA (`step_n`).
+    unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
+        // SAFETY: the caller's promise (the CPU has AVX2 and FMA).
         unsafe { crate::pair_product::slab_product_avx2::<LANES>(slabs, x, g) }
     }
 }
@@ -94,8 +98,9 @@ unsafe fn step_avx2<const N: usize, const NP: usize, const NPAD: usize, const LA
     eqs: &mut Equations,
     state: &mut State,
     h: f64,
-) {
-    step_with::<N, NP, NPAD, Fused<LANES>>(eqs, state, h);
+) -> bool {
+    // SAFETY: this function runs only where the CPU has AVX2 and FMA (`step_n`).
+    unsafe { step_with::<N, NP, NPAD, Fused<LANES>>(eqs, state, h) }
 }
 
 /// The scratch of one step's right-hand sides: the pairs, g and the force.
@@ -106,8 +111,11 @@ struct Scratch<const N: usize, const NPAD: usize> {
 }
 
 /// `Equations::rate` at (e, v): the voltages there, then `Plant::rate` with them.
+///
+/// # Safety
+/// As `P::apply`.
 #[inline(always)]
-fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
+unsafe fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
     plant: &Plant,
     control: &mut ControlLoop,
     slabs: &[f64],
@@ -117,7 +125,9 @@ fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
 ) -> [f64; N] {
     control.evaluate_acting(&plant.modal, e, v);
     let Scratch { x, g, f } = scratch;
-    small_force_with::<N, NP, NPAD>(slabs, e, f, x, g, P::apply);
+    // SAFETY: the caller's promise.
+    let product = |slabs: &[f64], x: &[f64], g: &mut [f64]| unsafe { P::apply(slabs, x, g) };
+    small_force_with::<N, NP, NPAD>(slabs, e, f, x, g, product);
     let mut out = [0.0f64; N];
     let part = LinearPart {
         k_t: &plant.k_t,
@@ -130,7 +140,8 @@ fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
     out
 }
 
-/// The next stage's input y + c h k, for the state's two halves, as in `Rk4::step`.
+/// The next stage's input y + c h k, for the state's two halves: the closure `advance` of
+/// `Rk4::step`, with the same products.
 #[inline(always)]
 fn advance<const N: usize>(
     (eta, vel): (&[f64; N], &[f64; N]),
@@ -147,35 +158,38 @@ fn advance<const N: usize>(
     (xe, xv)
 }
 
-/// `Rk4::step` with `Equations::rate` inlined four times; the lengths were checked by `step`.
+/// `Rk4::step` with `Equations::rate` inlined four times. False (nothing changed) where the
+/// lengths `step` checked do not hold after all.
+///
+/// # Safety
+/// As `P::apply`.
 #[inline(always)]
-fn step_with<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
+unsafe fn step_with<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>(
     eqs: &mut Equations,
     state: &mut State,
     h: f64,
-) {
+) -> bool {
     let Equations { plant, control } = eqs;
-    let (Some(eta), Some(vel)) = (
+    let (Some(eta), Some(vel), Some((_, slabs))) = (
         state.eta.first_chunk_mut::<N>(),
         state.vel.first_chunk_mut::<N>(),
+        plant.modal.cubic.small_basis(),
     ) else {
-        return;
-    };
-    let Some((slabs, _)) = plant.modal.cubic.cubic_slabs() else {
-        return;
+        return false;
     };
     let mut scratch = Scratch::<N, NPAD> {
         x: [0.0; NPAD],
         g: [0.0; NPAD],
         f: [0.0; N],
     };
-    let k1a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, eta, vel);
+    // SAFETY (each `rate`): the caller's promise.
+    let k1a = unsafe { rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, eta, vel) };
     let (xe, k2v) = advance((eta, vel), 0.5, h, vel, &k1a);
-    let k2a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k2v);
+    let k2a = unsafe { rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k2v) };
     let (xe, k3v) = advance((eta, vel), 0.5, h, &k2v, &k2a);
-    let k3a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k3v);
+    let k3a = unsafe { rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k3v) };
     let (xe, k4v) = advance((eta, vel), 1.0, h, &k3v, &k3a);
-    let k4a = rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k4v);
+    let k4a = unsafe { rate::<N, NP, NPAD, P>(plant, control, slabs, &mut scratch, &xe, &k4v) };
     let sixth = h / 6.0;
     for i in 0..N {
         // eta first: its update reads k1v, the velocity before the step.
@@ -185,6 +199,7 @@ fn step_with<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduct>
     // The last right-hand side's force, where `Plant::rate` leaves it.
     plant.f[..N].copy_from_slice(&scratch.f);
     plant.force_evaluations += 4;
+    true
 }
 
 #[cfg(test)]
@@ -195,9 +210,10 @@ mod tests {
     use crate::experiment::simulation_for;
 
     /// The whole step for 6, 8, 12 and 16 modes against `Rk4::step` on the same state: the
-    /// same bits over a stretch of limit cycle, open loop, with LQR and with feedback
-    /// linearisation acting (their saturated voltages in every right-hand side), and with
-    /// one-face actuators' in-plane stiffness.
+    /// same bits of the state, of the last force and of the voltages over 200 steps from a
+    /// large disturbance (w/h = 0.5 at lambda 900), open loop, with LQR and with feedback
+    /// linearisation acting, and with LQR on one-face actuators' in-plane stiffness. A basis
+    /// without a kernel here (24 modes) is left to the general step.
     #[test]
     fn the_whole_step_gives_the_bits_of_the_general_step() {
         for (mut case, count) in [
@@ -256,6 +272,16 @@ mod tests {
                     fixed_eqs.plant.force_evaluations,
                     eqs.plant.force_evaluations
                 );
+                assert_eq!(
+                    bits_of(&fixed_eqs.plant.f),
+                    bits_of(&eqs.plant.f),
+                    "the last force"
+                );
+                assert_eq!(
+                    bits_of(&fixed_eqs.control.acting),
+                    bits_of(&eqs.control.acting),
+                    "the last voltages"
+                );
                 let acting = eqs.control.acting.iter().any(|v| *v != 0.0);
                 assert_eq!(
                     acting,
@@ -264,5 +290,24 @@ mod tests {
                 );
             }
         }
+        let mut case = Case::paper();
+        case.modes.count = 24;
+        let Ok(built) = BuiltCase::build(&case) else {
+            panic!("the 24-mode case builds");
+        };
+        let Ok(sim) = simulation_for(&built, &case.run_spec().at_lambda(900.0)) else {
+            panic!("the 24-mode simulation builds");
+        };
+        let (mut eqs, mut state) = (sim.eqs.clone(), sim.state.clone());
+        assert!(!super::step(&mut eqs, &mut state, sim.dt()), "24 modes");
+        assert_eq!(
+            bits_of(&state.eta),
+            bits_of(&sim.state.eta),
+            "24 modes: unchanged"
+        );
+    }
+
+    fn bits_of(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
     }
 }
