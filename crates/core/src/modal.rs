@@ -206,11 +206,6 @@ impl CubicTensor {
         (self.pair_count == pairs && slabs.len() == pairs * padded).then_some((basis, slabs))
     }
 
-    /// The force has quadratic terms too (an unsymmetric lay-up or one-face actuators).
-    pub(crate) fn has_quadratic(&self) -> bool {
-        !self.quadratic.is_empty()
-    }
-
     /// q_p = sum_r eta_r G_rp.
     fn fill_q(&self, eta: &[f64], work: &mut CubicWork) {
         let np = self.pair_count;

@@ -14,6 +14,7 @@ mod estimator;
 mod newmark;
 mod plant;
 mod rk4;
+#[cfg(target_arch = "x86_64")]
 mod rk4_fixed;
 
 use nalgebra::DMatrix;
@@ -263,6 +264,20 @@ fn observed(modal: &ModalModel, values: &[f64]) -> f64 {
         .zip(values)
         .map(|(o, e)| o * e)
         .sum()
+}
+
+/// RK4's whole step for the small bases where it is built (x86_64 with AVX2 and FMA); false
+/// (nothing changed) elsewhere, for `Rk4::step`.
+fn whole_rk4_step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        rk4_fixed::step(eqs, state, h)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (eqs, state, h);
+        false
+    }
 }
 
 pub(crate) fn flush_tiny(values: &mut [f64]) {
@@ -915,7 +930,7 @@ impl Simulation {
         let outcome = match &mut self.method {
             Method::Newmark(nm) => nm.step(&mut self.eqs, &mut self.state, self.dt),
             Method::Rk4(rk) => {
-                if !rk4_fixed::step(&mut self.eqs, &mut self.state, self.dt) {
+                if !whole_rk4_step(&mut self.eqs, &mut self.state, self.dt) {
                     rk.step(&mut self.eqs, &mut self.state, self.dt);
                 }
                 Ok(())

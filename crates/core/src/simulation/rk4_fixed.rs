@@ -1,12 +1,14 @@
-//! The RK4 step of `rk4` as one function for the basis sizes the program runs most: N, the
-//! pairs and C's slab width known at compile time, the stages on the stack, and, where the CPU
-//! has AVX2 and FMA, the whole step compiled for them. Between a step's four right-hand sides
-//! the general step goes through the tensor's dispatch, the plant's length checks and its
-//! scratch vectors each time; in the note basis's `lambda-max` scan that glue cost about as
-//! much as the linear part of the right-hand side. Every sum is formed as in `Rk4::step`,
-//! `Plant::rate` and `CubicTensor::force`, in the same order and with the same operations, so
-//! the same bits: fused multiply-adds only in C's product, where the force has them too (Rust
-//! never fuses `a * b + c` by itself, so the rest stays as the general path rounds it).
+//! The RK4 step of `rk4` as one function for the basis sizes the program runs most, on x86_64
+//! CPUs with AVX2 and FMA: N, the pairs and C's slab width known at compile time, the stages
+//! on the stack, and the whole step compiled for those features. Between a step's four
+//! right-hand sides the general step goes through the tensor's dispatch, the plant's length
+//! checks and its scratch vectors each time; in the note basis's `lambda-max` scan that glue
+//! cost about as much as the linear part of the right-hand side. Every sum is formed as in
+//! `Rk4::step`, `Plant::rate` and `CubicTensor::force`, in the same order and with the same
+//! operations, so the same bits: fused multiply-adds only in C's product, where the force has
+//! them too (Rust never fuses `a * b + c` by itself, so the rest stays as the general path
+//! rounds it). Elsewhere (other CPUs, wasm32) the general step runs: a portable form of this
+//! step made the browser's first frame come later (2027-2050 ms against 1786 ms).
 
 use crate::modal::{small_force_with, SmallBasis};
 
@@ -18,7 +20,8 @@ use super::plant::{linear_rate_of, LinearPart, Plant};
 /// otherwise (other sizes, or a force with quadratic terms), for the general step.
 pub(super) fn step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
     let plant = &eqs.plant;
-    if plant.modal.cubic.has_quadratic() {
+    // Quadratic terms (an unsymmetric lay-up or one-face actuators) take the general step.
+    if !plant.modal.cubic.quadratic.is_empty() {
         return false;
     }
     let Some((basis, _)) = plant.modal.cubic.small_basis() else {
@@ -45,21 +48,18 @@ pub(super) fn step(eqs: &mut Equations, state: &mut State, h: f64) -> bool {
     }
 }
 
+/// The whole step where the CPU has AVX2 and FMA; false elsewhere (the general step runs).
 fn step_n<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
     eqs: &mut Equations,
     state: &mut State,
     h: f64,
 ) -> bool {
-    #[cfg(target_arch = "x86_64")]
+    if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"))
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has the features the function is compiled for (checked above).
-            return unsafe { step_avx2::<N, NP, NPAD, LANES>(eqs, state, h) };
-        }
+        return false;
     }
-    // SAFETY: the portable product needs no feature of the CPU.
-    unsafe { step_with::<N, NP, NPAD, Portable<LANES>>(eqs, state, h) }
+    // SAFETY: the CPU has the features the function is compiled for (checked above).
+    unsafe { step_avx2::<N, NP, NPAD, LANES>(eqs, state, h) }
 }
 
 /// g = C x over C's slabs, as `CubicTensor::force` forms it on this CPU.
@@ -69,21 +69,9 @@ trait SlabProduct {
     unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]);
 }
 
-/// Without fused multiply-adds: `small_force_portable`'s product.
-struct Portable<const LANES: usize>;
-
-impl<const LANES: usize> SlabProduct for Portable<LANES> {
-    #[inline(always)]
-    unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
-        crate::pair_product::slab_product_blocked::<false, LANES>(slabs, x, g);
-    }
-}
-
 /// With AVX2 and FMA: `small_force_avx2`'s product.
-#[cfg(target_arch = "x86_64")]
 struct Fused<const LANES: usize>;
 
-#[cfg(target_arch = "x86_64")]
 impl<const LANES: usize> SlabProduct for Fused<LANES> {
     #[inline(always)]
     unsafe fn apply(slabs: &[f64], x: &[f64], g: &mut [f64]) {
@@ -92,7 +80,6 @@ impl<const LANES: usize> SlabProduct for Fused<LANES> {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn step_avx2<const N: usize, const NP: usize, const NPAD: usize, const LANES: usize>(
     eqs: &mut Equations,
@@ -249,6 +236,12 @@ mod tests {
                 let (mut eqs, mut state) = (sim.eqs.clone(), sim.state.clone());
                 let mut general = Rk4::new(count);
                 let h = sim.dt();
+                let available = std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma");
+                if !available {
+                    assert!(!super::step(&mut fixed_eqs, &mut fixed_state, h));
+                    continue;
+                }
                 for step in 0..200 {
                     assert!(
                         super::step(&mut fixed_eqs, &mut fixed_state, h),
