@@ -435,6 +435,7 @@ fn a_rerun_recording_reads_back_with_its_entities_and_samples() {
             record_every: 1,
             switch_on_tau: None,
             stop_when_decided: false,
+            stop_when_failed: false,
         },
         |_| {},
     )

@@ -162,7 +162,11 @@ fn lambda_max_search(c: &mut Criterion) {
                 b.iter(|| {
                     black_box(
                         panel_flutter_core::experiment::note_experiment(
-                            &built, &run, 600.0, 1, false,
+                            &built,
+                            &run,
+                            600.0,
+                            1,
+                            panel_flutter_core::experiment::NoteDetail::Outcome,
                         )
                         .expect("trial")
                         .suppressed_fraction,

@@ -97,6 +97,10 @@ pub struct RunSummary {
     /// Set when the run stopped because its outcome was decided (see `DECIDED_STATE_NORM`);
     /// voltage statistics count the remaining steps as 0 V.
     pub stopped_early: Option<String>,
+    /// Set when the run stopped because it had already failed the suppression check
+    /// (`RunOptions::stop_when_failed`); the summary covers what ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stopped_not_suppressed: Option<String>,
     /// Settings that make the answer doubtful (see [`warnings`]).
     pub warnings: Vec<String>,
     /// "none" (the exact state), "kalman" or "ekf".
@@ -124,6 +128,11 @@ pub struct RunOptions {
     pub switch_on_tau: Option<f64>,
     /// Stop once a continuous closed loop is decided (see `DECIDED_STATE_NORM`).
     pub stop_when_decided: bool,
+    /// Stop once the run has failed the suppression check: a step's |w/h| at or above
+    /// `SUPPRESSION_THRESHOLD_W_OVER_H` inside the last `SUPPRESSION_CHECK_TAU` of the run,
+    /// after which nothing can make it suppressed. For callers that need only the outcome
+    /// (lambda_max's trials): the voltage statistics then cover what ran.
+    pub stop_when_failed: bool,
 }
 
 impl RunOptions {
@@ -134,6 +143,7 @@ impl RunOptions {
             record_every: 1,
             switch_on_tau: None,
             stop_when_decided: false,
+            stop_when_failed: false,
         }
     }
 }
@@ -308,7 +318,15 @@ pub fn run_with(
     let measure_design_energy = sim.has_design_basis();
     let mut diverged = None;
     let mut stopped_early = None;
+    let mut stopped_not_suppressed = None;
     let end = start_tau + duration;
+    let mut early = EarlyOutcome {
+        check_from: end - SUPPRESSION_CHECK_TAU,
+        end,
+        may_decide,
+        stop_when_failed: options.stop_when_failed && has_controller,
+        failed_check: false,
+    };
     let mut last_report = start_tau;
     while sim.tau() + 0.5 * sim.dt() < end {
         if let Some(t) = switch_on {
@@ -343,20 +361,16 @@ pub fn run_with(
             last_report = sim.tau();
             progress((sim.tau() - start_tau) / duration);
         }
-        if may_decide
-            && sim.controller_on()
-            && sim
-                .eta()
-                .iter()
-                .chain(sim.eta_dot())
-                .all(|v| v.abs() < DECIDED_STATE_NORM)
-        {
-            stopped_early = Some(format!(
-                "suppressed at tau = {:.3}: every modal coordinate and rate below {DECIDED_STATE_NORM:e} with a stable linearised closed loop, so the remaining {:.3} tau only decay",
-                sim.tau(),
-                end - sim.tau()
-            ));
-            break;
+        match early.after_step(sim, &trace) {
+            Some(EarlyStop::Suppressed(why)) => {
+                stopped_early = Some(why);
+                break;
+            }
+            Some(EarlyStop::NotSuppressed(why)) => {
+                stopped_not_suppressed = Some(why);
+                break;
+            }
+            None => {}
         }
     }
     // An early stop counts the steps it did not take as 0 V.
@@ -384,6 +398,7 @@ pub fn run_with(
         has_controller,
         diverged,
         stopped_early,
+        stopped_not_suppressed,
     );
     summary.estimation_rms_error_w_over_h =
         (estimation_count > 0).then(|| (estimation_sq / estimation_count as f64).sqrt());
@@ -393,6 +408,85 @@ pub fn run_with(
         0.0
     };
     Ok(summary)
+}
+
+/// Why a run may stop before its end: its outcome is known.
+enum EarlyStop {
+    Suppressed(String),
+    NotSuppressed(String),
+}
+
+/// Watches a run for an outcome that the rest of it cannot change.
+struct EarlyOutcome {
+    /// The suppression check reads |w/h| over the last `SUPPRESSION_CHECK_TAU` of the run,
+    /// which ends within half a step of `end`: a step from `check_from + dt` on is inside that
+    /// window however the last step falls, and one at or above the threshold fails the check.
+    check_from: f64,
+    end: f64,
+    /// The run may stop once decided (`DECIDED_STATE_NORM`).
+    may_decide: bool,
+    /// The run may stop once it has failed the check.
+    stop_when_failed: bool,
+    failed_check: bool,
+}
+
+impl EarlyOutcome {
+    fn after_step(
+        &mut self,
+        sim: &Simulation,
+        trace: &std::collections::VecDeque<(f64, f64, f64)>,
+    ) -> Option<EarlyStop> {
+        let (tau, dt) = (sim.tau(), sim.dt());
+        let w_over_h = sim.w_over_h().abs();
+        if !self.failed_check
+            && tau >= self.check_from + dt
+            && w_over_h >= SUPPRESSION_THRESHOLD_W_OVER_H
+        {
+            self.failed_check = true;
+            if self.stop_when_failed {
+                return Some(EarlyStop::NotSuppressed(format!(
+                    "not suppressed at tau = {tau:.3}: |w/h| = {w_over_h:.3e} inside the last {SUPPRESSION_CHECK_TAU} tau of the run, at or above the threshold {SUPPRESSION_THRESHOLD_W_OVER_H}, so the remaining {:.3} tau cannot make it suppressed",
+                    self.end - tau
+                )));
+            }
+        }
+        let decided = self.may_decide
+            && !self.failed_check
+            && sim.controller_on()
+            && sim
+                .eta()
+                .iter()
+                .chain(sim.eta_dot())
+                .all(|v| v.abs() < DECIDED_STATE_NORM)
+            && passes_check_so_far(trace, self.check_from - dt, tau);
+        decided.then(|| {
+            EarlyStop::Suppressed(format!(
+                "suppressed at tau = {tau:.3}: every modal coordinate and rate below {DECIDED_STATE_NORM:e} with a stable linearised closed loop, so the remaining {:.3} tau only decay",
+                self.end - tau
+            ))
+        })
+    }
+}
+
+/// Whether |w/h| over [from, to] of the trace (its step samples and the peaks between them,
+/// as the suppression check reads them) stays below the threshold: a run decided at `to` may
+/// count as suppressed only then, since the part of the check window it ran is what the full
+/// run's check would read (the rest only decays). Computed once, when a run is decided.
+fn passes_check_so_far(
+    trace: &std::collections::VecDeque<(f64, f64, f64)>,
+    from: f64,
+    to: f64,
+) -> bool {
+    if to < from {
+        return true;
+    }
+    let (mut taus, mut ws, mut rates) = (Vec::new(), Vec::new(), Vec::new());
+    for &(t, w, r) in trace.iter().filter(|s| s.0 >= from) {
+        taus.push(t);
+        ws.push(w);
+        rates.push(r);
+    }
+    window_peak(&taus, &ws, &rates, from, to) < SUPPRESSION_THRESHOLD_W_OVER_H
 }
 
 /// What the summary needs from the whole run, gathered step by step.
@@ -539,6 +633,7 @@ fn summarise(
     has_controller: bool,
     diverged: Option<String>,
     stopped_early: Option<String>,
+    stopped_not_suppressed: Option<String>,
 ) -> RunSummary {
     let (taus, ws, rates) = (trace.taus, trace.ws, trace.rates);
     let t_start = trace.start_tau;
@@ -570,6 +665,7 @@ fn summarise(
     let channels = stats.peak.len().max(1) as f64;
     let suppressed = has_controller.then(|| {
         diverged.is_none()
+            && stopped_not_suppressed.is_none()
             && (stopped_early.is_some()
                 || (t_end - controlled_from > SUPPRESSION_CHECK_TAU
                     && last_check < SUPPRESSION_THRESHOLD_W_OVER_H))
@@ -638,6 +734,7 @@ fn summarise(
         v_max_v: v_max,
         diverged,
         stopped_early,
+        stopped_not_suppressed,
         warnings,
     }
 }
@@ -697,6 +794,9 @@ pub struct PhaseTrial {
     pub final_amplitude_w_over_h: f64,
     pub diverged: Option<String>,
     pub stopped_early: bool,
+    /// The closed loop stopped once it had failed the suppression check (`NoteDetail::Outcome`).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub stopped_not_suppressed: bool,
 }
 
 /// The note's experiment at one lambda: open loop for `LMAX_SETTLE_TAU`, then the saturated
@@ -736,15 +836,29 @@ pub struct NoteExperiment {
     pub force_evaluations: u64,
 }
 
+/// What a note experiment reports beyond each switch-on's outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoteDetail {
+    /// The outcome alone (lambda_max's trials): a switch-on that has failed the suppression
+    /// check stops there (`RunOptions::stop_when_failed`), so its voltage statistics cover the
+    /// closed loop up to that instant; every outcome is the one the full run gives.
+    Outcome,
+    /// Every switch-on's whole closed loop and its voltage statistics (`compare`).
+    Full,
+    /// As `Full`, and the controller's unsaturated demand over one open-loop period.
+    FullWithDemand,
+}
+
 /// Runs the note's experiment at `lambda` with `phases` switch-on instants (see
-/// [`NoteExperiment`]); `with_demand` also follows one open-loop period for the demand.
+/// [`NoteExperiment`]), reporting `detail`.
 pub fn note_experiment(
     built: &BuiltCase,
     spec: &RunSpec,
     lambda: f64,
     phases: usize,
-    with_demand: bool,
+    detail: NoteDetail,
 ) -> Result<NoteExperiment> {
+    let with_demand = detail == NoteDetail::FullWithDemand;
     if phases == 0 {
         return Err(PanelError::field("--phases", 0, "an integer >= 1"));
     }
@@ -851,6 +965,7 @@ pub fn note_experiment(
         let options = RunOptions {
             record_every: usize::MAX,
             stop_when_decided: true,
+            stop_when_failed: detail == NoteDetail::Outcome,
             ..RunOptions::new(LMAX_CONTROL_TAU)
         };
         let (_, s) = run(&mut fork, &options, |_| {})?;
@@ -872,6 +987,7 @@ pub fn note_experiment(
                 final_amplitude_w_over_h: s.final_amplitude_w_over_h,
                 diverged: s.diverged,
                 stopped_early: s.stopped_early.is_some(),
+                stopped_not_suppressed: s.stopped_not_suppressed.is_some(),
             },
         ))
     })?;
@@ -910,8 +1026,10 @@ pub struct TrialPoint {
     pub suppressed: bool,
     pub suppressed_fraction: f64,
     pub open_loop_amplitude_w_over_h: f64,
-    /// Largest peak voltage over the switch-on phases.
+    /// Largest peak voltage over the switch-on phases, each over the closed loop it ran: a
+    /// switch-on that failed the suppression check stopped there (`NoteDetail::Outcome`).
     pub peak_voltage_v: f64,
+    /// Some phase diverged before its outcome was known.
     pub diverged: bool,
     /// What the trial cost: evaluations of the plant's nonlinear force (`NoteExperiment`); 0
     /// in a study part written before trials were counted.
@@ -1070,7 +1188,7 @@ fn lambda_max_trial(
     control: &RunControl<TrialPoint>,
 ) -> Result<(bool, TrialPoint)> {
     control.check_cancelled()?;
-    let e = note_experiment(built, run, lambda, options.phases, false)?;
+    let e = note_experiment(built, run, lambda, options.phases, NoteDetail::Outcome)?;
     let point = TrialPoint {
         lambda,
         suppressed: e.suppressed_fraction >= 1.0,
@@ -1245,7 +1363,7 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
                 &variant_run.with_controller(kind),
                 lambda,
                 phases,
-                true,
+                NoteDetail::FullWithDemand,
             )?;
             rows.push(CompareRow {
                 controller: e.controller.clone(),
@@ -1279,6 +1397,81 @@ pub fn compare(case: &Case, lambda: f64, phases: usize) -> Result<Comparison> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// lambda_max's trials stop a closed loop once it has failed the suppression check; every
+    /// switch-on must still get the outcome of its whole 40 tau. Lambdas in and between the
+    /// note basis's suppressible intervals (a hole at 1251.5, single points beyond), two
+    /// phases each.
+    #[test]
+    fn trials_that_stop_at_their_failure_keep_the_outcome_of_the_whole_run() {
+        let case = Case::paper_note_basis();
+        let built = BuiltCase::build(&case).unwrap();
+        let spec = case
+            .run_spec()
+            .with_controller(crate::case::ControllerKind::Lqr);
+        let (mut suppressed, mut failed) = (0, 0);
+        for lambda in [600.0, 1251.5, 1260.0, 1450.0, 1500.0] {
+            let full = note_experiment(&built, &spec, lambda, 2, NoteDetail::Full).unwrap();
+            let outcome = note_experiment(&built, &spec, lambda, 2, NoteDetail::Outcome).unwrap();
+            for (f, o) in full.trials.iter().zip(&outcome.trials) {
+                assert_eq!(f.suppressed, o.suppressed, "lambda {lambda}: {f:?} / {o:?}");
+                assert_eq!(f.stopped_early, o.stopped_early, "lambda {lambda}");
+                assert!(!f.stopped_not_suppressed);
+                assert_eq!(
+                    o.stopped_not_suppressed, !o.suppressed,
+                    "lambda {lambda}: {o:?}"
+                );
+                if f.suppressed {
+                    suppressed += 1;
+                } else {
+                    failed += 1;
+                }
+            }
+            assert_eq!(full.suppressed_fraction, outcome.suppressed_fraction);
+            if full.suppressed_fraction < 1.0 {
+                assert!(outcome.force_evaluations < full.force_evaluations);
+            }
+        }
+        assert!(suppressed > 0 && failed > 0, "{suppressed} / {failed}");
+    }
+
+    /// A run that may stop once it is decided must give the outcome of the run that does not.
+    /// LQR from tau 0 brings |w/h| below the threshold at tau 0.21 and the state below
+    /// `DECIDED_STATE_NORM` within a few tau; over 10.1 tau the suppression check reads
+    /// [0.1, 10.1], which holds the first 0.1 tau of the transient, so the whole run is not
+    /// suppressed, and an early decision must not say it is (it did before the check window
+    /// was read at the decision). Over 10.5 tau the window starts after the transient.
+    #[test]
+    fn a_decided_run_counts_as_suppressed_only_where_the_whole_run_does() {
+        let case = Case::paper_note_basis();
+        let built = BuiltCase::build(&case).unwrap();
+        let spec = case
+            .run_spec()
+            .at_lambda(600.0)
+            .with_controller(crate::case::ControllerKind::Lqr);
+        for (duration, expected) in [(10.1, false), (10.5, true)] {
+            let outcome = |stop_when_decided: bool| {
+                let mut sim = simulation_for(&built, &spec).unwrap();
+                let options = RunOptions {
+                    record_every: usize::MAX,
+                    stop_when_decided,
+                    ..RunOptions::new(duration)
+                };
+                run(&mut sim, &options, |_| {}).unwrap().1
+            };
+            let (whole, may_stop) = (outcome(false), outcome(true));
+            assert_eq!(
+                whole.suppressed,
+                Some(expected),
+                "{duration} tau: {whole:?}"
+            );
+            assert_eq!(
+                may_stop.suppressed, whole.suppressed,
+                "{duration} tau: {may_stop:?}"
+            );
+            assert_eq!(may_stop.stopped_early.is_some(), expected, "{duration} tau");
+        }
+    }
 
     /// A limit-cycle-like wave (a cosine with a third harmonic, which sharpens its crests)
     /// sampled 40 times a period with no sample on a crest: the largest sample is 0.3 % low,
@@ -1321,7 +1514,7 @@ mod tests {
             .run_spec()
             .with_controller(crate::case::ControllerKind::Lqr);
         for phases in [1, 3] {
-            let e = note_experiment(&built, &spec, 1500.0, phases, false).unwrap();
+            let e = note_experiment(&built, &spec, 1500.0, phases, NoteDetail::Full).unwrap();
             assert!(
                 e.trials
                     .iter()

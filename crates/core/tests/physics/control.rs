@@ -8,7 +8,7 @@ use panel_flutter_core::control::{
     closed_loop_matrix, fl_linear_closed_loop, linearised_gain, solve_care, Controller,
     FeedbackLinearisation, Lqr,
 };
-use panel_flutter_core::experiment::{lambda_max, note_experiment, LambdaMaxOptions};
+use panel_flutter_core::experiment::{lambda_max, note_experiment, LambdaMaxOptions, NoteDetail};
 use panel_flutter_core::run_control::RunControl;
 
 #[test]
@@ -140,6 +140,7 @@ fn the_actuator_never_receives_more_than_v_max() {
                 record_every: 1,
                 switch_on_tau: Some(20.0),
                 stop_when_decided: false,
+                stop_when_failed: false,
             },
             |_| {},
         )
@@ -211,6 +212,7 @@ fn the_same_case_gives_bit_identical_results() {
                 record_every: 7,
                 switch_on_tau: Some(10.0),
                 stop_when_decided: false,
+                stop_when_failed: false,
             },
             |_| {},
         )
@@ -560,7 +562,7 @@ fn continuous_control_keeps_the_integrators_order_and_a_held_voltage_does_not() 
 fn lqr_peak_voltage_depends_on_where_in_the_limit_cycle_it_comes_on() {
     let c = case(Case::paper_note_basis(), &["control.controller=\"lqr\""]);
     let b = BuiltCase::build(&c).unwrap();
-    let e = note_experiment(&b, &c.run_spec(), 900.0, 8, true).unwrap();
+    let e = note_experiment(&b, &c.run_spec(), 900.0, 8, NoteDetail::FullWithDemand).unwrap();
     assert_eq!(e.trials.len(), 8);
     assert!(e.trials.iter().all(|t| t.suppressed), "{:?}", e.trials);
     // The phases span one period of the open-loop limit cycle, whose frequency an independent

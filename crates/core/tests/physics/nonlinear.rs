@@ -31,6 +31,7 @@ fn single_mode_duffing_coefficient_and_frequency_ratio() {
                 record_every: 1,
                 switch_on_tau: None,
                 stop_when_decided: false,
+                stop_when_failed: false,
             },
             |_| {},
         )
@@ -229,6 +230,7 @@ fn a_diverging_run_stops_with_a_typed_error() {
             record_every: 1,
             switch_on_tau: None,
             stop_when_decided: false,
+            stop_when_failed: false,
         },
         |_| {},
     )

@@ -87,6 +87,7 @@ fn an_extended_kalman_filter_lets_lqr_suppress_the_lambda_900_limit_cycle() {
             record_every: usize::MAX,
             switch_on_tau: Some(60.0),
             stop_when_decided: false,
+            stop_when_failed: false,
         },
         |_| {},
     )
@@ -118,6 +119,7 @@ fn seeded_sensor_noise_gives_bit_identical_reruns() {
                 record_every: 3,
                 switch_on_tau: None,
                 stop_when_decided: false,
+                stop_when_failed: false,
             },
             |_| {},
         )
