@@ -428,15 +428,49 @@ impl FeedbackLinearisation {
             return &self.out;
         };
         modal.cubic.force(eta, &mut self.f, work);
-        for i in 0..n {
-            let mut s =
-                self.f[i] - self.thermal[i] - self.a_m[i] * eta_dot[i] - self.b_m[i] * eta[i];
-            for j in 0..n {
-                s += self.stiffness[(i, j)] * eta[j] + self.damping[(i, j)] * eta_dot[j];
-            }
-            self.u[i] = s;
+        // u_i = f_i - thermal_i - a_i eta'_i - b_i eta_i + sum_j (K_ij eta_j + D_ij eta'_j),
+        // each sum in j's order. Column by column (K and D are column-major) the n sums
+        // advance side by side: the same operations in the same order as row by row, where
+        // each row's sum was one chain of dependent additions.
+        let u = self.u.as_mut_slice();
+        // Designed on this model, every length is n (as before the design: nothing to command).
+        let square = (n, n);
+        if u.len() != n
+            || self.f.len() != n
+            || self.thermal.len() != n
+            || self.a_m.len() != n
+            || self.b_m.len() != n
+            || self.stiffness.shape() != square
+            || self.damping.shape() != square
+            || self.pinv.shape() != (self.out.len(), n)
+            || n == 0
+        {
+            return &self.out;
         }
-        self.out.gemv(1.0, &self.pinv, &self.u, 0.0);
+        for i in 0..n {
+            u[i] = self.f[i] - self.thermal[i] - self.a_m[i] * eta_dot[i] - self.b_m[i] * eta[i];
+        }
+        let (stiffness, damping) = (self.stiffness.as_slice(), self.damping.as_slice());
+        for j in 0..n {
+            let (e, e_dot) = (eta[j], eta_dot[j]);
+            let k = &stiffness[j * n..(j + 1) * n];
+            let d = &damping[j * n..(j + 1) * n];
+            for ((u, k), d) in u[..n].iter_mut().zip(k).zip(d) {
+                *u += k * e + d * e_dot;
+            }
+        }
+        // out = pinv u, each entry summed in j's order from its first product, as nalgebra's
+        // gemv forms it, but in a register: gemv adds each term into memory, and with one
+        // channel the next addition waits for that store.
+        let channels = self.out.len();
+        let pinv = self.pinv.as_slice();
+        for (i, out) in self.out.iter_mut().enumerate() {
+            let mut sum = pinv[i] * u[0];
+            for j in 1..n {
+                sum += pinv[j * channels + i] * u[j];
+            }
+            *out = sum;
+        }
         &self.out
     }
 }
