@@ -16,6 +16,20 @@ pub trait Controller: Send + Sync {
     /// The commanded voltage of each channel (V) before saturation, into `out` (one per
     /// column of the modal input).
     fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]);
+    /// `voltages`, where the caller has `modal`'s nonlinear force f(eta) already (the plant's
+    /// right-hand side, when the law runs on the plant's own model at the plant's state): a
+    /// law that needs it may take it instead of evaluating it again. The same numbers either
+    /// way.
+    fn voltages_with_force(
+        &mut self,
+        modal: &ModalModel,
+        eta: &[f64],
+        eta_dot: &[f64],
+        _force: &[f64],
+        out: &mut [f64],
+    ) {
+        self.voltages(modal, eta, eta_dot, out);
+    }
     /// A copy with the same design, so a running simulation can be forked.
     fn boxed_clone(&self) -> Box<dyn Controller>;
 }
@@ -423,11 +437,25 @@ impl FeedbackLinearisation {
 
     /// Actuator commands V = B^+ (-F_T + u), u = (K + K1 + K2) eta + C eta' - A_m eta' - B_m eta.
     pub fn commands(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64]) -> &DVector<f64> {
+        self.commands_with_force(modal, eta, eta_dot, None)
+    }
+
+    /// `commands`, with `modal`'s nonlinear force at `eta` when the caller has it.
+    fn commands_with_force(
+        &mut self,
+        modal: &ModalModel,
+        eta: &[f64],
+        eta_dot: &[f64],
+        force: Option<&[f64]>,
+    ) -> &DVector<f64> {
         let n = eta.len();
         let Some(work) = self.work.as_mut() else {
             return &self.out;
         };
-        modal.cubic.force(eta, &mut self.f, work);
+        match force {
+            Some(f) if f.len() == n && self.f.len() == n => self.f.copy_from_slice(f),
+            _ => modal.cubic.force(eta, &mut self.f, work),
+        }
         // u_i = f_i - thermal_i - a_i eta'_i - b_i eta_i + sum_j (K_ij eta_j + D_ij eta'_j),
         // each sum in j's order. Column by column (K and D are column-major) the n sums
         // advance side by side: the same operations in the same order as row by row, where
@@ -487,6 +515,20 @@ impl Controller for FeedbackLinearisation {
 
     fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]) {
         let v = self.commands(modal, eta, eta_dot);
+        for (o, v) in out.iter_mut().zip(v.iter()) {
+            *o = *v;
+        }
+    }
+
+    fn voltages_with_force(
+        &mut self,
+        modal: &ModalModel,
+        eta: &[f64],
+        eta_dot: &[f64],
+        force: &[f64],
+        out: &mut [f64],
+    ) {
+        let v = self.commands_with_force(modal, eta, eta_dot, Some(force));
         for (o, v) in out.iter_mut().zip(v.iter()) {
             *o = *v;
         }

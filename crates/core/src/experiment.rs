@@ -1100,7 +1100,8 @@ pub struct LambdaMax {
     /// the scan, and the multiply-adds of one evaluation's pair product g = C x,
     /// (N(N+1)/2)^2: together, most of an LQR scan's arithmetic (docs/benchmarks.md sets them
     /// beside the machine's peak). A feedback-linearising law and the EKF evaluate their
-    /// design model's force on top of these (FL: once more per right-hand side and per step).
+    /// design model's force on top of these (FL: once more per step, and per right-hand side
+    /// too except in RK4's whole step on the plant's own model, which hands it the plant's).
     /// None when a trial was not counted (a study part written before trials were).
     #[serde(default)]
     pub force_evaluations: Option<u64>,

@@ -63,6 +63,19 @@ impl ControlLoop {
     /// Fills `acting` with what the actuator receives at (eta, eta'): zero while off, the
     /// saturated continuous law, or the held sample.
     pub fn evaluate_acting(&mut self, plant_modal: &ModalModel, eta: &[f64], vel: &[f64]) {
+        self.evaluate_acting_with_force(plant_modal, eta, vel, None);
+    }
+
+    /// `evaluate_acting`, with the plant's nonlinear force at `eta` when the caller has it
+    /// (a law on the plant's own model may take it instead of evaluating it again).
+    #[inline]
+    pub fn evaluate_acting_with_force(
+        &mut self,
+        plant_modal: &ModalModel,
+        eta: &[f64],
+        vel: &[f64],
+        plant_force: Option<&[f64]>,
+    ) {
         if !self.on {
             self.acting.iter_mut().for_each(|v| *v = 0.0);
             return;
@@ -76,7 +89,7 @@ impl ControlLoop {
                 law_voltages(
                     c.as_mut(),
                     &mut self.design,
-                    plant_modal,
+                    (plant_modal, plant_force),
                     eta,
                     vel,
                     &mut self.acting,
@@ -110,11 +123,12 @@ pub(super) fn law_model<'a>(
 }
 
 /// The controller's command at the plant state (eta, eta'), unsaturated, into `out`: the law
-/// evaluated on its own model at the plant state projected on that model's basis.
+/// evaluated on its own model at the plant state projected on that model's basis. The plant's
+/// nonlinear force at eta, where given, serves a law that runs on the plant's own model.
 pub(super) fn law_voltages(
     controller: &mut dyn Controller,
     design: &mut Option<Box<LawModel>>,
-    plant_modal: &ModalModel,
+    (plant_modal, plant_force): (&ModalModel, Option<&[f64]>),
     eta: &[f64],
     vel: &[f64],
     out: &mut [f64],
@@ -131,6 +145,9 @@ pub(super) fn law_voltages(
             controller.voltages(modal, design_eta, design_vel, out);
         }
         Some(LawModel { modal, .. }) => controller.voltages(modal, eta, vel, out),
-        None => controller.voltages(plant_modal, eta, vel, out),
+        None => match plant_force {
+            Some(f) => controller.voltages_with_force(plant_modal, eta, vel, f, out),
+            None => controller.voltages(plant_modal, eta, vel, out),
+        },
     }
 }

@@ -668,7 +668,7 @@ impl Simulation {
             law_voltages(
                 c.as_mut(),
                 &mut control.design,
-                &plant.modal,
+                (&plant.modal, None),
                 &self.state.eta,
                 &self.state.vel,
                 out,
@@ -905,7 +905,7 @@ impl Simulation {
             law_voltages(
                 c.as_mut(),
                 &mut control.design,
-                &plant.modal,
+                (&plant.modal, None),
                 &self.state.eta,
                 &self.state.vel,
                 &mut control.held,

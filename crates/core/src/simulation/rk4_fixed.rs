@@ -97,7 +97,8 @@ struct Scratch<const N: usize, const NPAD: usize> {
     f: [f64; N],
 }
 
-/// `Equations::rate` at (e, v): the voltages there, then `Plant::rate` with them.
+/// `Equations::rate` at (e, v): the force and the voltages there, then the rest of
+/// `Plant::rate` with them.
 ///
 /// # Safety
 /// As `P::apply`.
@@ -110,11 +111,13 @@ unsafe fn rate<const N: usize, const NP: usize, const NPAD: usize, P: SlabProduc
     e: &[f64; N],
     v: &[f64; N],
 ) -> [f64; N] {
-    control.evaluate_acting(&plant.modal, e, v);
     let Scratch { x, g, f } = scratch;
     // SAFETY: the caller's promise.
     let product = |slabs: &[f64], x: &[f64], g: &mut [f64]| unsafe { P::apply(slabs, x, g) };
     small_force_with::<N, NP, NPAD>(slabs, e, f, x, g, product);
+    // The force first: a law on the plant's own model (feedback linearisation) takes it
+    // instead of evaluating it again, the same numbers as the general step's second one.
+    control.evaluate_acting_with_force(&plant.modal, e, v, Some(&f[..]));
     let mut out = [0.0f64; N];
     let part = LinearPart {
         k_t: &plant.k_t,
