@@ -1564,6 +1564,28 @@ fn study_shards_merge_into_the_unsharded_run() {
         &argv(&with(&["--shard", "1/3", "--out", &path("map-0.json")])),
         &["map-0.json", "shard 0/3", "not shard 1/3"],
     );
+    // A part another version of the program computed is not resumed (nor merged).
+    let mut older: serde_json::Value = serde_json::from_str(&read("map-0.json")).unwrap();
+    older["program"] = "panel-flutter 0.0.9".into();
+    std::fs::write(file("older.json"), older.to_string()).unwrap();
+    assert_fails_naming(
+        &argv(&with(&["--shard", "0/3", "--out", &path("older.json")])),
+        &[
+            "older.json",
+            "computed by panel-flutter 0.0.9",
+            "not by this program",
+        ],
+    );
+    let (ok, _, err) = panel(&[
+        "study",
+        "merge",
+        &path("older.json"),
+        &path("map-1.json"),
+        &path("map-2.json"),
+        "--out",
+        &path("mixed.json"),
+    ]);
+    assert!(!ok && err.contains("panel-flutter 0.0.9"), "{err}");
     assert_fails_naming(
         &argv(&with(&["--phases", "2", "--out", &path("x.json")])),
         &["--phases", "not a setting of the explorer views"],

@@ -354,6 +354,14 @@ fn run(args: StudyRunArgs) -> Result<()> {
                 shard.count
             );
         }
+        if old.program != st::program_version() {
+            bail!(
+                "{}: computed by {}, not by this program ({}), whose numbers need not agree; remove it, write elsewhere, or give --force",
+                out.display(),
+                old.program,
+                st::program_version()
+            );
+        }
         if old.complete {
             bar.finish_and_clear();
             eprintln!(

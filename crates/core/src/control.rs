@@ -461,18 +461,26 @@ impl FeedbackLinearisation {
         // advance side by side: the same operations in the same order as row by row, where
         // each row's sum was one chain of dependent additions.
         let u = self.u.as_mut_slice();
-        // Designed on this model, every length is n (as before the design: nothing to command).
+        // Designed on this model, every length is n: the law is only ever evaluated on the
+        // model it was designed on. Were it not, it commands nothing rather than a stale
+        // voltage.
         let square = (n, n);
-        if u.len() != n
-            || self.f.len() != n
-            || self.thermal.len() != n
-            || self.a_m.len() != n
-            || self.b_m.len() != n
-            || self.stiffness.shape() != square
-            || self.damping.shape() != square
-            || self.pinv.shape() != (self.out.len(), n)
-            || n == 0
-        {
+        let designed_for_n = n > 0
+            && u.len() == n
+            && self.f.len() == n
+            && self.thermal.len() == n
+            && self.a_m.len() == n
+            && self.b_m.len() == n
+            && eta_dot.len() >= n
+            && self.stiffness.shape() == square
+            && self.damping.shape() == square
+            && self.pinv.shape() == (self.out.len(), n);
+        debug_assert!(
+            designed_for_n,
+            "FL evaluated on a model of {n} modes it was not designed on"
+        );
+        if !designed_for_n {
+            self.out.fill(0.0);
             return &self.out;
         }
         for i in 0..n {

@@ -323,9 +323,11 @@ pub fn run_with(
     let mut early = EarlyOutcome {
         check_from: end - SUPPRESSION_CHECK_TAU,
         end,
+        controlled_from,
         may_decide,
         stop_when_failed: options.stop_when_failed && has_controller,
         failed_check: false,
+        undecidable: false,
     };
     let mut last_report = start_tau;
     while sim.tau() + 0.5 * sim.dt() < end {
@@ -423,11 +425,16 @@ struct EarlyOutcome {
     /// window however the last step falls, and one at or above the threshold fails the check.
     check_from: f64,
     end: f64,
+    controlled_from: f64,
     /// The run may stop once decided (`DECIDED_STATE_NORM`).
     may_decide: bool,
     /// The run may stop once it has failed the check.
     stop_when_failed: bool,
+    /// A step of the closed loop inside the check window was at or above the threshold.
     failed_check: bool,
+    /// The part of the check window the run has seen fails the check (peaks between steps
+    /// included): it can only fail from here, so it is never decided suppressed.
+    undecidable: bool,
 }
 
 impl EarlyOutcome {
@@ -438,7 +445,10 @@ impl EarlyOutcome {
     ) -> Option<EarlyStop> {
         let (tau, dt) = (sim.tau(), sim.dt());
         let w_over_h = sim.w_over_h().abs();
+        // Only with the controller on: a step size that changed at a switch-on inside the
+        // window would make `check_from + dt` the wrong margin.
         if !self.failed_check
+            && sim.controller_on()
             && tau >= self.check_from + dt
             && w_over_h >= SUPPRESSION_THRESHOLD_W_OVER_H
         {
@@ -450,16 +460,22 @@ impl EarlyOutcome {
                 )));
             }
         }
+        // The whole run counts as suppressed only when it has more than the check window of
+        // control after its switch-on; it ends at least half a step before `end`.
         let decided = self.may_decide
             && !self.failed_check
+            && !self.undecidable
             && sim.controller_on()
+            && self.end - self.controlled_from > SUPPRESSION_CHECK_TAU + dt
             && sim
                 .eta()
                 .iter()
                 .chain(sim.eta_dot())
-                .all(|v| v.abs() < DECIDED_STATE_NORM)
-            && passes_check_so_far(trace, self.check_from - dt, tau);
-        decided.then(|| {
+                .all(|v| v.abs() < DECIDED_STATE_NORM);
+        if decided && !passes_check_so_far(trace, self.check_from - dt, tau) {
+            self.undecidable = true;
+        }
+        (decided && !self.undecidable).then(|| {
             EarlyStop::Suppressed(format!(
                 "suppressed at tau = {tau:.3}: every modal coordinate and rate below {DECIDED_STATE_NORM:e} with a stable linearised closed loop, so the remaining {:.3} tau only decay",
                 self.end - tau
@@ -471,7 +487,8 @@ impl EarlyOutcome {
 /// Whether |w/h| over [from, to] of the trace (its step samples and the peaks between them,
 /// as the suppression check reads them) stays below the threshold: a run decided at `to` may
 /// count as suppressed only then, since the part of the check window it ran is what the full
-/// run's check would read (the rest only decays). Computed once, when a run is decided.
+/// run's check would read (the rest only decays). Computed once, when a run is first decided:
+/// `from` stays and `to` only grows, so a failure stays one.
 fn passes_check_so_far(
     trace: &std::collections::VecDeque<(f64, f64, f64)>,
     from: f64,
@@ -1436,12 +1453,38 @@ mod tests {
         assert!(suppressed > 0 && failed > 0, "{suppressed} / {failed}");
     }
 
+    /// The part of the check window a decided run has seen: a crest between two steps counts
+    /// (the check reads the Hermite interpolant's peaks), steps before `from` do not, and an
+    /// empty stretch passes.
+    #[test]
+    fn a_decided_run_reads_the_peaks_between_its_steps() {
+        let trace = |samples: &[(f64, f64, f64)]| {
+            samples
+                .iter()
+                .copied()
+                .collect::<std::collections::VecDeque<_>>()
+        };
+        // w rises through 0.0095 to 0.0095 with slopes that put a crest of about 0.0104
+        // between the two steps: both steps below the threshold, the interpolant above it.
+        let crest = trace(&[(1.0, 0.0, 0.0), (2.0, 0.0095, 0.004), (3.0, 0.0095, -0.004)]);
+        assert!(window_peak(&[2.0, 3.0], &[0.0095, 0.0095], &[0.004, -0.004], 2.0, 3.0) > 0.01);
+        assert!(!passes_check_so_far(&crest, 1.5, 3.0));
+        assert!(passes_check_so_far(&crest, 1.5, 2.0));
+        let early = trace(&[(1.0, 0.5, 0.0), (2.0, 0.001, 0.0), (3.0, 0.001, 0.0)]);
+        assert!(passes_check_so_far(&early, 1.5, 3.0));
+        assert!(!passes_check_so_far(&early, 0.5, 3.0));
+        assert!(passes_check_so_far(&early, 4.0, 3.0));
+    }
+
     /// A run that may stop once it is decided must give the outcome of the run that does not.
     /// LQR from tau 0 brings |w/h| below the threshold at tau 0.21 and the state below
     /// `DECIDED_STATE_NORM` within a few tau; over 10.1 tau the suppression check reads
     /// [0.1, 10.1], which holds the first 0.1 tau of the transient, so the whole run is not
-    /// suppressed, and an early decision must not say it is (it did before the check window
-    /// was read at the decision). Over 10.5 tau the window starts after the transient.
+    /// suppressed, and an early decision must not say it is (it did before: here the steps
+    /// above the threshold in the window block it). Over 10.5 tau the window starts after the
+    /// transient. A run of 9.5 tau is too short to count (it needs more than 10 tau of
+    /// control), even from an initial deflection already below the threshold.
+    /// `passes_check_so_far`, which reads the peaks between steps, has a test of its own.
     #[test]
     fn a_decided_run_counts_as_suppressed_only_where_the_whole_run_does() {
         let case = Case::paper_note_basis();
@@ -1450,9 +1493,19 @@ mod tests {
             .run_spec()
             .at_lambda(600.0)
             .with_controller(crate::case::ControllerKind::Lqr);
-        for (duration, expected) in [(10.1, false), (10.5, true)] {
+        let mut small = case.clone();
+        small.simulation.initial_w_over_h = 0.001;
+        let small_spec = small
+            .run_spec()
+            .at_lambda(600.0)
+            .with_controller(crate::case::ControllerKind::Lqr);
+        for (duration, spec, expected) in [
+            (10.1, &spec, false),
+            (10.5, &spec, true),
+            (9.5, &small_spec, false),
+        ] {
             let outcome = |stop_when_decided: bool| {
-                let mut sim = simulation_for(&built, &spec).unwrap();
+                let mut sim = simulation_for(&built, spec).unwrap();
                 let options = RunOptions {
                     record_every: usize::MAX,
                     stop_when_decided,

@@ -33,9 +33,18 @@ pub const STUDY_FORMAT: &str = "panel-flutter study";
 /// Bumped when the files change shape; parts of another version do not merge.
 pub const FORMAT_VERSION: u32 = 1;
 
-/// This program's version, as parts record it.
+/// Changed whenever a change of the program changes what a study computes: an outcome, a
+/// number it reports, or a count (2026-12-22: lambda_max's trials stop once they have failed,
+/// so a failed trial's force evaluations and peak voltage cover the closed loop up to there).
+/// Parts computed before and after do not merge, and a shard does not resume across it.
+pub const RESULTS_REVISION: &str = "2026-12-22";
+
+/// This program's version and its results' revision, as parts record it.
 pub fn program_version() -> String {
-    format!("panel-flutter {}", env!("CARGO_PKG_VERSION"))
+    format!(
+        "panel-flutter {} (results {RESULTS_REVISION})",
+        env!("CARGO_PKG_VERSION")
+    )
 }
 
 /// Grid points a lambda_max shard runs between two checkpoints (at least two per thread). Each block also evaluates the
@@ -347,6 +356,13 @@ pub fn run_shard(
             return Err(PanelError::Study(format!(
                 "the existing file holds shard {}/{} of study {}, not shard {}/{} of study {hash}: remove it or write elsewhere",
                 old.shard.index, old.shard.count, old.spec_hash, shard.index, shard.count
+            )));
+        }
+        if old.program != program_version() {
+            return Err(PanelError::Study(format!(
+                "the existing file was computed by {}, not by this program ({}), whose numbers need not agree: remove it or write elsewhere",
+                old.program,
+                program_version()
             )));
         }
         if old.complete {
