@@ -461,7 +461,7 @@ impl EarlyOutcome {
             }
         }
         // The whole run counts as suppressed only when it has more than the check window of
-        // control after its switch-on; it ends at least half a step before `end`.
+        // control after its switch-on; it ends no more than half a step before `end`.
         let decided = self.may_decide
             && !self.failed_check
             && !self.undecidable
