@@ -1417,18 +1417,28 @@ mod tests {
     use super::*;
 
     /// lambda_max's trials stop a closed loop once it has failed the suppression check; every
-    /// switch-on must still get the outcome of its whole 40 tau. Lambdas in and between the
-    /// note basis's suppressible intervals (a hole at 1251.5, single points beyond), two
-    /// phases each.
+    /// switch-on must still get the outcome of its whole 40 tau. LQR at lambdas in and between
+    /// the note basis's suppressible intervals (a hole at 1251.5, single points beyond), and
+    /// FL, which settles more slowly (9 tau after switch-on at lambda 240, 10 at 480: a check
+    /// that started 20 tau early would fail them), two phases each.
     #[test]
     fn trials_that_stop_at_their_failure_keep_the_outcome_of_the_whole_run() {
+        use crate::case::ControllerKind::{Fl, Lqr};
         let case = Case::paper_note_basis();
         let built = BuiltCase::build(&case).unwrap();
-        let spec = case
-            .run_spec()
-            .with_controller(crate::case::ControllerKind::Lqr);
         let (mut suppressed, mut failed) = (0, 0);
-        for lambda in [600.0, 1251.5, 1260.0, 1450.0, 1500.0] {
+        let trials = [
+            (Lqr, 600.0),
+            (Lqr, 1251.5),
+            (Lqr, 1260.0),
+            (Lqr, 1450.0),
+            (Lqr, 1500.0),
+            (Fl, 240.0),
+            (Fl, 480.0),
+            (Fl, 500.0),
+        ];
+        for (controller, lambda) in trials {
+            let spec = case.run_spec().with_controller(controller);
             let full = note_experiment(&built, &spec, lambda, 2, NoteDetail::Full).unwrap();
             let outcome = note_experiment(&built, &spec, lambda, 2, NoteDetail::Outcome).unwrap();
             for (f, o) in full.trials.iter().zip(&outcome.trials) {
