@@ -452,21 +452,12 @@ impl FeedbackLinearisation {
         let Some(work) = self.work.as_mut() else {
             return &self.out;
         };
-        match force {
-            Some(f) if f.len() == n && self.f.len() == n => self.f.copy_from_slice(f),
-            _ => modal.cubic.force(eta, &mut self.f, work),
-        }
-        // u_i = f_i - thermal_i - a_i eta'_i - b_i eta_i + sum_j (K_ij eta_j + D_ij eta'_j),
-        // each sum in j's order. Column by column (K and D are column-major) the n sums
-        // advance side by side: the same operations in the same order as row by row, where
-        // each row's sum was one chain of dependent additions.
-        let u = self.u.as_mut_slice();
         // Designed on this model, every length is n: the law is only ever evaluated on the
         // model it was designed on. Were it not, it commands nothing rather than a stale
         // voltage.
         let square = (n, n);
         let designed_for_n = n > 0
-            && u.len() == n
+            && self.u.len() == n
             && self.f.len() == n
             && self.thermal.len() == n
             && self.a_m.len() == n
@@ -483,6 +474,15 @@ impl FeedbackLinearisation {
             self.out.fill(0.0);
             return &self.out;
         }
+        match force {
+            Some(f) if f.len() == n => self.f.copy_from_slice(f),
+            _ => modal.cubic.force(eta, &mut self.f, work),
+        }
+        // u_i = f_i - thermal_i - a_i eta'_i - b_i eta_i + sum_j (K_ij eta_j + D_ij eta'_j),
+        // each sum in j's order. Column by column (K and D are column-major) the n sums
+        // advance side by side: the same operations in the same order as row by row, where
+        // each row's sum was one chain of dependent additions.
+        let u = self.u.as_mut_slice();
         for i in 0..n {
             u[i] = self.f[i] - self.thermal[i] - self.a_m[i] * eta_dot[i] - self.b_m[i] * eta[i];
         }
@@ -523,9 +523,7 @@ impl Controller for FeedbackLinearisation {
 
     fn voltages(&mut self, modal: &ModalModel, eta: &[f64], eta_dot: &[f64], out: &mut [f64]) {
         let v = self.commands(modal, eta, eta_dot);
-        for (o, v) in out.iter_mut().zip(v.iter()) {
-            *o = *v;
-        }
+        out.iter_mut().zip(v.iter()).for_each(|(o, v)| *o = *v);
     }
 
     fn voltages_with_force(
@@ -537,9 +535,7 @@ impl Controller for FeedbackLinearisation {
         out: &mut [f64],
     ) {
         let v = self.commands_with_force(modal, eta, eta_dot, Some(force));
-        for (o, v) in out.iter_mut().zip(v.iter()) {
-            *o = *v;
-        }
+        out.iter_mut().zip(v.iter()).for_each(|(o, v)| *o = *v);
     }
 
     fn boxed_clone(&self) -> Box<dyn Controller> {

@@ -380,12 +380,7 @@ pub fn run_with(
         let remaining = ((end - sim.tau()) / sim.dt()).round().max(0.0) as u64;
         stats.count += remaining;
     }
-    let (mut taus, mut ws, mut rates) = (Vec::new(), Vec::new(), Vec::new());
-    for (t, w, r) in trace {
-        taus.push(t);
-        ws.push(w);
-        rates.push(r);
-    }
+    let (taus, ws, rates) = trace_columns(trace.iter());
     let mut summary = summarise(
         &Trace {
             start_tau,
@@ -444,14 +439,11 @@ impl EarlyOutcome {
         trace: &std::collections::VecDeque<(f64, f64, f64)>,
     ) -> Option<EarlyStop> {
         let (tau, dt) = (sim.tau(), sim.dt());
-        let w_over_h = sim.w_over_h().abs();
         // Only with the controller on: a step size that changed at a switch-on inside the
         // window would make `check_from + dt` the wrong margin.
-        if !self.failed_check
-            && sim.controller_on()
-            && tau >= self.check_from + dt
-            && w_over_h >= SUPPRESSION_THRESHOLD_W_OVER_H
-        {
+        let in_window = !self.failed_check && sim.controller_on() && tau >= self.check_from + dt;
+        let w_over_h = if in_window { sim.w_over_h().abs() } else { 0.0 };
+        if in_window && w_over_h >= SUPPRESSION_THRESHOLD_W_OVER_H {
             self.failed_check = true;
             if self.stop_when_failed {
                 return Some(EarlyStop::NotSuppressed(format!(
@@ -497,13 +489,21 @@ fn passes_check_so_far(
     if to < from {
         return true;
     }
+    let (taus, ws, rates) = trace_columns(trace.iter().filter(|s| s.0 >= from));
+    window_peak(&taus, &ws, &rates, from, to) < SUPPRESSION_THRESHOLD_W_OVER_H
+}
+
+/// The (tau, w/h, its rate) samples of a run's trace as three columns, for `window_peak`.
+fn trace_columns<'a>(
+    samples: impl Iterator<Item = &'a (f64, f64, f64)>,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let (mut taus, mut ws, mut rates) = (Vec::new(), Vec::new(), Vec::new());
-    for &(t, w, r) in trace.iter().filter(|s| s.0 >= from) {
+    for &(t, w, r) in samples {
         taus.push(t);
         ws.push(w);
         rates.push(r);
     }
-    window_peak(&taus, &ws, &rates, from, to) < SUPPRESSION_THRESHOLD_W_OVER_H
+    (taus, ws, rates)
 }
 
 /// What the summary needs from the whole run, gathered step by step.
