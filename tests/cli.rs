@@ -575,6 +575,55 @@ fn the_adaptive_integrator_is_chosen_by_set_or_case_file() {
     }
 }
 
+/// RK4's closed loop steps at the open loop's step in the default basis (its least-damped
+/// root, near 160 omega0 under LQR, would ask for 2.6 times finer); the rule before
+/// 2026-12-24 comes back through --set or a case file, and Newmark keeps it by default.
+#[test]
+fn the_closed_loops_step_rule_is_chosen_by_set_or_case_file() {
+    let base = ["--set", "aero.lambda=700"];
+    let dt = |extra: &[&str]| {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        simulate(&args)["dt_tau"].as_f64().unwrap()
+    };
+    let open = dt(&[]);
+    let closed = dt(&["--controller", "lqr"]);
+    assert_eq!(closed, open, "RK4's closed loop at the open loop's step");
+    let (_, toml, _) = panel(&[
+        "case",
+        "--set",
+        "simulation.closed_loop_step=\"least-damped-root\"",
+    ]);
+    assert!(
+        toml.contains("closed_loop_step = \"least-damped-root\""),
+        "{toml}"
+    );
+    let path = scratch("least-damped.toml");
+    std::fs::write(&path, &toml).unwrap();
+    for extra in [
+        vec!["--set", "simulation.closed_loop_step=least-damped-root"],
+        vec!["--case", path.to_str().unwrap()],
+    ] {
+        let mut args = vec!["--controller", "lqr"];
+        args.extend_from_slice(&extra);
+        let finer = dt(&args);
+        assert!(finer < closed / 2.0, "{extra:?}: {finer} against {closed}");
+    }
+    let newmark = [
+        "--controller",
+        "lqr",
+        "--set",
+        "simulation.integrator=newmark",
+    ];
+    let newmark_default = dt(&newmark);
+    let mut named = newmark.to_vec();
+    named.extend_from_slice(&["--set", "simulation.closed_loop_step=least-damped-root"]);
+    assert_eq!(newmark_default, dt(&named), "Newmark's own rule");
+    let mut coarser = newmark.to_vec();
+    coarser.extend_from_slice(&["--set", "simulation.closed_loop_step=fastest-root"]);
+    assert!(dt(&coarser) > 2.0 * newmark_default, "{newmark_default}");
+}
+
 #[test]
 fn a_digital_controller_is_set_by_flag_set_or_case_file_and_warns_when_slow() {
     let (_, toml, _) = panel(&["case", "--set", "control.sample_rate_hz=20000"]);
@@ -724,7 +773,7 @@ fn compare_reports_every_controller_over_switch_on_phases() {
 
 #[test]
 fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
-    let bad: [(&[&str], &[&str]); 27] = [
+    let bad: [(&[&str], &[&str]); 28] = [
         (
             &["analyze", "--set", "aero.lamda=900"],
             &["aero.lamda", "lambda"],
@@ -804,6 +853,19 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
         (
             &["simulate", "--set", "simulation.integrator=\"euler\""],
             &["integrator", "euler", "adaptive"],
+        ),
+        (
+            &[
+                "simulate",
+                "--set",
+                "simulation.closed_loop_step=\"coarse\"",
+            ],
+            &[
+                "closed_loop_step",
+                "coarse",
+                "fastest-root",
+                "least-damped-root",
+            ],
         ),
         (
             &["simulate", "--set", "simulation.rtol=0"],

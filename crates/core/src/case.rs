@@ -355,6 +355,34 @@ pub enum IntegratorKind {
     Adaptive,
 }
 
+/// What the linearised closed loop asks of the default step while a controller is on
+/// (`simulation.closed_loop_step`; the fixed-step integrators, when `dt_tau` is 0; the
+/// adaptive integrator's output grid ignores it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClosedLoopStep {
+    /// The integrator's own rule: fastest-root for RK4, least-damped-root for Newmark.
+    #[default]
+    Integrator,
+    /// At least 8 steps a period of its fastest root (RK4's stability) and nothing more:
+    /// RK4's rule since 2026-12-24. The open loop's rule still applies.
+    FastestRoot,
+    /// Also 40 (RK4) or 80 (Newmark) steps a period of its least-damped root: Newmark's
+    /// rule, and RK4's before 2026-12-24, with which the guide's older tables were made.
+    LeastDampedRoot,
+}
+
+impl ClosedLoopStep {
+    /// The rule `integrator` follows under this setting: never `Integrator`.
+    pub fn resolved(self, integrator: IntegratorKind) -> ClosedLoopStep {
+        match (self, integrator) {
+            (ClosedLoopStep::Integrator, IntegratorKind::Rk4) => ClosedLoopStep::FastestRoot,
+            (ClosedLoopStep::Integrator, _) => ClosedLoopStep::LeastDampedRoot,
+            (rule, _) => rule,
+        }
+    }
+}
+
 /// Default relative tolerance of the adaptive integrator.
 pub const DEFAULT_RTOL: f64 = 1e-5;
 
@@ -386,6 +414,10 @@ pub struct SimulationSettings {
     /// absolute tolerance is `rtol * ADAPTIVE_ATOL_PER_RTOL`.
     #[serde(default = "default_rtol")]
     pub rtol: f64,
+    /// The closed loop's part in the default step: "integrator" (its own rule),
+    /// "fastest-root" or "least-damped-root".
+    #[serde(default)]
+    pub closed_loop_step: ClosedLoopStep,
     /// Initial deflection at the observation point, w/h, put into the first mode.
     pub initial_w_over_h: f64,
     /// A run whose |w|/h at the observation point exceeds this is stopped as diverged.
@@ -1003,6 +1035,7 @@ impl Case {
                 integrator: IntegratorKind::Rk4,
                 dt_tau: 0.0,
                 rtol: DEFAULT_RTOL,
+                closed_loop_step: ClosedLoopStep::Integrator,
                 initial_w_over_h: 0.01,
                 divergence_w_over_h: 20.0,
                 seed: 0,

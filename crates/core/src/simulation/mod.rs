@@ -19,7 +19,7 @@ mod rk4_fixed;
 
 use nalgebra::DMatrix;
 
-use crate::case::{IntegratorKind, ObserverKind};
+use crate::case::{ClosedLoopStep, IntegratorKind, ObserverKind};
 use crate::control::Controller;
 use crate::dopri::{AdaptiveStats, Dopri};
 use crate::error::{PanelError, Result};
@@ -122,6 +122,7 @@ pub struct Simulation {
     /// use follows the loop, so the open-loop phase before a switch-on is not integrated at
     /// the step the faster closed-loop poles need.
     derived_steps: [f64; 2],
+    closed_loop_step: ClosedLoopStep,
     divergence_w_over_h: f64,
 }
 
@@ -141,6 +142,8 @@ pub struct SimulationOptions {
     pub sample_rate_hz: f64,
     /// Relative tolerance of the adaptive integrator.
     pub rtol: f64,
+    /// The closed loop's part in the default step.
+    pub closed_loop_step: ClosedLoopStep,
     /// The controller's model against the true one.
     pub design_error: crate::case::DesignError,
     /// Where the controller's state comes from; an observer needs `sample_rate_hz` > 0.
@@ -169,6 +172,7 @@ impl SimulationOptions {
             v_max: control.v_max,
             sample_rate_hz: control.sample_rate_hz,
             rtol: simulation.rtol,
+            closed_loop_step: simulation.closed_loop_step,
             design_error: control.design_error,
             observer: control.observer,
             process_noise: control.process_noise,
@@ -178,15 +182,21 @@ impl SimulationOptions {
 }
 
 /// The step rule applied to one linear state matrix: `per_period` steps per period of the
-/// least-damped root and `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one.
+/// least-damped root (None: no such bound) and `per_shortest_period` per period of the
+/// fastest one.
 fn step_for_matrix(
     a: &DMatrix<f64>,
-    per_period: f64,
+    per_period: Option<f64>,
     per_shortest_period: Option<f64>,
     fallback_omega: f64,
 ) -> Result<f64> {
     let eig = crate::flutter::eigenvalues(a, "time step")?;
     let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let shortest = per_shortest_period.map(|k| two_pi / rho / k);
+    let Some(per_period) = per_period else {
+        return Ok(shortest.unwrap_or(f64::INFINITY));
+    };
     let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
     let reference = eig
         .iter()
@@ -198,10 +208,9 @@ fn step_for_matrix(
     } else {
         fallback_omega
     };
-    let two_pi = 2.0 * std::f64::consts::PI;
     let step = two_pi / reference / per_period;
-    Ok(match per_shortest_period {
-        Some(k) => step.min(two_pi / rho / k),
+    Ok(match shortest {
+        Some(bound) => step.min(bound),
         None => step,
     })
 }
@@ -209,8 +218,9 @@ fn step_for_matrix(
 /// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
 /// `STEPS_PER_REFERENCE_PERIOD_RK4` per period of the least-damped root, and at least
 /// `STEPS_PER_SHORTEST_PERIOD` per period of the fastest one, for the open loop and, when
-/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins). For
-/// the adaptive integrator it is the output interval,
+/// `closed_loop` is given, for that closed-loop state matrix too (the smaller step wins;
+/// `closed_loop_step` says whether the closed loop's least-damped root counts). For the
+/// adaptive integrator it is the output interval,
 /// `OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE` per period of the least-damped root.
 pub fn default_time_step(
     modal: &ModalModel,
@@ -218,8 +228,10 @@ pub fn default_time_step(
     lambda: f64,
     t0: f64,
     closed_loop: Option<&DMatrix<f64>>,
+    closed_loop_step: ClosedLoopStep,
 ) -> Result<f64> {
-    let [open, closed] = default_time_steps(modal, integrator, lambda, t0, closed_loop)?;
+    let [open, closed] =
+        default_time_steps(modal, integrator, lambda, t0, closed_loop, closed_loop_step)?;
     Ok(open.min(closed))
 }
 
@@ -231,6 +243,7 @@ fn default_time_steps(
     lambda: f64,
     t0: f64,
     closed_loop: Option<&DMatrix<f64>>,
+    closed_loop_step: ClosedLoopStep,
 ) -> Result<[f64; 2]> {
     let (per_period, shortest) = match integrator {
         IntegratorKind::Newmark => (STEPS_PER_REFERENCE_PERIOD, Some(STEPS_PER_SHORTEST_PERIOD)),
@@ -240,17 +253,26 @@ fn default_time_steps(
         ),
         IntegratorKind::Adaptive => (OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE, None),
     };
+    // Under LQR the closed loop's least-damped root is often a fast mode the controller
+    // leaves (about 160 omega0 in the default basis), whose decay needs no 40 steps a
+    // period; the open loop's rule, which still applies, resolves the motion saturation
+    // leaves. The default basis's LQR transient at the open loop's step stays within 0.4 %
+    // of a 4 times finer step's (the physics test), closer than the open loop at that step.
+    let closed_per_period = match (integrator, closed_loop_step.resolved(integrator)) {
+        (IntegratorKind::Adaptive, _) | (_, ClosedLoopStep::LeastDampedRoot) => Some(per_period),
+        (_, ClosedLoopStep::FastestRoot | ClosedLoopStep::Integrator) => None,
+    };
     let fallback = modal.omega2[0].sqrt();
     let open = step_for_matrix(
         &modal.state_matrix(lambda, t0),
-        per_period,
+        Some(per_period),
         shortest,
         fallback,
     )?;
     Ok(match closed_loop {
         Some(a) => [
             open,
-            open.min(step_for_matrix(a, per_period, shortest, fallback)?),
+            open.min(step_for_matrix(a, closed_per_period, shortest, fallback)?),
         ],
         None => [open; 2],
     })
@@ -399,6 +421,7 @@ impl Simulation {
             dt: options.dt_tau,
             dt_auto: options.dt_tau <= 0.0,
             derived_steps: [options.dt_tau; 2],
+            closed_loop_step: options.closed_loop_step,
             divergence_w_over_h: options.divergence_w_over_h,
         };
         sim.design_observer()?;
@@ -461,8 +484,14 @@ impl Simulation {
         let closed = self.closed_loop_matrix();
         let plant = &self.eqs.plant;
         let kind = self.method.kind();
-        let mut steps =
-            default_time_steps(&plant.modal, kind, plant.lambda, plant.t0, closed.as_ref())?;
+        let mut steps = default_time_steps(
+            &plant.modal,
+            kind,
+            plant.lambda,
+            plant.t0,
+            closed.as_ref(),
+            self.closed_loop_step,
+        )?;
         if let ControlTiming::Sampled { period_tau } = self.eqs.control.timing {
             for dt in &mut steps {
                 *dt = period_tau / (period_tau / *dt).ceil().max(1.0);

@@ -794,3 +794,65 @@ mod design_basis {
         );
     }
 }
+
+#[test]
+fn rk4s_closed_loop_keeps_the_open_loops_step_and_its_answer() {
+    // In the default basis (12 coalescence modes) LQR leaves its least-damped closed-loop root
+    // near 160 omega0, where 40 steps a period would ask for about 0.001 tau. RK4 takes only
+    // the closed loop's fastest-root bound, so it keeps the open loop's step at lambda 700.
+    // The answer at that step is checked against the same loop at a quarter of it: LQR
+    // switched on at w/h = 1 (saturated at first), w/h and the voltage over 12 tau. Under
+    // the old rule (40 steps a period of the closed loop too) the first assertion fails.
+    let overrides = [
+        "control.controller=\"lqr\"",
+        "aero.lambda=700",
+        "simulation.initial_w_over_h=1.0",
+    ];
+    let c = case(Case::paper(), &overrides);
+    let b = BuiltCase::build(&c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
+    let open_step = sim.dt();
+    sim.switch_controller(true);
+    assert_eq!(sim.dt(), open_step, "the closed loop's step");
+    // Whole steps, so that both runs are read at the same instants (every 100 coarse steps).
+    let trace = |sim: &mut panel_flutter_core::simulation::Simulation, steps_per_sample: usize| {
+        let mut out = Vec::new();
+        while sim.tau() < 12.0 {
+            for _ in 0..steps_per_sample {
+                sim.step().unwrap();
+            }
+            out.push((sim.tau(), sim.w_over_h(), sim.voltage()));
+        }
+        out
+    };
+    let coarse = trace(&mut sim, 100);
+    let fine_case = case(
+        Case::paper(),
+        &[
+            overrides[0],
+            overrides[1],
+            overrides[2],
+            &format!("simulation.dt_tau={}", open_step / 4.0),
+        ],
+    );
+    let mut fine = simulation_for(&b, &fine_case.run_spec()).unwrap();
+    fine.switch_controller(true);
+    let fine = trace(&mut fine, 400);
+    assert_eq!(coarse.len(), fine.len());
+    let mut largest = [0.0f64; 3];
+    for (a, b) in coarse.iter().zip(&fine) {
+        largest[0] = largest[0].max((a.0 - b.0).abs());
+        largest[1] = largest[1].max((a.1 - b.1).abs());
+        largest[2] = largest[2].max((a.2 - b.2).abs());
+    }
+    let [t_err, w_err, v_err] = largest;
+    assert!(t_err < 1e-9, "the two runs read at {t_err} tau apart");
+    // Measured: 0.0042 (0.4 % of the switch-on amplitude; 0.0003 at the old rule's 0.00098
+    // tau) and 2.4 V. The open loop over the
+    // same 12 tau at the same step is further from its own fine run: 0.026 of its 2.1.
+    assert!(w_err < 0.01, "w/h {w_err} from the fine step's");
+    assert!(
+        v_err < 0.02 * c.v_max(),
+        "voltage {v_err} V from the fine step's"
+    );
+}
