@@ -651,7 +651,8 @@ impl Simulation {
     }
 
     /// Installs a controller (designed at the current lambda and T0); it acts once switched
-    /// on. While it is on, the default step also resolves the closed-loop poles.
+    /// on. While it is on, the default step also follows the closed-loop poles
+    /// (`simulation.closed_loop_step`).
     pub fn set_controller(&mut self, controller: Option<Box<dyn Controller>>) -> Result<()> {
         self.eqs.control.controller = controller;
         self.retune_controller()

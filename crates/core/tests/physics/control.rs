@@ -848,11 +848,28 @@ fn rk4s_closed_loop_keeps_the_open_loops_step_and_its_answer() {
     let [t_err, w_err, v_err] = largest;
     assert!(t_err < 1e-9, "the two runs read at {t_err} tau apart");
     // Measured: 0.0042 (0.4 % of the switch-on amplitude; 0.0003 at the old rule's 0.00098
-    // tau) and 2.4 V. The open loop over the
-    // same 12 tau at the same step is further from its own fine run: 0.026 of its 2.1.
+    // tau) and 2.4 V. The open loop at the same step drifts further from its own fine run
+    // over the same 12 tau (0.026 of its 2.1, mostly phase).
     assert!(w_err < 0.01, "w/h {w_err} from the fine step's");
     assert!(
         v_err < 0.02 * c.v_max(),
         "voltage {v_err} V from the fine step's"
     );
+    // The closed loop's fastest root still bounds the step: a gain made cheap in voltage
+    // (control.r 1e4 times smaller) puts that root past what the open loop's step allows.
+    let hot = case(
+        Case::paper(),
+        &[overrides[0], overrides[1], "control.r=3e-6"],
+    );
+    let mut hot = simulation_for(&b, &hot.run_spec()).unwrap();
+    hot.switch_controller(true);
+    let a = hot.closed_loop_matrix().unwrap();
+    let rho = panel_flutter_core::flutter::eigenvalues(&a, "test")
+        .unwrap()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    let bound = 2.0 * PI / rho / 8.0;
+    assert!(bound < open_step, "the bound {bound} does not bind");
+    assert!(rel(hot.dt(), bound) < 1e-12, "{} against {bound}", hot.dt());
 }
