@@ -622,6 +622,22 @@ fn the_closed_loops_step_rule_is_chosen_by_set_or_case_file() {
     let mut coarser = newmark.to_vec();
     coarser.extend_from_slice(&["--set", "simulation.closed_loop_step=fastest-root"]);
     assert!(dt(&coarser) > 2.0 * newmark_default, "{newmark_default}");
+    // The adaptive integrator's output grid takes the closed loop's least-damped root under
+    // every setting.
+    let adaptive = [
+        "--controller",
+        "lqr",
+        "--set",
+        "simulation.integrator=adaptive",
+    ];
+    let grid = dt(&adaptive);
+    for rule in ["fastest-root", "least-damped-root"] {
+        let setting = format!("simulation.closed_loop_step={rule}");
+        let mut named = adaptive.to_vec();
+        named.extend_from_slice(&["--set", &setting]);
+        assert_eq!(dt(&named), grid, "{rule}");
+    }
+    assert!(grid < closed / 2.0, "the adaptive output grid {grid}");
 }
 
 #[test]
@@ -1648,6 +1664,27 @@ fn study_shards_merge_into_the_unsharded_run() {
         &path("mixed.json"),
     ]);
     assert!(!ok && err.contains("panel-flutter 0.0.9"), "{err}");
+    // A whole study this program computed is complete; one of another program is not, nor
+    // one that did not record its program (written before 2026-12-24).
+    let again = run(&argv(&with(&["--out", &path("map.json")])));
+    assert!(again.contains("already complete"), "{again}");
+    let mut older: serde_json::Value = serde_json::from_str(&read("map.json")).unwrap();
+    older["program"] = "panel-flutter 0.0.9".into();
+    std::fs::write(file("older-whole.json"), older.to_string()).unwrap();
+    assert_fails_naming(
+        &argv(&with(&["--out", &path("older-whole.json")])),
+        &[
+            "older-whole.json",
+            "computed by panel-flutter 0.0.9",
+            "not by this program",
+        ],
+    );
+    older.as_object_mut().unwrap().remove("program");
+    std::fs::write(file("unrecorded.json"), older.to_string()).unwrap();
+    assert_fails_naming(
+        &argv(&with(&["--out", &path("unrecorded.json")])),
+        &["unrecorded.json", "an earlier program", "--force"],
+    );
     assert_fails_naming(
         &argv(&with(&["--phases", "2", "--out", &path("x.json")])),
         &["--phases", "not a setting of the explorer views"],

@@ -315,11 +315,21 @@ fn run(args: StudyRunArgs) -> Result<()> {
     let Some(shard) = shard else {
         if out.exists() && !args.force {
             match read_study_file(out) {
-                Ok(old) if old.spec == spec => {
+                Ok(old) if old.is_current(&spec) => {
                     bar.finish_and_clear();
                     eprintln!("{}: already complete (study {hash}); nothing to do", out.display());
                     return Ok(());
                 }
+                Ok(old) if old.spec == spec => bail!(
+                    "{}: holds this study as computed by {}, not by this program ({}), whose numbers need not agree; remove it, write elsewhere, or give --force",
+                    out.display(),
+                    if old.program.is_empty() {
+                        "an earlier program (before 2026-12-24, which did not record itself)"
+                    } else {
+                        &old.program
+                    },
+                    st::program_version()
+                ),
                 Ok(old) => bail!(
                     "{}: holds study {}, not this one ({hash}); remove it, write elsewhere, or give --force",
                     out.display(),

@@ -215,18 +215,29 @@ pub struct StudyFile {
     pub version: u32,
     pub spec_hash: String,
     pub spec: StudySpec,
+    /// The program and results revision that computed it ([`program_version`]; empty in
+    /// files written before 2026-12-24, which did not record it).
+    #[serde(default)]
+    pub program: String,
     pub outcome: StudyOutcome,
 }
 
 impl StudyFile {
-    fn new(spec: &StudySpec, outcome: StudyOutcome) -> StudyFile {
+    fn new(spec: &StudySpec, program: String, outcome: StudyOutcome) -> StudyFile {
         StudyFile {
             format: STUDY_FORMAT.into(),
             version: FORMAT_VERSION,
             spec_hash: spec.hash(),
             spec: spec.clone(),
+            program,
             outcome,
         }
+    }
+
+    /// Whether this file is `spec`'s study as this program computes it, so that running it
+    /// again would write the same file.
+    pub fn is_current(&self, spec: &StudySpec) -> bool {
+        self.spec == *spec && self.spec_hash == spec.hash() && self.program == program_version()
     }
 }
 
@@ -325,7 +336,7 @@ pub fn run_unsharded(spec: &StudySpec, control: &StudyControl) -> Result<StudyFi
             )?)
         }
     };
-    Ok(StudyFile::new(spec, outcome))
+    Ok(StudyFile::new(spec, program_version(), outcome))
 }
 
 /// The closed-loop basis warning that `lambda-max` adds to its answer.
@@ -353,17 +364,19 @@ pub fn run_shard(
     let case = &spec.case;
     let hash = spec.hash();
     if let Some(old) = &resume {
-        if old.spec_hash != hash || old.spec != *spec || old.shard != shard {
-            return Err(PanelError::Study(format!(
-                "the existing file holds shard {}/{} of study {}, not shard {}/{} of study {hash}: remove it or write elsewhere",
-                old.shard.index, old.shard.count, old.spec_hash, shard.index, shard.count
-            )));
-        }
+        // The program first: another revision may read the same spec with other defaults,
+        // so that its hash no longer matches.
         if old.program != program_version() {
             return Err(PanelError::Study(format!(
                 "the existing file was computed by {}, not by this program ({}), whose numbers need not agree: remove it or write elsewhere",
                 old.program,
                 program_version()
+            )));
+        }
+        if old.spec_hash != hash || old.spec != *spec || old.shard != shard {
+            return Err(PanelError::Study(format!(
+                "the existing file holds shard {}/{} of study {}, not shard {}/{} of study {hash}: remove it or write elsewhere",
+                old.shard.index, old.shard.count, old.spec_hash, shard.index, shard.count
             )));
         }
         if old.complete {
@@ -515,16 +528,25 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
                 p.spec_hash, first.spec_hash
             )));
         }
-        if p.spec.hash() != p.spec_hash {
-            return Err(PanelError::Study(format!(
-                "{name}: its spec does not match its hash {} (edited by hand?)",
-                p.spec_hash
-            )));
-        }
         if p.program != first.program {
             return Err(PanelError::Study(format!(
                 "{name} was computed by {} but {first_name} by {}: parts of different programs do not merge",
                 p.program, first.program
+            )));
+        }
+        if p.spec.hash() != p.spec_hash {
+            let why = if p.program == program_version() {
+                "edited by hand?".to_string()
+            } else {
+                format!(
+                    "it was computed by {}, which reads its spec with other settings than this program ({}): merge it with that program",
+                    p.program,
+                    program_version()
+                )
+            };
+            return Err(PanelError::Study(format!(
+                "{name}: its spec does not match its hash {} ({why})",
+                p.spec_hash
             )));
         }
         if p.shard.count != first.shard.count {
@@ -627,7 +649,7 @@ pub fn merge(parts: &[(String, StudyPart)]) -> Result<StudyFile> {
             StudyOutcome::Convergence(convergence_table(case, *selection, &scan.options(), rows))
         }
     };
-    Ok(StudyFile::new(spec, outcome))
+    Ok(StudyFile::new(spec, first.program.clone(), outcome))
 }
 
 fn wrong_kind(name: &str) -> PanelError {
