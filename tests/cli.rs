@@ -576,8 +576,9 @@ fn the_adaptive_integrator_is_chosen_by_set_or_case_file() {
 }
 
 /// RK4's closed loop steps at the open loop's step in the default basis (its least-damped
-/// root, near 160 omega0 under LQR, would ask for 2.6 times finer); the rule before
-/// 2026-12-24 comes back through --set or a case file, and Newmark keeps it by default.
+/// root, near 160 omega0 under LQR, decays fast, and resolving it would take a 2.6 times
+/// finer step); the rule before 2026-12-24 comes back through --set or a case file, and
+/// Newmark keeps it by default.
 #[test]
 fn the_closed_loops_step_rule_is_chosen_by_set_or_case_file() {
     let base = ["--set", "aero.lambda=700"];
@@ -589,6 +590,13 @@ fn the_closed_loops_step_rule_is_chosen_by_set_or_case_file() {
     let open = dt(&[]);
     let closed = dt(&["--controller", "lqr"]);
     assert_eq!(closed, open, "RK4's closed loop at the open loop's step");
+    let named = [
+        "--controller",
+        "lqr",
+        "--set",
+        "simulation.closed_loop_step=least-damped-if-slow",
+    ];
+    assert_eq!(dt(&named), closed, "RK4's own rule named");
     let (_, toml, _) = panel(&[
         "case",
         "--set",

@@ -357,17 +357,22 @@ pub enum IntegratorKind {
 
 /// What the linearised closed loop asks of the default step while a controller is on
 /// (`simulation.closed_loop_step`; the fixed-step integrators, when `dt_tau` is 0; the
-/// adaptive integrator's output grid ignores it).
+/// adaptive integrator's output grid ignores it). The open loop's rule always applies, and
+/// so does the closed loop's fastest root (8 steps a period, RK4's stability).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ClosedLoopStep {
-    /// The integrator's own rule: fastest-root for RK4, least-damped-root for Newmark.
+    /// The integrator's own rule: least-damped-if-slow for RK4, least-damped-root for
+    /// Newmark.
     #[default]
     Integrator,
-    /// At least 8 steps a period of its fastest root (RK4's stability) and nothing more:
-    /// RK4's rule since 2026-12-24. The open loop's rule still applies.
+    /// 40 (RK4) or 80 (Newmark) steps a period of the closed loop's least-damped root, unless
+    /// the integrator at the coarser step already decays that root at a rate within 10 % of
+    /// its own: RK4's rule since 2026-12-24.
+    LeastDampedIfSlow,
+    /// The fastest root's bound alone.
     FastestRoot,
-    /// Also 40 (RK4) or 80 (Newmark) steps a period of its least-damped root: Newmark's
+    /// Always 40 (RK4) or 80 (Newmark) steps a period of the least-damped root: Newmark's
     /// rule, and RK4's before 2026-12-24, with which the guide's older tables were made.
     LeastDampedRoot,
 }
@@ -376,7 +381,7 @@ impl ClosedLoopStep {
     /// The rule `integrator` follows under this setting: never `Integrator`.
     pub fn resolved(self, integrator: IntegratorKind) -> ClosedLoopStep {
         match (self, integrator) {
-            (ClosedLoopStep::Integrator, IntegratorKind::Rk4) => ClosedLoopStep::FastestRoot,
+            (ClosedLoopStep::Integrator, IntegratorKind::Rk4) => ClosedLoopStep::LeastDampedIfSlow,
             (ClosedLoopStep::Integrator, _) => ClosedLoopStep::LeastDampedRoot,
             (rule, _) => rule,
         }
@@ -415,7 +420,7 @@ pub struct SimulationSettings {
     #[serde(default = "default_rtol")]
     pub rtol: f64,
     /// The closed loop's part in the default step: "integrator" (its own rule),
-    /// "fastest-root" or "least-damped-root".
+    /// "least-damped-if-slow", "fastest-root" or "least-damped-root".
     #[serde(default)]
     pub closed_loop_step: ClosedLoopStep,
     /// Initial deflection at the observation point, w/h, put into the first mode.

@@ -17,7 +17,7 @@ mod rk4;
 #[cfg(target_arch = "x86_64")]
 mod rk4_fixed;
 
-use nalgebra::DMatrix;
+use nalgebra::{Complex, DMatrix};
 
 use crate::case::{ClosedLoopStep, IntegratorKind, ObserverKind};
 use crate::control::Controller;
@@ -181,38 +181,76 @@ impl SimulationOptions {
     }
 }
 
-/// The step rule applied to one linear state matrix: `per_period` steps per period of the
-/// least-damped root (None: no such bound) and `per_shortest_period` per period of the
-/// fastest one.
-fn step_for_matrix(
-    a: &DMatrix<f64>,
-    per_period: Option<f64>,
-    per_shortest_period: Option<f64>,
-    fallback_omega: f64,
-) -> Result<f64> {
-    let eig = crate::flutter::eigenvalues(a, "time step")?;
-    let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
-    let two_pi = 2.0 * std::f64::consts::PI;
-    let shortest = per_shortest_period.map(|k| two_pi / rho / k);
-    let Some(per_period) = per_period else {
-        return Ok(shortest.unwrap_or(f64::INFINITY));
+/// The roots of one linear state matrix that the step rule reads (omega0 units).
+struct StepRoots {
+    /// The largest modulus: the fastest root.
+    rho: f64,
+    /// The least-damped root (of those with the largest real part, the fastest).
+    least_damped: Complex<f64>,
+    /// Its frequency, or `fallback_omega` where it does not oscillate.
+    reference: f64,
+}
+
+impl StepRoots {
+    fn of(a: &DMatrix<f64>, fallback_omega: f64) -> Result<StepRoots> {
+        let eig = crate::flutter::eigenvalues(a, "time step")?;
+        let rho = eig.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1e-6);
+        let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+        let least_damped = eig.iter().filter(|z| z.re >= top - 1e-6 * rho).fold(
+            Complex::new(top, 0.0),
+            |best, z| {
+                if z.im.abs() > best.im.abs() {
+                    *z
+                } else {
+                    best
+                }
+            },
+        );
+        let reference = if least_damped.im.abs() > 1e-3 * rho {
+            least_damped.im.abs()
+        } else {
+            fallback_omega
+        };
+        Ok(StepRoots {
+            rho,
+            least_damped,
+            reference,
+        })
+    }
+
+    /// `per_period` steps a period of the least-damped root.
+    fn resolving(&self, per_period: f64) -> f64 {
+        2.0 * std::f64::consts::PI / self.reference / per_period
+    }
+
+    /// `per_shortest_period` steps a period of the fastest root (None: no bound).
+    fn stable(&self, per_shortest_period: Option<f64>) -> f64 {
+        per_shortest_period.map_or(f64::INFINITY, |k| 2.0 * std::f64::consts::PI / self.rho / k)
+    }
+}
+
+/// How far the decay rate the integrator gives the closed loop's least-damped root may be
+/// from its own before the step must resolve that root (`least-damped-if-slow`).
+pub const CLOSED_LOOP_DECAY_TOLERANCE: f64 = 0.1;
+
+/// Whether `integrator` at step `h` (tau) decays the linear mode e^{z tau} (z in omega0
+/// units, Re z < 0) at a rate within `CLOSED_LOOP_DECAY_TOLERANCE` of its own: RK4's
+/// amplification is the fourth-order Taylor polynomial of e^{z h}, Newmark's (average
+/// acceleration, the trapezoidal rule on the first-order form) (1 + z h/2) / (1 - z h/2).
+fn decays_as_itself(integrator: IntegratorKind, z: Complex<f64>, h: f64) -> bool {
+    if !(z.re < 0.0 && h.is_finite() && h > 0.0) {
+        return false;
+    }
+    let zh = z * h;
+    let one = Complex::new(1.0, 0.0);
+    let amplification = match integrator {
+        IntegratorKind::Rk4 | IntegratorKind::Adaptive => {
+            one + zh * (one + zh / 2.0 * (one + zh / 3.0 * (one + zh / 4.0)))
+        }
+        IntegratorKind::Newmark => (one + zh / 2.0) / (one - zh / 2.0),
     };
-    let top = eig.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
-    let reference = eig
-        .iter()
-        .filter(|z| z.re >= top - 1e-6 * rho)
-        .map(|z| z.im.abs())
-        .fold(0.0, f64::max);
-    let reference = if reference > 1e-3 * rho {
-        reference
-    } else {
-        fallback_omega
-    };
-    let step = two_pi / reference / per_period;
-    Ok(match shortest {
-        Some(bound) => step.min(bound),
-        None => step,
-    })
+    let rate = amplification.norm().ln() / h;
+    (rate - z.re).abs() <= CLOSED_LOOP_DECAY_TOLERANCE * z.re.abs()
 }
 
 /// The default step at (lambda, T0): `STEPS_PER_REFERENCE_PERIOD` (Newmark) or
@@ -253,29 +291,33 @@ fn default_time_steps(
         ),
         IntegratorKind::Adaptive => (OUTPUTS_PER_REFERENCE_PERIOD_ADAPTIVE, None),
     };
-    // Under LQR the closed loop's least-damped root is often a fast mode the controller
-    // leaves (about 160 omega0 in the default basis), whose decay needs no 40 steps a
-    // period; the open loop's rule, which still applies, resolves the motion saturation
-    // leaves. The default basis's LQR transient at the open loop's step stays within 0.4 %
-    // of a 4 times finer step's (the physics test), closer than the open loop at that step.
-    let closed_per_period = match (integrator, closed_loop_step.resolved(integrator)) {
-        (IntegratorKind::Adaptive, _) | (_, ClosedLoopStep::LeastDampedRoot) => Some(per_period),
-        (_, ClosedLoopStep::FastestRoot | ClosedLoopStep::Integrator) => None,
-    };
     let fallback = modal.omega2[0].sqrt();
-    let open = step_for_matrix(
-        &modal.state_matrix(lambda, t0),
-        Some(per_period),
-        shortest,
-        fallback,
-    )?;
-    Ok(match closed_loop {
-        Some(a) => [
-            open,
-            open.min(step_for_matrix(a, closed_per_period, shortest, fallback)?),
-        ],
-        None => [open; 2],
-    })
+    let open_roots = StepRoots::of(&modal.state_matrix(lambda, t0), fallback)?;
+    let open = open_roots
+        .resolving(per_period)
+        .min(open_roots.stable(shortest));
+    let Some(a) = closed_loop else {
+        return Ok([open; 2]);
+    };
+    let roots = StepRoots::of(a, fallback)?;
+    let stable = open.min(roots.stable(shortest));
+    let resolved = stable.min(roots.resolving(per_period));
+    // Under LQR the closed loop's least-damped root is often a fast mode the controller
+    // leaves (about 160 omega0 in the default basis), which decays within a tau or two
+    // whether or not the step resolves it; a spilled-over mode on a larger plant instead
+    // sits near zero damping, and a step that does not resolve it damps it numerically.
+    let closed = match (integrator, closed_loop_step.resolved(integrator)) {
+        (IntegratorKind::Adaptive, _) | (_, ClosedLoopStep::LeastDampedRoot) => resolved,
+        (_, ClosedLoopStep::FastestRoot) => stable,
+        (_, ClosedLoopStep::LeastDampedIfSlow | ClosedLoopStep::Integrator) => {
+            if decays_as_itself(integrator, roots.least_damped, stable) {
+                stable
+            } else {
+                resolved
+            }
+        }
+    };
+    Ok([open, closed])
 }
 
 /// w/h at the observation point of a model's modal values.
@@ -1014,5 +1056,49 @@ impl Simulation {
             self.step()?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The decay check against RK4's decay rate computed from its stages on y' = z y.
+    #[test]
+    fn the_decay_check_reads_rk4s_own_damping_of_a_mode() {
+        let rk4_step = |z: Complex<f64>, h: f64| {
+            let f = |y: Complex<f64>| z * y;
+            let y = Complex::new(1.0, 0.0);
+            let k1 = f(y);
+            let k2 = f(y + k1 * (h / 2.0));
+            let k3 = f(y + k2 * (h / 2.0));
+            let k4 = f(y + k3 * h);
+            y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
+        };
+        // The default basis's least-damped LQR root at lambda 700 and its open-loop step.
+        let fast = Complex::new(-1.11, 161.0);
+        let h = 0.00269;
+        let rate = rk4_step(fast, h).norm().ln() / h;
+        // RK4 loses about (omega h)^6 / 144 a step on the imaginary axis: 0.017 a tau here.
+        assert!((rate - fast.re).abs() < 0.02, "{rate}");
+        assert!(decays_as_itself(IntegratorKind::Rk4, fast, h));
+        // The 12-mode design's spilled-over root on the 24-mode plant at lambda 480: RK4 at
+        // the same step damps it by 0.05 a tau, as much as its own 0.05.
+        let slow = Complex::new(-0.0475, 187.3);
+        let rate = rk4_step(slow, h).norm().ln() / h;
+        assert!((rate - slow.re).abs() > 0.5 * slow.re.abs(), "{rate}");
+        assert!(!decays_as_itself(IntegratorKind::Rk4, slow, h));
+        // Resolved at 40 steps a period it decays as itself.
+        let resolved = 2.0 * std::f64::consts::PI / slow.im / STEPS_PER_REFERENCE_PERIOD_RK4;
+        assert!(decays_as_itself(IntegratorKind::Rk4, slow, resolved));
+        // A growing root is always resolved.
+        assert!(!decays_as_itself(
+            IntegratorKind::Rk4,
+            Complex::new(0.01, 187.0),
+            1e-6
+        ));
+        // Newmark (the trapezoidal rule) keeps |R| = 1 on the imaginary axis: it does not damp
+        // the slow root, and its check reads that.
+        assert!(decays_as_itself(IntegratorKind::Newmark, slow, h));
     }
 }

@@ -798,8 +798,9 @@ mod design_basis {
 #[test]
 fn rk4s_closed_loop_keeps_the_open_loops_step_and_its_answer() {
     // In the default basis (12 coalescence modes) LQR leaves its least-damped closed-loop root
-    // near 160 omega0, where 40 steps a period would ask for about 0.001 tau. RK4 takes only
-    // the closed loop's fastest-root bound, so it keeps the open loop's step at lambda 700.
+    // near 160 omega0, where 40 steps a period would ask for about 0.001 tau. That root decays
+    // at 1.1 a tau, and RK4 at the open loop's step decays it within 10 % of that rate, so
+    // the step stays the open loop's at lambda 700.
     // The answer at that step is checked against the same loop at a quarter of it: LQR
     // switched on at w/h = 1 (saturated at first), w/h and the voltage over 12 tau. Under
     // the old rule (40 steps a period of the closed loop too) the first assertion fails.
@@ -872,4 +873,47 @@ fn rk4s_closed_loop_keeps_the_open_loops_step_and_its_answer() {
     let bound = 2.0 * PI / rho / 8.0;
     assert!(bound < open_step, "the bound {bound} does not bind");
     assert!(rel(hot.dt(), bound) < 1e-12, "{} against {bound}", hot.dt());
+}
+
+#[test]
+fn a_spilled_over_root_near_zero_damping_keeps_the_resolving_step() {
+    // LQR designed on 12 coalescence modes, run on the 24-mode plant: at lambda 530 the
+    // linearised closed loop's least-damped root is a mode the design does not know, at 187
+    // omega0 and growing at 0.05 a tau. RK4 at the open loop's step would damp it by about as
+    // much, so the step resolves it (40 steps a period), 3.3 times finer than the open loop's.
+    let c = case(
+        Case::paper(),
+        &[
+            "modes.count=24",
+            "control.controller=\"lqr\"",
+            "control.design_basis.selection=\"coalescence\"",
+            "control.design_basis.count=12",
+            "aero.lambda=530",
+        ],
+    );
+    let b = BuiltCase::build(&c).unwrap();
+    let mut sim = simulation_for(&b, &c.run_spec()).unwrap();
+    let open_step = sim.dt();
+    sim.switch_controller(true);
+    let a = sim.closed_loop_matrix().unwrap();
+    let roots = panel_flutter_core::flutter::eigenvalues(&a, "test").unwrap();
+    let top = roots.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+    let least_damped = roots
+        .iter()
+        .filter(|z| z.re >= top - 1e-9)
+        .map(|z| z.im.abs())
+        .fold(0.0, f64::max);
+    assert!(top > 0.0 && top < 0.2, "growth {top}");
+    assert!((least_damped - 187.0).abs() < 2.0, "{least_damped}");
+    let resolving = 2.0 * PI / least_damped / 40.0;
+    assert!(
+        rel(sim.dt(), resolving) < 1e-12,
+        "{} against {resolving}",
+        sim.dt()
+    );
+    assert!(
+        sim.dt() < open_step / 3.0,
+        "{} against {open_step}",
+        sim.dt()
+    );
 }
