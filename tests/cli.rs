@@ -639,7 +639,7 @@ fn the_closed_loops_step_rule_is_chosen_by_set_or_case_file() {
         "simulation.integrator=adaptive",
     ];
     let grid = dt(&adaptive);
-    for rule in ["fastest-root", "least-damped-root"] {
+    for rule in ["least-damped-if-slow", "fastest-root", "least-damped-root"] {
         let setting = format!("simulation.closed_loop_step={rule}");
         let mut named = adaptive.to_vec();
         named.extend_from_slice(&["--set", &setting]);
@@ -887,8 +887,10 @@ fn wrong_input_is_an_error_naming_key_value_and_what_is_allowed() {
             &[
                 "closed_loop_step",
                 "coarse",
+                "least-damped-if-slow",
                 "fastest-root",
                 "least-damped-root",
+                "integrator",
             ],
         ),
         (

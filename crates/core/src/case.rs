@@ -366,9 +366,9 @@ pub enum ClosedLoopStep {
     /// Newmark.
     #[default]
     Integrator,
-    /// 40 (RK4) or 80 (Newmark) steps a period of the closed loop's least-damped root, unless
-    /// the integrator at the coarser step already decays that root at a rate within 10 % of
-    /// its own: RK4's rule since 2026-12-24.
+    /// 40 RK4 steps a period of the closed loop's least-damped root, unless RK4 at the coarser
+    /// step already decays that root at a rate within 10 % of its own: RK4's rule since
+    /// 2026-12-24. Newmark under it resolves the root always, as under least-damped-root.
     LeastDampedIfSlow,
     /// The fastest root's bound alone.
     FastestRoot,

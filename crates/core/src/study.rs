@@ -36,10 +36,10 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Changed whenever a change of the program changes what a study computes: an outcome, a
 /// number it reports, or a count (2026-12-22: lambda_max's trials stop once they have failed,
 /// so a failed trial's force evaluations and peak voltage cover the closed loop up to there;
-/// 2026-12-24: RK4's closed loop keeps the open loop's step where its least-damped root
-/// decays fast enough).
+/// 2026-12-24.2: RK4's closed loop keeps the open loop's step where its least-damped root
+/// decays fast enough; 2026-12-24, its fastest-root rule of a few hours, is refused too).
 /// Parts computed before and after do not merge, and a shard does not resume across it.
-pub const RESULTS_REVISION: &str = "2026-12-24";
+pub const RESULTS_REVISION: &str = "2026-12-24.2";
 
 /// This program's version and its results' revision, as parts record it.
 pub fn program_version() -> String {

@@ -233,22 +233,17 @@ impl StepRoots {
 /// from its own before the step must resolve that root (`least-damped-if-slow`).
 pub const CLOSED_LOOP_DECAY_TOLERANCE: f64 = 0.1;
 
-/// Whether `integrator` at step `h` (tau) decays the linear mode e^{z tau} (z in omega0
-/// units, Re z < 0) at a rate within `CLOSED_LOOP_DECAY_TOLERANCE` of its own: RK4's
-/// amplification is the fourth-order Taylor polynomial of e^{z h}, Newmark's (average
-/// acceleration, the trapezoidal rule on the first-order form) (1 + z h/2) / (1 - z h/2).
-fn decays_as_itself(integrator: IntegratorKind, z: Complex<f64>, h: f64) -> bool {
+/// Whether RK4 at step `h` (tau) decays the linear mode e^{z tau} (z in omega0 units,
+/// Re z < 0) at a rate within `CLOSED_LOOP_DECAY_TOLERANCE` of its own; its amplification
+/// is the fourth-order Taylor polynomial of e^{z h}. Only RK4 asks: Newmark's 80 steps a
+/// period are for its phase error, which a decay rate does not see, so it always resolves.
+fn rk4_decays_as_itself(z: Complex<f64>, h: f64) -> bool {
     if !(z.re < 0.0 && h.is_finite() && h > 0.0) {
         return false;
     }
     let zh = z * h;
     let one = Complex::new(1.0, 0.0);
-    let amplification = match integrator {
-        IntegratorKind::Rk4 | IntegratorKind::Adaptive => {
-            one + zh * (one + zh / 2.0 * (one + zh / 3.0 * (one + zh / 4.0)))
-        }
-        IntegratorKind::Newmark => (one + zh / 2.0) / (one - zh / 2.0),
-    };
+    let amplification = one + zh * (one + zh / 2.0 * (one + zh / 3.0 * (one + zh / 4.0)));
     let rate = amplification.norm().ln() / h;
     (rate - z.re).abs() <= CLOSED_LOOP_DECAY_TOLERANCE * z.re.abs()
 }
@@ -309,13 +304,12 @@ fn default_time_steps(
     let closed = match (integrator, closed_loop_step.resolved(integrator)) {
         (IntegratorKind::Adaptive, _) | (_, ClosedLoopStep::LeastDampedRoot) => resolved,
         (_, ClosedLoopStep::FastestRoot) => stable,
-        (_, ClosedLoopStep::LeastDampedIfSlow | ClosedLoopStep::Integrator) => {
-            if decays_as_itself(integrator, roots.least_damped, stable) {
-                stable
-            } else {
-                resolved
-            }
+        (IntegratorKind::Rk4, ClosedLoopStep::LeastDampedIfSlow | ClosedLoopStep::Integrator)
+            if rk4_decays_as_itself(roots.least_damped, stable) =>
+        {
+            stable
         }
+        (_, ClosedLoopStep::LeastDampedIfSlow | ClosedLoopStep::Integrator) => resolved,
     };
     Ok([open, closed])
 }
@@ -1063,7 +1057,8 @@ impl Simulation {
 mod tests {
     use super::*;
 
-    /// The decay check against RK4's decay rate computed from its stages on y' = z y.
+    /// The decay check's verdicts against RK4's decay rates computed from its stages on
+    /// y' = z y.
     #[test]
     fn the_decay_check_reads_rk4s_own_damping_of_a_mode() {
         let rk4_step = |z: Complex<f64>, h: f64| {
@@ -1081,24 +1076,17 @@ mod tests {
         let rate = rk4_step(fast, h).norm().ln() / h;
         // RK4 loses about (omega h)^6 / 144 a step on the imaginary axis: 0.017 a tau here.
         assert!((rate - fast.re).abs() < 0.02, "{rate}");
-        assert!(decays_as_itself(IntegratorKind::Rk4, fast, h));
+        assert!(rk4_decays_as_itself(fast, h));
         // The 12-mode design's spilled-over root on the 24-mode plant at lambda 480: RK4 at
         // the same step damps it by 0.05 a tau, as much as its own 0.05.
         let slow = Complex::new(-0.0475, 187.3);
         let rate = rk4_step(slow, h).norm().ln() / h;
         assert!((rate - slow.re).abs() > 0.5 * slow.re.abs(), "{rate}");
-        assert!(!decays_as_itself(IntegratorKind::Rk4, slow, h));
+        assert!(!rk4_decays_as_itself(slow, h));
         // Resolved at 40 steps a period it decays as itself.
         let resolved = 2.0 * std::f64::consts::PI / slow.im / STEPS_PER_REFERENCE_PERIOD_RK4;
-        assert!(decays_as_itself(IntegratorKind::Rk4, slow, resolved));
+        assert!(rk4_decays_as_itself(slow, resolved));
         // A growing root is always resolved.
-        assert!(!decays_as_itself(
-            IntegratorKind::Rk4,
-            Complex::new(0.01, 187.0),
-            1e-6
-        ));
-        // Newmark (the trapezoidal rule) keeps |R| = 1 on the imaginary axis: it does not damp
-        // the slow root, and its check reads that.
-        assert!(decays_as_itself(IntegratorKind::Newmark, slow, h));
+        assert!(!rk4_decays_as_itself(Complex::new(0.01, 187.0), 1e-6));
     }
 }

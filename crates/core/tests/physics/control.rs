@@ -877,10 +877,11 @@ fn rk4s_closed_loop_keeps_the_open_loops_step_and_its_answer() {
 
 #[test]
 fn a_spilled_over_root_near_zero_damping_keeps_the_resolving_step() {
-    // LQR designed on 12 coalescence modes, run on the 24-mode plant: at lambda 530 the
+    // LQR designed on 12 coalescence modes, run on the 24-mode plant: at lambda 480 the
     // linearised closed loop's least-damped root is a mode the design does not know, at 187
-    // omega0 and growing at 0.05 a tau. RK4 at the open loop's step would damp it by about as
-    // much, so the step resolves it (40 steps a period), 3.3 times finer than the open loop's.
+    // omega0 and decaying at only 0.05 a tau. RK4 at the open loop's step would damp it by
+    // about as much again, so the step resolves it (40 steps a period), 3.3 times finer than
+    // the open loop's.
     let c = case(
         Case::paper(),
         &[
@@ -888,7 +889,7 @@ fn a_spilled_over_root_near_zero_damping_keeps_the_resolving_step() {
             "control.controller=\"lqr\"",
             "control.design_basis.selection=\"coalescence\"",
             "control.design_basis.count=12",
-            "aero.lambda=530",
+            "aero.lambda=480",
         ],
     );
     let b = BuiltCase::build(&c).unwrap();
@@ -903,7 +904,7 @@ fn a_spilled_over_root_near_zero_damping_keeps_the_resolving_step() {
         .filter(|z| z.re >= top - 1e-9)
         .map(|z| z.im.abs())
         .fold(0.0, f64::max);
-    assert!(top > 0.0 && top < 0.2, "growth {top}");
+    assert!(top < 0.0 && top > -0.1, "decay rate {top}");
     assert!((least_damped - 187.0).abs() < 2.0, "{least_damped}");
     let resolving = 2.0 * PI / least_damped / 40.0;
     assert!(
